@@ -11,8 +11,12 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarmseg_control::Action;
+use swarmseg_core::Vec3;
+use swarmseg_core::dynamics::BodyState;
 use swarmseg_ipc::registry::RunInfo;
-use swarmseg_ipc::wire::{DeliveryWire, ObservationRef};
+use swarmseg_ipc::wire::{
+    BridgeClaim, BridgeCommand, BridgeEntry, BridgeReport, DeliveryWire, ObservationRef,
+};
 use swarmseg_ipc::world::{Incoming, WorldLink};
 use swarmseg_world::engine::{BodyFate, Engine};
 use swarmseg_world::faults::RobotFault;
@@ -46,6 +50,76 @@ enum Fate {
 }
 
 type Raw = Vec<u8>;
+
+/// A robot whose body a bridge owns (docs/bridge.md).
+#[derive(Debug, Default)]
+struct Bridged {
+    /// The latest report and when it arrived.
+    last: Option<(Instant, BridgeReport)>,
+    applied_seq: u64,
+    /// Header tick of the latest report (the last command tick the bridge had forwarded).
+    latest_tick: u64,
+    reports: u64,
+    out_of_order: u64,
+    /// Ticks at which the latest report was older than `bridge.stale_after`.
+    stale_ticks: u64,
+    /// Ticks since the robot's controller last answered on time.
+    action_age: u32,
+}
+
+/// The world's view of its bridges.
+#[derive(Debug, Default)]
+struct Bridges {
+    robots: Vec<Option<Bridged>>,
+    claims: Vec<BridgeClaim>,
+    refused_claims: u64,
+    stale_after: f64,
+    /// Lockstep ticks that ended without a fresh report of every bridged robot.
+    late_reports: u64,
+}
+
+impl Bridges {
+    fn any(&self) -> bool {
+        self.robots.iter().any(Option::is_some)
+    }
+
+    fn claim(&mut self, c: BridgeClaim, k: u64) {
+        if c.robots.iter().any(|&r| self.robots[r as usize].is_some()) {
+            tracing::warn!(
+                "bridge {} (pid {}) claims robots already bridged: refused",
+                c.name,
+                c.pid
+            );
+            self.refused_claims += 1;
+            return;
+        }
+        eprintln!(
+            "swarmseg-world: bridge {:?} (pid {}) owns robots {:?} from tick {k}",
+            c.name, c.pid, c.robots
+        );
+        for &r in &c.robots {
+            self.robots[r as usize] = Some(Bridged::default());
+        }
+        self.claims.push(c);
+    }
+
+    fn report(&mut self, robot: u32, tick: u64, r: BridgeReport) {
+        let Some(b) = self.robots.get_mut(robot as usize).and_then(Option::as_mut) else {
+            return; // a report for a robot nobody claimed: ignored
+        };
+        if b.last.as_ref().is_some_and(|(_, l)| r.seq <= l.seq) {
+            b.out_of_order += 1;
+            return;
+        }
+        b.reports += 1;
+        b.latest_tick = b.latest_tick.max(tick);
+        b.last = Some((Instant::now(), r));
+    }
+
+    fn covers(&self, ids: &[u32]) -> bool {
+        ids.iter().all(|&r| self.robots[r as usize].is_some())
+    }
+}
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
@@ -105,6 +179,49 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     let ready_seconds = t_ready.elapsed().as_secs_f64();
 
+    let mut bridges = Bridges {
+        robots: (0..n).map(|_| None).collect(),
+        stale_after: scenario.bridge.as_ref().map_or(0.25, |b| b.stale_after),
+        ..Bridges::default()
+    };
+    for c in std::mem::take(&mut link.early_claims) {
+        bridges.claim(c, 0);
+    }
+    if let Some(b) = &scenario.bridge {
+        // the scenario names bridged robots: their bridge must be there before tick 0
+        let t = Instant::now();
+        while !bridges.covers(&b.robots) {
+            if interrupted.load(Ordering::Relaxed) {
+                return Ok(ExitCode::from(130));
+            }
+            anyhow::ensure!(
+                t.elapsed().as_secs_f64() < b.claim_timeout,
+                "no bridge claimed robots {:?} within bridge.claim_timeout = {} s \
+                 (start swarmseg-bridge --run {} or pass --bridge to swarmseg run)",
+                b.robots,
+                b.claim_timeout,
+                info.run_id
+            );
+            link.wait(Duration::from_millis(50))?;
+            let mut claims = Vec::new();
+            let mut reports = Vec::new();
+            link.receive(|inc| match inc {
+                Incoming::BridgeClaim(c) => claims.push(c),
+                Incoming::BridgeReport {
+                    robot,
+                    tick,
+                    report,
+                } => reports.push((robot, tick, report)),
+                _ => {}
+            })?;
+            for c in claims {
+                bridges.claim(c, 0);
+            }
+            for (r, t, rep) in reports {
+                bridges.report(r, t, rep);
+            }
+        }
+    }
     let mut rec = Recorder::create(
         &info.run_dir,
         &scenario.file.to_toml(),
@@ -155,6 +272,31 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 true
             }
         });
+        // bridged bodies: the world takes their state from the bridge's latest report
+        for i in 0..n {
+            let Some(b) = bridges.robots[i].as_mut() else {
+                continue;
+            };
+            engine.set_external(i, true);
+            match &b.last {
+                Some((at, r)) => {
+                    if r.seq > b.applied_seq {
+                        b.applied_seq = r.seq;
+                        engine.set_body(
+                            i,
+                            BodyState {
+                                position: Vec3::from(r.position),
+                                velocity: Vec3::from(r.velocity),
+                            },
+                        );
+                    }
+                    if at.elapsed().as_secs_f64() > bridges.stale_after {
+                        b.stale_ticks += 1;
+                    }
+                }
+                None => b.stale_ticks += 1,
+            }
+        }
         // 1. sense: one observation per alive robot
         let mut bodies: Vec<&[u8]> = Vec::new();
         for i in 0..n {
@@ -199,13 +341,20 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
             link.wait(deadline - now)?;
             let active: Vec<bool> = engine.active().to_vec();
             let actions = engine.actions_mut();
-            link.receive(|inc| {
-                if let Incoming::Action {
+            let mut claims = Vec::new();
+            link.receive(|inc| match inc {
+                Incoming::BridgeClaim(c) => claims.push(c),
+                Incoming::BridgeReport {
+                    robot,
+                    tick,
+                    report,
+                } => bridges.report(robot, tick, report),
+                Incoming::Hello { .. } => {}
+                Incoming::Action {
                     robot,
                     tick,
                     action,
-                } = inc
-                {
+                } => {
                     let i = robot as usize;
                     if tick > k {
                         return;
@@ -224,6 +373,9 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     }
                 }
             })?;
+            for c in claims {
+                bridges.claim(c, k + 1);
+            }
         }
         for i in 0..n {
             if !got[i] {
@@ -235,8 +387,75 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 }
             }
         }
+        // the bridged robots' actions go to their bridge
+        if bridges.any() {
+            let mut entries = Vec::new();
+            for i in 0..n {
+                if let Some(b) = bridges.robots[i].as_mut() {
+                    b.action_age = if got[i] {
+                        0
+                    } else {
+                        b.action_age.saturating_add(1)
+                    };
+                    if engine.alive()[i] {
+                        let st = engine.states()[i];
+                        entries.push(BridgeEntry {
+                            robot: i as u32,
+                            accel: engine.actions_mut()[i].accel.into(),
+                            position: st.position.into(),
+                            velocity: st.velocity.into(),
+                            action_age: b.action_age,
+                        });
+                    }
+                }
+            }
+            let sent_unix_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos() as i64)
+                .unwrap_or(0);
+            link.send_bridge(
+                k,
+                &BridgeCommand {
+                    time: engine.time(),
+                    dt,
+                    sent_unix_ns,
+                    robots: entries,
+                },
+            )?;
+        }
         // 3–5. medium, record, act
         engine.finish_tick(Some(&mut rec))?;
+        // lockstep: the bridge answers like a robot, with a report made after command k
+        if a.mode == Mode::Lockstep && bridges.any() {
+            let deadline = Instant::now() + timeout;
+            loop {
+                let waiting = bridges.robots.iter().enumerate().any(|(i, b)| {
+                    b.as_ref().is_some_and(|b| b.latest_tick < k) && engine.alive()[i]
+                });
+                if !waiting {
+                    break;
+                }
+                let now = Instant::now();
+                if now >= deadline || interrupted.load(Ordering::Relaxed) {
+                    bridges.late_reports += 1;
+                    break;
+                }
+                link.wait(deadline - now)?;
+                let mut claims = Vec::new();
+                link.receive(|inc| match inc {
+                    Incoming::BridgeClaim(c) => claims.push(c),
+                    Incoming::BridgeReport {
+                        robot,
+                        tick,
+                        report,
+                    } => bridges.report(robot, tick, report),
+                    _ => {}
+                })?;
+                for c in claims {
+                    bridges.claim(c, k + 1);
+                }
+            }
+        }
         if last_report.elapsed() > Duration::from_millis(100) {
             let alive = engine.alive().iter().filter(|x| **x).count();
             let _ = writeln!(out, "T {} {alive}", engine.tick());
@@ -283,6 +502,46 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         serde_json::to_value(&late)?,
     );
     rt.insert("rejected_payloads".into(), link.rejected.into());
+    if bridges.any() || !bridges.claims.is_empty() {
+        let ids: Vec<usize> = (0..n).filter(|&i| bridges.robots[i].is_some()).collect();
+        let per = |f: &dyn Fn(&Bridged) -> u64| -> Vec<u64> {
+            ids.iter()
+                .map(|&i| bridges.robots[i].as_ref().map_or(0, f))
+                .collect()
+        };
+        rt.insert("bridged_robots".into(), serde_json::to_value(&ids)?);
+        rt.insert(
+            "bridges".into(),
+            serde_json::to_value(
+                bridges
+                    .claims
+                    .iter()
+                    .map(|c| serde_json::json!({"name": c.name, "pid": c.pid, "robots": c.robots}))
+                    .collect::<Vec<_>>(),
+            )?,
+        );
+        rt.insert(
+            "bridge_reports_per_robot".into(),
+            serde_json::to_value(per(&|b| b.reports))?,
+        );
+        rt.insert(
+            "bridge_stale_ticks_per_robot".into(),
+            serde_json::to_value(per(&|b| b.stale_ticks))?,
+        );
+        rt.insert(
+            "bridge_out_of_order_reports".into(),
+            per(&|b| b.out_of_order).iter().sum::<u64>().into(),
+        );
+        rt.insert(
+            "bridge_stale_after_seconds".into(),
+            bridges.stale_after.into(),
+        );
+        rt.insert("bridge_late_ticks".into(), bridges.late_reports.into());
+        rt.insert(
+            "bridge_refused_claims".into(),
+            bridges.refused_claims.into(),
+        );
+    }
     rt.insert("robot_pids".into(), serde_json::to_value(&pids)?);
     rec.finish(&summary)?;
     let _ = dt;

@@ -34,6 +34,17 @@ pub struct RunCmd {
     /// swarmseg-ipc robot API); it is called with --run ID --robot K.
     #[arg(long)]
     pub robot_bin: Option<PathBuf>,
+    /// Choose the run id (letters, digits, '-' and '_'; default: a fresh random one), e.g. to
+    /// attach `swarmseg-bridge --run ID` from another terminal.
+    #[arg(long)]
+    pub run_id: Option<String>,
+    /// Start `swarmseg-bridge --run ID --config FILE` with the run (reaped with it); it claims
+    /// the scenario's [bridge] robots, or those of --bridge-robots.
+    #[arg(long)]
+    pub bridge: Option<PathBuf>,
+    /// Robot ids the --bridge process claims (default: the scenario's [bridge] robots).
+    #[arg(long, value_delimiter = ',')]
+    pub bridge_robots: Option<Vec<u32>>,
     /// Test hook: robot K publishes malformed payloads before it starts.
     #[arg(long, hide = true)]
     pub malformed_from: Option<u32>,
@@ -64,6 +75,13 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
         exe.display()
     );
     Ok(p)
+}
+
+/// A binary of another package of this workspace, next to this one.
+fn sibling_built(name: &str, package: &str) -> anyhow::Result<PathBuf> {
+    sibling(name).map_err(|e| {
+        anyhow::anyhow!("{e:#}; it is in package {package}: cargo build --release -p {package}")
+    })
 }
 
 fn new_run_id() -> String {
@@ -114,6 +132,39 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
         )
         .into());
     }
+    if let Some(id) = &a.run_id
+        && (id.is_empty()
+            || id.len() > 40
+            || !id
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_'))
+    {
+        return Err(swarmseg_world::WorldError::invalid(
+            "--run-id",
+            id,
+            "must be 1–40 letters, digits, '-' or '_'",
+        )
+        .into());
+    }
+    let bridge_bin = match &a.bridge {
+        None => None,
+        Some(cfg) => {
+            anyhow::ensure!(
+                cfg.is_file(),
+                "--bridge {}: no such file (the bridge's TOML, docs/bridge.md)",
+                cfg.display()
+            );
+            if a.bridge_robots.is_none() && scenario.bridge.is_none() {
+                return Err(swarmseg_world::WorldError::invalid(
+                    "--bridge",
+                    cfg.display(),
+                    "needs robots to claim: a [bridge] robots = [...] table in the scenario or --bridge-robots",
+                )
+                .into());
+            }
+            Some(sibling_built("swarmseg-bridge", "swarmseg-bridge")?)
+        }
+    };
     let world_bin = sibling("swarmseg-world")?;
     let robot_bin = match &a.robot_bin {
         Some(p) => p.clone(),
@@ -125,7 +176,13 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     let dir = dir.canonicalize()?;
     raise_fd_limit();
     let n = scenario.groups.len();
-    let run_id = new_run_id();
+    let run_id = a.run_id.clone().unwrap_or_else(new_run_id);
+    if RunInfo::load(&run_id).is_ok_and(|i| i.is_live()) {
+        anyhow::bail!("--run-id {run_id}: a run with this id is still running");
+    }
+    if !a.common.quiet {
+        eprintln!("run id: {run_id}");
+    }
     let mut info = RunInfo {
         prefix: RunInfo::prefix_for(&run_id),
         run_id: run_id.clone(),
@@ -141,11 +198,21 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
         let f = interrupted.clone();
         let _ = ctrlc::set_handler(move || f.store(true, Ordering::SeqCst));
     }
+    let bridge_robots: Option<Vec<u32>> = a
+        .bridge_robots
+        .clone()
+        .or_else(|| scenario.bridge.as_ref().map(|b| b.robots.clone()));
+    let bridge = bridge_bin.map(|bin| BridgeSpawn {
+        bin,
+        config: a.bridge.clone().expect("bridge_bin implies --bridge"),
+        robots: bridge_robots.unwrap_or_default(),
+    });
     let result = supervise(
         &a,
         &mut info,
         &world_bin,
         &robot_bin,
+        bridge.as_ref(),
         &interrupted,
         scenario.steps,
     );
@@ -191,6 +258,12 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     })
 }
 
+struct BridgeSpawn {
+    bin: PathBuf,
+    config: PathBuf,
+    robots: Vec<u32>,
+}
+
 struct RobotsReport {
     spawn_seconds: f64,
     exit_codes: Vec<Option<i32>>,
@@ -202,6 +275,7 @@ fn supervise(
     info: &mut RunInfo,
     world_bin: &Path,
     robot_bin: &Path,
+    bridge: Option<&BridgeSpawn>,
     interrupted: &AtomicBool,
     steps: u64,
 ) -> anyhow::Result<(std::process::ExitStatus, RobotsReport)> {
@@ -301,6 +375,32 @@ fn supervise(
             }
         }
     }
+    let mut bridge_child: Option<Child> = None;
+    if let Some(b) = bridge {
+        let ids: Vec<String> = b.robots.iter().map(u32::to_string).collect();
+        match Command::new(&b.bin)
+            .args(["--run", &info.run_id, "--config"])
+            .arg(&b.config)
+            .args(["--robots", &ids.join(",")])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .process_group(0)
+            .spawn()
+        {
+            Ok(c) => bridge_child = Some(c),
+            Err(e) => {
+                for c in robots.iter().flatten() {
+                    signal(c, libc::SIGKILL);
+                }
+                for c in robots.iter_mut().flatten() {
+                    let _ = c.wait();
+                }
+                signal(&world, libc::SIGKILL);
+                let _ = world.wait();
+                return Err(e).with_context(|| format!("spawning {}", b.bin.display()));
+            }
+        }
+    }
     let spawn_seconds = t_spawn.elapsed().as_secs_f64();
     let pb = common::progress_bar(steps, a.common.quiet);
     let mut forwarded = false;
@@ -340,10 +440,27 @@ fn supervise(
                 }
             }
         }
-        if running == 0 {
+        if let Some(c) = &mut bridge_child
+            && c.try_wait()?.is_some()
+        {
+            bridge_child = None;
+        }
+        if running == 0 && bridge_child.is_none() {
             break;
         }
         if Instant::now() > grace {
+            // the bridge gets SIGTERM first: it stops its robots before it exits
+            if let Some(mut c) = bridge_child.take() {
+                signal(&c, libc::SIGTERM);
+                let t = Instant::now();
+                while c.try_wait()?.is_none() && t.elapsed() < Duration::from_secs(2) {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                if c.try_wait()?.is_none() {
+                    signal(&c, libc::SIGKILL);
+                }
+                let _ = c.wait();
+            }
             for c in robots.iter().flatten() {
                 signal(c, libc::SIGKILL);
                 killed += 1;

@@ -16,6 +16,7 @@ pub mod graph;
 pub mod ids;
 pub mod metrics;
 pub mod rng;
+pub mod unicycle;
 
 pub use ids::{GroupId, RobotId};
 

@@ -12,6 +12,7 @@
 //! hold a swarm), and every name lives under the run's own prefix, so parallel runs and
 //! parallel tests never meet. See `docs/protocol.md`.
 
+pub mod bridge;
 pub mod registry;
 pub mod robot;
 pub mod services;

@@ -88,6 +88,40 @@ pub fn wake_service(node: &Node<ipc::Service>, i: usize) -> Result<Event, IpcErr
     )
 }
 
+/// World → bridges: the bridged robots' commands of each tick (1 publisher, a few bridges).
+pub fn bridge_service(node: &Node<ipc::Service>) -> Result<PubSub, IpcError> {
+    ice!(
+        node.service_builder(&name("swarmseg/bridge")?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<Header>()
+            .max_publishers(1)
+            .max_subscribers(MAX_BRIDGES)
+            .max_nodes(MAX_BRIDGES + 1)
+            .subscriber_max_buffer_size(8)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .open_or_create(),
+        "bridge service"
+    )
+}
+
+/// Bridges attached to one run at most.
+pub const MAX_BRIDGES: usize = 4;
+
+/// Wakes the bridges when a command (or stop) was published.
+pub fn bridge_wake_service(node: &Node<ipc::Service>) -> Result<Event, IpcError> {
+    ice!(
+        node.service_builder(&name("swarmseg/bridge-wake")?)
+            .event()
+            .max_listeners(MAX_BRIDGES)
+            .max_notifiers(1)
+            .max_nodes(MAX_BRIDGES + 1)
+            .event_id_max_value(8)
+            .open_or_create(),
+        "bridge wake event"
+    )
+}
+
 pub fn done_service(node: &Node<ipc::Service>, n: usize) -> Result<Event, IpcError> {
     ice!(
         node.service_builder(&name("swarmseg/done")?)

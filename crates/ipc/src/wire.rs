@@ -15,8 +15,14 @@ pub enum Kind {
     Observation = 2,
     /// robot → world: the action of one tick, body = [`ActionWire`].
     Action = 3,
-    /// world → robot: the run is over, exit.
+    /// world → robot (and → bridge): the run is over, exit.
     Stop = 4,
+    /// bridge → world: "these robots' bodies are mine", body = [`BridgeClaim`].
+    BridgeClaim = 5,
+    /// bridge → world: a measured state of one bridged robot, body = [`BridgeReport`].
+    BridgeReport = 6,
+    /// world → bridge: the actions of tick k for the bridged robots, body = [`BridgeCommand`].
+    BridgeCommand = 7,
 }
 
 impl Kind {
@@ -26,6 +32,9 @@ impl Kind {
             2 => Kind::Observation,
             3 => Kind::Action,
             4 => Kind::Stop,
+            5 => Kind::BridgeClaim,
+            6 => Kind::BridgeReport,
+            7 => Kind::BridgeCommand,
             _ => return None,
         })
     }
@@ -54,7 +63,7 @@ pub fn bincode_config() -> bincode::config::Configuration {
 
 /// Version of the tick protocol (services, bodies). A robot binary built from another version
 /// is refused at hello, with an error that says so, instead of half-working.
-pub const PROTOCOL_VERSION: u32 = 2;
+pub const PROTOCOL_VERSION: u32 = 3;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hello {
@@ -104,6 +113,57 @@ pub struct ActionWire {
     pub virtual_point: Option<[f64; 3]>,
     /// At most one encoded broadcast per channel.
     pub outbox: [Option<Vec<u8>>; swarmseg_control::Channel::COUNT],
+}
+
+/// A bridge takes over the bodies of `robots` (docs/bridge.md): from now on the world takes
+/// their state from the bridge's reports and forwards their actions to it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BridgeClaim {
+    pub pid: u32,
+    pub protocol: u32,
+    pub robots: Vec<u32>,
+    /// A name for logs and the run directory (e.g. "ros2").
+    pub name: String,
+}
+
+/// One measured state of a bridged robot. `Header::tick` is the last command tick the bridge
+/// had forwarded when the measurement arrived (lockstep waits for tick k's); `Header::robot`
+/// names the robot.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BridgeReport {
+    /// The bridge's sequence number for this robot (strictly increasing).
+    pub seq: u64,
+    /// When the measurement was taken, by the robot's clock, nanoseconds.
+    pub stamp_ns: i64,
+    /// The controlled point (the projection point of a unicycle, App. A.1.2) and its velocity.
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+    /// Heading of the body, radians (NaN when the robot has none).
+    pub heading: f64,
+}
+
+/// What the world forwards to the bridges at tick k (`Header::tick`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BridgeCommand {
+    pub time: f64,
+    pub dt: f64,
+    /// The world's wall clock when it published this command (ns since the Unix epoch): the
+    /// start of the action → `cmd_vel` latency the bridge measures.
+    pub sent_unix_ns: i64,
+    pub robots: Vec<BridgeEntry>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BridgeEntry {
+    pub robot: u32,
+    /// The controller's double-integrator command u (eq. A.13: the acceleration of the point).
+    pub accel: [f64; 3],
+    /// The state the controller was given at this tick.
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+    /// Ticks since this robot's controller last answered on time (0 = fresh). A silent
+    /// controller trips the bridge's watchdog like a silent world.
+    pub action_age: u32,
 }
 
 pub fn encode<T: Serialize>(v: &T, buf: &mut Vec<u8>) {

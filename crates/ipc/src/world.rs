@@ -3,7 +3,9 @@
 
 use crate::registry::RunInfo;
 use crate::services::{self, EVENT_STOP, EVENT_TICK, Event, PubSub};
-use crate::wire::{self, ActionWire, Header, Hello, Kind, ObservationRef};
+use crate::wire::{
+    self, ActionWire, BridgeClaim, BridgeCommand, BridgeReport, Header, Hello, Kind, ObservationRef,
+};
 use crate::{IpcError, ice};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -25,6 +27,14 @@ pub enum Incoming {
         tick: u64,
         action: ActionWire,
     },
+    /// A bridge takes over some bodies.
+    BridgeClaim(BridgeClaim),
+    /// A bridged robot's measured state; `tick` is the last command tick the bridge had.
+    BridgeReport {
+        robot: u32,
+        tick: u64,
+        report: BridgeReport,
+    },
 }
 
 pub struct WorldLink {
@@ -32,7 +42,9 @@ pub struct WorldLink {
     act_sub: Subscriber<ipc::Service, [u8], Header>,
     wake_notifiers: Vec<Notifier<ipc::Service>>,
     done_listener: Listener<ipc::Service>,
-    _services: (Vec<PubSub>, PubSub, Vec<Event>, Event),
+    bridge_pub: Publisher<ipc::Service, [u8], Header>,
+    bridge_wake: Notifier<ipc::Service>,
+    _services: (Vec<PubSub>, PubSub, Vec<Event>, Event, PubSub, Event),
     _node: Node<ipc::Service>,
     tag: u64,
     robots: u32,
@@ -42,6 +54,8 @@ pub struct WorldLink {
     pub rejected: u64,
     /// Robots whose hello did not decode or named another protocol version.
     bad_hellos: Vec<u32>,
+    /// Bridge claims that arrived while waiting for the robots' hellos.
+    pub early_claims: Vec<BridgeClaim>,
 }
 
 impl WorldLink {
@@ -87,12 +101,26 @@ impl WorldLink {
         }
         let done = services::done_service(&node, n)?;
         let done_listener = ice!(done.listener_builder().create(), "done listener")?;
+        let bridge = services::bridge_service(&node)?;
+        let bridge_pub = ice!(
+            bridge
+                .publisher_builder()
+                .initial_max_slice_len(1024)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                .max_loaned_samples(2)
+                .create(),
+            "bridge publisher"
+        )?;
+        let bw = services::bridge_wake_service(&node)?;
+        let bridge_wake = ice!(bw.notifier_builder().create(), "bridge wake notifier")?;
         Ok(Self {
             obs_pubs,
             act_sub,
             wake_notifiers,
             done_listener,
-            _services: (obs_services, actions, wake_services, done),
+            bridge_pub,
+            bridge_wake,
+            _services: (obs_services, actions, wake_services, done, bridge, bw),
             _node: node,
             tag: wire::run_tag(&info.run_id),
             robots: info.robots,
@@ -100,6 +128,7 @@ impl WorldLink {
             buf: Vec::new(),
             rejected: 0,
             bad_hellos: Vec::new(),
+            early_claims: Vec::new(),
         })
     }
 
@@ -145,12 +174,51 @@ impl WorldLink {
         Ok(())
     }
 
-    /// Tell every robot to exit (a Stop sample and a Stop event).
+    /// Tell every robot and every bridge to exit (a Stop sample and a Stop event).
     pub fn stop_all(&mut self, tick: u64) -> Result<(), IpcError> {
         for r in 0..self.robots {
             let _ = self.send(r, tick, Kind::Stop);
             let _ = self.wake(r, EVENT_STOP);
         }
+        self.buf.clear();
+        let _ = self.publish_bridge(tick, Kind::Stop);
+        Ok(())
+    }
+
+    /// Forward tick `tick`'s commands of the bridged robots to the bridges.
+    pub fn send_bridge(&mut self, tick: u64, cmd: &BridgeCommand) -> Result<(), IpcError> {
+        wire::encode(cmd, &mut self.buf);
+        self.publish_bridge(tick, Kind::BridgeCommand)
+    }
+
+    fn publish_bridge(&mut self, tick: u64, kind: Kind) -> Result<(), IpcError> {
+        ice!(
+            self.bridge_pub.update_connections(),
+            "connect bridge publisher"
+        )?;
+        let body = &self.buf[..];
+        let mut s = ice!(self.bridge_pub.loan_slice_uninit(body.len()), "loan bridge")?;
+        *s.user_header_mut() = Header {
+            run: self.tag,
+            tick,
+            seq: self.seq,
+            robot: 0,
+            kind: kind as u32,
+            body_len: body.len() as u32,
+            _reserved: 0,
+        };
+        self.seq += 1;
+        ice!(s.write_from_slice(body).send(), "send bridge")?;
+        let id = if kind == Kind::Stop {
+            EVENT_STOP
+        } else {
+            EVENT_TICK
+        };
+        ice!(
+            self.bridge_wake
+                .notify_with_custom_event_id(EventId::new(id)),
+            "wake bridge"
+        )?;
         Ok(())
     }
 
@@ -205,6 +273,25 @@ impl WorldLink {
                     }),
                     _ => self.rejected += 1,
                 },
+                Some(Kind::BridgeClaim) => match wire::decode::<BridgeClaim>(body) {
+                    Ok(c)
+                        if c.protocol == wire::PROTOCOL_VERSION
+                            && c.robots.iter().all(|&r| r < self.robots) =>
+                    {
+                        f(Incoming::BridgeClaim(c))
+                    }
+                    _ => self.rejected += 1,
+                },
+                Some(Kind::BridgeReport) => match wire::decode::<BridgeReport>(body) {
+                    Ok(r) if r.position.iter().chain(&r.velocity).all(|x| x.is_finite()) => {
+                        f(Incoming::BridgeReport {
+                            robot: h.robot,
+                            tick: h.tick,
+                            report: r,
+                        })
+                    }
+                    _ => self.rejected += 1,
+                },
                 _ => self.rejected += 1,
             }
         }
@@ -232,14 +319,16 @@ impl WorldLink {
                 });
             }
             self.wait(Duration::from_millis(50))?;
-            self.receive(|inc| {
-                if let Incoming::Hello { robot, pid } = inc
-                    && pids[robot as usize] == 0
-                {
+            let mut claims = Vec::new();
+            self.receive(|inc| match inc {
+                Incoming::Hello { robot, pid } if pids[robot as usize] == 0 => {
                     pids[robot as usize] = pid;
                     ready += 1;
                 }
+                Incoming::BridgeClaim(c) => claims.push(c),
+                _ => {}
             })?;
+            self.early_claims.extend(claims);
             if let Some(&r) = self.bad_hellos.first() {
                 return Err(IpcError::Malformed(format!(
                     "robot {r} said hello in another protocol than this world's (version {}): \

@@ -18,6 +18,14 @@ use swarmseg_control::{Action, Observation};
 use swarmseg_core::Vec3;
 use swarmseg_core::dynamics::BodyState;
 use swarmseg_core::metrics::{self, RadialError, Scratch};
+use swarmseg_core::unicycle::{self, UnicycleState};
+
+/// The initial heading of unicycle robot i: uniform in [-π, π), drawn from (seed, i), so that a
+/// scenario's seed fixes it as it fixes the positions.
+pub fn initial_heading(seed: u64, robot: u32) -> f64 {
+    let w = swarmseg_core::rng::hash_words(&[seed, u64::from(robot), 0x756e_6963_7963_6c65]);
+    ((w >> 11) as f64 / (1u64 << 53) as f64) * std::f64::consts::TAU - std::f64::consts::PI
+}
 
 /// What happens to the body of a failed robot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -84,6 +92,12 @@ pub struct Engine<M> {
     events: Vec<(u32, RobotFault)>,
     cand: Vec<u32>,
     group_counts: Vec<u64>,
+    /// Robot i's body is owned by a bridge (a real robot): the engine does not integrate it;
+    /// the driver sets its state from the bridge's reports ([`Engine::set_body`]).
+    external: Vec<bool>,
+    /// Unicycle bodies (App. A.1.2) when the scenario asks for them; `states` then hold the
+    /// controlled point (the projection at d_a) and its velocity.
+    unicycles: Vec<UnicycleState>,
 }
 
 impl<M: Clone> Engine<M> {
@@ -99,7 +113,25 @@ impl<M: Clone> Engine<M> {
             scenario.faults.clone(),
             scenario.seed,
         );
-        let states = scenario.initial.clone();
+        let mut states = scenario.initial.clone();
+        // a unicycle starts at rest with its controlled point where the scenario put the robot
+        let unicycles: Vec<UnicycleState> = match scenario.unicycle {
+            None => Vec::new(),
+            Some(u) => states
+                .iter_mut()
+                .enumerate()
+                .map(|(i, s)| {
+                    let th = initial_heading(scenario.seed, i as u32);
+                    let d = u.projection_distance;
+                    s.velocity = Vec3::zeros();
+                    UnicycleState::at_rest(
+                        s.position.x - d * th.cos(),
+                        s.position.y - d * th.sin(),
+                        th,
+                    )
+                })
+                .collect(),
+        };
         let reference = scenario.controller.reference_point();
         // robots that join later are dormant until their tick: no body, no messages
         let mut alive = vec![true; n];
@@ -121,6 +153,8 @@ impl<M: Clone> Engine<M> {
             events: Vec::new(),
             cand: Vec::new(),
             group_counts: Vec::new(),
+            external: vec![false; n],
+            unicycles,
             failed: Vec::new(),
             actions: (0..n).map(|_| Action::default()).collect(),
             medium,
@@ -189,6 +223,27 @@ impl<M: Clone> Engine<M> {
             seed: self.scenario.seed,
             noise: self.scenario.faults.position_std,
         }
+    }
+
+    /// Hand robot i's body to (or take it back from) a bridge: an external body is not
+    /// integrated in step 5; its state is whatever [`Engine::set_body`] last gave it.
+    pub fn set_external(&mut self, i: usize, external: bool) {
+        self.external[i] = external;
+    }
+
+    pub fn external(&self) -> &[bool] {
+        &self.external
+    }
+
+    /// Unicycle bodies (empty for double integrators).
+    pub fn unicycles(&self) -> &[UnicycleState] {
+        &self.unicycles
+    }
+
+    /// Set robot i's measured state (a bridged robot's latest report), before sensing.
+    pub fn set_body(&mut self, i: usize, state: BodyState) {
+        self.states[i] = state;
+        self.positions[i] = state.position;
     }
 
     /// Robots that sense and act at the current tick (alive and not frozen).
@@ -263,6 +318,10 @@ impl<M: Clone> Engine<M> {
         self.alive[i] = false;
         self.active[i] = false;
         self.states[i].velocity = Vec3::zeros();
+        if let Some(u) = self.unicycles.get_mut(i) {
+            u.v = 0.0;
+            u.omega = 0.0;
+        }
         self.actions[i].clear();
         self.visible[i] = fate == BodyFate::Stop;
         self.failed.push((i as u32, self.tick));
@@ -371,9 +430,29 @@ impl<M: Clone> Engine<M> {
         ));
         // 5. act
         let integ = self.scenario.integrator;
+        let uni = self.scenario.unicycle;
         for i in 0..self.states.len() {
-            if self.alive[i] {
-                integ.step(&mut self.states[i], &self.actions[i].accel);
+            if self.alive[i] && !self.external[i] {
+                match uni {
+                    None => integ.step(&mut self.states[i], &self.actions[i].accel),
+                    Some(b) => {
+                        let d = b.projection_distance;
+                        let u = &mut self.unicycles[i];
+                        *u = unicycle::drive(
+                            u,
+                            d,
+                            &self.actions[i].accel,
+                            b.mode,
+                            &b.limits,
+                            integ.dt,
+                        );
+                        let (p, v) = u.projection(d);
+                        self.states[i] = BodyState {
+                            position: p,
+                            velocity: v,
+                        };
+                    }
+                }
                 self.positions[i] = self.states[i].position;
             }
         }

@@ -50,6 +50,30 @@ pub struct ScenarioFile {
     pub record: RecordFile,
     #[serde(default, skip_serializing_if = "FaultsFile::is_empty")]
     pub faults: FaultsFile,
+    /// Robots whose bodies a bridge process owns (docs/bridge.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bridge: Option<BridgeFile>,
+}
+
+/// `[bridge]`: the robots a bridge (`swarmseg-bridge`) drives; the world waits for its claim
+/// before the first tick and takes these robots' states from its reports.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeFile {
+    pub robots: Vec<u32>,
+    /// A report older than this (seconds, by the world's clock) counts as stale.
+    #[serde(default = "default_stale_after")]
+    pub stale_after: f64,
+    /// Seconds the world waits for the bridge's claim before it gives up.
+    #[serde(default = "default_claim_timeout")]
+    pub claim_timeout: f64,
+}
+
+fn default_stale_after() -> f64 {
+    0.25
+}
+fn default_claim_timeout() -> f64 {
+    60.0
 }
 
 fn default_name() -> String {
@@ -97,6 +121,83 @@ pub struct PhysicsFile {
     pub substeps: u32,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_speed: Option<f64>,
+    /// The body every simulated robot has: the double integrator of eq. (4.1) (default), or a
+    /// differential-drive unicycle driven through the feedback linearization of App. A.1.2.
+    #[serde(default, skip_serializing_if = "BodyKind::is_default")]
+    pub body: BodyKind,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unicycle: Option<UnicycleFile>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BodyKind {
+    #[default]
+    DoubleIntegrator,
+    Unicycle,
+}
+
+impl BodyKind {
+    fn is_default(&self) -> bool {
+        *self == BodyKind::DoubleIntegrator
+    }
+}
+
+/// `[physics.unicycle]`: the differential-drive body (App. A.1.2); defaults are the
+/// Robotarium's GRITSbot X (wheel radius 0.016 m, base 0.105 m, 0.2 m/s).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnicycleFile {
+    /// `velocity`: the robot takes (v, ω) (the Robotarium's input); `acceleration`: (a, Υ)
+    /// of eq. (A.12).
+    #[serde(default = "default_uni_mode")]
+    pub mode: swarmseg_core::unicycle::UnicycleMode,
+    /// d_a of eq. (A.8), metres: the controlled point ahead of the axle.
+    #[serde(default = "default_projection")]
+    pub projection_distance: f64,
+    #[serde(default = "default_wheel_radius")]
+    pub wheel_radius: f64,
+    #[serde(default = "default_axle")]
+    pub axle_length: f64,
+    /// rad/s per wheel (0.2 m/s / 0.016 m = 12.5 on the GRITSbot X).
+    #[serde(default = "default_wheel_speed")]
+    pub max_wheel_speed: f64,
+}
+
+fn default_uni_mode() -> swarmseg_core::unicycle::UnicycleMode {
+    swarmseg_core::unicycle::UnicycleMode::Velocity
+}
+fn default_projection() -> f64 {
+    0.05
+}
+fn default_wheel_radius() -> f64 {
+    0.016
+}
+fn default_axle() -> f64 {
+    0.105
+}
+fn default_wheel_speed() -> f64 {
+    12.5
+}
+
+impl Default for UnicycleFile {
+    fn default() -> Self {
+        Self {
+            mode: default_uni_mode(),
+            projection_distance: default_projection(),
+            wheel_radius: default_wheel_radius(),
+            axle_length: default_axle(),
+            max_wheel_speed: default_wheel_speed(),
+        }
+    }
+}
+
+/// A validated unicycle body.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UnicycleBody {
+    pub mode: swarmseg_core::unicycle::UnicycleMode,
+    pub projection_distance: f64,
+    pub limits: swarmseg_core::unicycle::UnicycleLimits,
 }
 
 fn one() -> u32 {
@@ -108,6 +209,8 @@ impl Default for PhysicsFile {
         Self {
             substeps: 1,
             max_speed: None,
+            body: BodyKind::DoubleIntegrator,
+            unicycle: None,
         }
     }
 }
@@ -211,6 +314,10 @@ pub struct Scenario {
     /// 2 or 3.
     pub dims: u8,
     pub faults: Faults,
+    /// Validated `[bridge]` (robot ids distinct and in range).
+    pub bridge: Option<BridgeFile>,
+    /// Some: every simulated body is a unicycle (App. A.1.2); None: the double integrator.
+    pub unicycle: Option<UnicycleBody>,
 }
 
 /// Which controller every robot runs, with its validated parameters.
@@ -598,6 +705,91 @@ impl ScenarioFile {
         } else {
             self.record.every
         };
+        let unicycle = match (self.physics.body, self.physics.unicycle) {
+            (BodyKind::DoubleIntegrator, Some(_)) => {
+                return Err(WorldError::invalid(
+                    "physics.unicycle",
+                    "{...}",
+                    "is only read with physics.body = \"unicycle\"",
+                ));
+            }
+            (BodyKind::DoubleIntegrator, None) => None,
+            (BodyKind::Unicycle, u) => {
+                let u = u.unwrap_or_default();
+                if dims != 2 {
+                    return Err(WorldError::invalid(
+                        "physics.body",
+                        "\"unicycle\"",
+                        "needs a planar (2D) scenario",
+                    ));
+                }
+                for (name, v) in [
+                    ("projection_distance", u.projection_distance),
+                    ("wheel_radius", u.wheel_radius),
+                    ("axle_length", u.axle_length),
+                    ("max_wheel_speed", u.max_wheel_speed),
+                ] {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(WorldError::invalid(
+                            format!("physics.unicycle.{name}"),
+                            v,
+                            "must be > 0 (App. A.1.2 needs d_a > 0: det A = d_a)",
+                        ));
+                    }
+                }
+                Some(UnicycleBody {
+                    mode: u.mode,
+                    projection_distance: u.projection_distance,
+                    limits: swarmseg_core::unicycle::UnicycleLimits {
+                        wheel_radius: u.wheel_radius,
+                        axle_length: u.axle_length,
+                        max_wheel_speed: u.max_wheel_speed,
+                    },
+                })
+            }
+        };
+        let bridge = match &self.bridge {
+            None => None,
+            Some(b) => {
+                let mut seen = std::collections::BTreeSet::new();
+                for (k, &r) in b.robots.iter().enumerate() {
+                    if r as usize >= n {
+                        return Err(WorldError::invalid(
+                            format!("bridge.robots[{k}]"),
+                            r,
+                            format!("must be a robot id below {n} (the scenario has {n} robots)"),
+                        ));
+                    }
+                    if !seen.insert(r) {
+                        return Err(WorldError::invalid(
+                            format!("bridge.robots[{k}]"),
+                            r,
+                            "must not repeat a robot id",
+                        ));
+                    }
+                }
+                if b.robots.is_empty() {
+                    return Err(WorldError::invalid(
+                        "bridge.robots",
+                        "[]",
+                        "must name at least one robot (or leave out [bridge])",
+                    ));
+                }
+                for (name, v) in [
+                    ("stale_after", b.stale_after),
+                    ("claim_timeout", b.claim_timeout),
+                ] {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(WorldError::invalid(
+                            format!("bridge.{name}"),
+                            v,
+                            "must be > 0 s",
+                        ));
+                    }
+                }
+                Some(b.clone())
+            }
+        };
         Ok(Scenario {
             file: self.clone(),
             name: self.name.clone(),
@@ -618,6 +810,8 @@ impl ScenarioFile {
             record_every,
             dims,
             faults,
+            bridge,
+            unicycle,
         })
     }
 

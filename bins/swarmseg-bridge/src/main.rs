@@ -1,0 +1,382 @@
+//! `swarmseg-bridge --run ID --config bridge.toml [--robots 3,7]`: owns the bodies of some
+//! robots of a running swarm and drives them as ROS 2 robots over Zenoh (docs/bridge.md).
+//!
+//! Every loop: take the world's commands (the controllers' double-integrator accelerations),
+//! turn each into (v, ω) by the feedback linearization of App. A.1.2 with wheel saturation,
+//! pass it through the safety layer (e-stop, watchdog, arena) and publish it on `cmd_vel`;
+//! take every pose the robots publish, drop stale, reordered and malformed ones, and report
+//! the rest to the world as the robots' states.
+//!
+//! Signals: SIGUSR1 latches the e-stop, SIGUSR2 re-arms it (so does the Zenoh key
+//! `swarmseg/<node_name>/estop` with payload `stop` / `arm`); SIGINT / SIGTERM stop the robots
+//! and exit.
+
+use anyhow::{Context, anyhow};
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+use swarmseg_bridge::body::Tracked;
+use swarmseg_bridge::config::{BridgeConfig, RobotSpec};
+use swarmseg_bridge::node::{self, RosNode, RosPublisher, now_ns};
+use swarmseg_bridge::ros2;
+use swarmseg_bridge::safety::{Arena, EStop, PoseFilter, PoseVerdict, Watchdog};
+use swarmseg_core::Vec3;
+use swarmseg_ipc::bridge::{BridgeLink, FromWorld};
+use swarmseg_ipc::wire::{BridgeEntry, BridgeReport};
+use zenoh::Wait;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+#[derive(Parser, Debug)]
+#[command(
+    version,
+    about = "Drive some robots of a swarmseg run as ROS 2 robots over Zenoh"
+)]
+struct Args {
+    /// The run to attach to (`swarmseg run` prints its id; `--run-id` chooses it).
+    #[arg(long)]
+    run: String,
+    /// The bridge's TOML file (router, topics, body, safety; docs/bridge.md).
+    #[arg(long)]
+    config: PathBuf,
+    /// Robot ids to claim, e.g. 3,7 (default: the [[robot]] entries of the config).
+    #[arg(long, value_delimiter = ',')]
+    robots: Option<Vec<u32>>,
+    /// A name for this bridge in logs and the run directory.
+    #[arg(long, default_value = "ros2")]
+    name: String,
+    /// Where to write the counters at exit (default: <run dir>/bridge-<name>.json).
+    #[arg(long)]
+    stats: Option<PathBuf>,
+}
+
+static ESTOP: AtomicBool = AtomicBool::new(false);
+static ARM: AtomicBool = AtomicBool::new(false);
+static QUIT: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(sig: libc::c_int) {
+    match sig {
+        libc::SIGUSR1 => ESTOP.store(true, Ordering::SeqCst),
+        libc::SIGUSR2 => ARM.store(true, Ordering::SeqCst),
+        _ => QUIT.store(true, Ordering::SeqCst),
+    }
+}
+
+fn install_signals() {
+    for s in [libc::SIGUSR1, libc::SIGUSR2, libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores to atomics, which is async-signal-safe.
+        unsafe {
+            libc::signal(s, on_signal as *const () as libc::sighandler_t);
+        }
+    }
+}
+
+struct Robot {
+    spec: RobotSpec,
+    publisher: RosPublisher,
+    poses: Subscriber<FifoChannelHandler<Sample>>,
+    tracked: Tracked,
+    filter: PoseFilter,
+    watchdog: Watchdog,
+    pending: Option<BridgeEntry>,
+    report_seq: u64,
+    last_zero: Option<Instant>,
+    moving: bool,
+}
+
+#[derive(Debug, Default, serde::Serialize)]
+struct Stats {
+    robots: Vec<u32>,
+    names: Vec<String>,
+    commands_from_world: u64,
+    cmd_vel_published: u64,
+    zero_commands: u64,
+    saturated_commands: u64,
+    arena_stops: u64,
+    watchdog_trips: u64,
+    estop_trips: u64,
+    poses_received: u64,
+    reports_to_world: u64,
+    malformed_payloads: u64,
+    missing_attachments: u64,
+    stale_poses: u64,
+    out_of_order_poses: u64,
+    rejected_from_world: u64,
+    /// World publish → cmd_vel put done, ms.
+    latency_ms_p50: f64,
+    latency_ms_p99: f64,
+    latency_ms_max: f64,
+    exit: String,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    swarmseg_ipc::quiet_logs();
+    match run(Args::parse()) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("swarmseg-bridge: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn run(a: Args) -> anyhow::Result<ExitCode> {
+    let cfg = BridgeConfig::load(&a.config)?;
+    let specs = cfg.resolve(a.robots.as_deref()).map_err(|e| anyhow!(e))?;
+    let ids: Vec<u32> = specs.iter().map(|s| s.id).collect();
+    install_signals();
+    let mut ros = RosNode::open(&cfg.zenoh)?;
+    let watchdog_s = cfg.safety.watchdog_ms * 1e-3;
+    let mut robots = Vec::new();
+    for s in &specs {
+        robots.push(Robot {
+            publisher: ros.publisher(&s.cmd_topic, s.command)?,
+            poses: ros.subscriber(&s.pose_topic, s.feedback)?,
+            spec: s.clone(),
+            tracked: Tracked::default(),
+            filter: PoseFilter::new(cfg.safety.max_pose_age_ms * 1e-3),
+            watchdog: Watchdog::new(watchdog_s),
+            pending: None,
+            report_seq: 0,
+            last_zero: None,
+            moving: false,
+        });
+    }
+    let estop_key = format!("swarmseg/{}/estop", cfg.zenoh.node_name);
+    let estop_sub = ros
+        .session
+        .declare_subscriber(estop_key.clone())
+        .wait()
+        .map_err(|e| anyhow!("subscriber {estop_key}: {e}"))?;
+    let mut link = BridgeLink::connect(&a.run, &ids, &a.name)?;
+    let stats_path = a
+        .stats
+        .clone()
+        .unwrap_or_else(|| link.info.run_dir.join(format!("bridge-{}.json", a.name)));
+    println!(
+        "READY {}",
+        ids.iter().map(u32::to_string).collect::<Vec<_>>().join(",")
+    );
+    // a hair under the wheel limit, so that the robot recomputing its wheel speeds from (v, ω)
+    // never reads a rounding error as an actuator violation
+    let mut limits = cfg.limits();
+    limits.max_wheel_speed *= 1.0 - 1e-6;
+    let d = cfg.defaults.projection_distance;
+    let arena = match (cfg.safety.arena_min, cfg.safety.arena_max) {
+        (Some(min), Some(max)) => Some(Arena { min, max }),
+        _ => None,
+    };
+    let stop_period = Duration::from_secs_f64(cfg.safety.stop_period_ms * 1e-3);
+    let t0 = Instant::now();
+    let secs = || t0.elapsed().as_secs_f64();
+    let mut stats = Stats {
+        robots: ids.clone(),
+        names: specs.iter().map(|s| s.name.clone()).collect(),
+        ..Stats::default()
+    };
+    let mut estop = EStop::default();
+    let mut latencies: Vec<f64> = Vec::new();
+    let mut from_world = Vec::new();
+    let mut last_tick = 0u64;
+    let mut dt = 0.02;
+    let mut last_alive_check = Instant::now();
+    let mut world_gone: Option<Instant> = None;
+    let exit;
+    loop {
+        // 1. the world's commands
+        from_world.clear();
+        link.poll(Duration::from_millis(2), &mut from_world)?;
+        let mut stop = false;
+        let mut sent_ns = None;
+        for m in from_world.drain(..) {
+            match m {
+                FromWorld::Stop { .. } => stop = true,
+                FromWorld::Command { tick, command } => {
+                    stats.commands_from_world += 1;
+                    last_tick = tick;
+                    dt = command.dt;
+                    sent_ns = Some(command.sent_unix_ns);
+                    for e in command.robots {
+                        if let Some(r) = robots.iter_mut().find(|r| r.spec.id == e.robot) {
+                            // a controller that stopped answering is as silent as the world
+                            if f64::from(e.action_age) * command.dt <= watchdog_s {
+                                r.watchdog.feed(secs());
+                            }
+                            r.pending = Some(e);
+                        }
+                    }
+                }
+            }
+        }
+        // 2. operator commands
+        if ESTOP.swap(false, Ordering::SeqCst) {
+            estop.trip();
+        }
+        if ARM.swap(false, Ordering::SeqCst) {
+            estop.arm();
+        }
+        while let Ok(Some(s)) = estop_sub.try_recv() {
+            match &*String::from_utf8_lossy(&s.payload().to_bytes()) {
+                "stop" => estop.trip(),
+                "arm" => estop.arm(),
+                _ => stats.malformed_payloads += 1,
+            }
+        }
+        // 3. the robots' poses → the world
+        let now_wall = now_ns();
+        for r in robots.iter_mut() {
+            while let Ok(Some(s)) = r.poses.try_recv() {
+                stats.poses_received += 1;
+                let (payload, att) = node::split_sample(&s);
+                if att.is_none() {
+                    stats.missing_attachments += 1;
+                }
+                let m = match ros2::decode_measured(r.spec.feedback, &payload) {
+                    Ok(m) => m,
+                    Err(e) => {
+                        stats.malformed_payloads += 1;
+                        tracing::debug!("{}: malformed pose: {e}", r.spec.name);
+                        continue;
+                    }
+                };
+                match r.filter.check(
+                    att.map(|a| a.seq),
+                    att.map(|a| a.stamp_ns),
+                    m.stamp_ns,
+                    now_wall,
+                ) {
+                    PoseVerdict::Accept => {}
+                    _ => continue,
+                }
+                r.tracked.update(m);
+                let (p, v) = r.tracked.point(d).expect("just updated");
+                r.report_seq += 1;
+                link.report(
+                    r.spec.id,
+                    last_tick,
+                    &BridgeReport {
+                        seq: r.report_seq,
+                        stamp_ns: m.stamp_ns,
+                        position: p.into(),
+                        velocity: v.into(),
+                        heading: m.theta,
+                    },
+                )?;
+                stats.reports_to_world += 1;
+            }
+        }
+        // 4. commands → cmd_vel, through the safety layer
+        let now = secs();
+        for r in robots.iter_mut() {
+            let allowed = !estop.latched() && r.watchdog.ok(now);
+            if let Some(e) = r.pending.take() {
+                let (mut v, mut w, scale) = r.tracked.command(&Vec3::from(e.accel), dt, d, &limits);
+                if scale < 1.0 {
+                    stats.saturated_commands += 1;
+                }
+                if let (Some(ar), Some(s)) = (arena, r.tracked.state) {
+                    let (p, _) = s.projection(d);
+                    // the point's velocity under (v, ω), eq. (A.8)
+                    let (st, ct) = s.theta.sin_cos();
+                    let pv = [v * ct - d * w * st, v * st + d * w * ct];
+                    if !ar.allows([p.x, p.y], pv) {
+                        v = 0.0;
+                        w = 0.0;
+                        stats.arena_stops += 1;
+                    }
+                }
+                if allowed {
+                    let stamp = sent_ns.unwrap_or_else(now_ns);
+                    r.publisher.put(ros2::encode_command(
+                        r.spec.command,
+                        v,
+                        w,
+                        stamp,
+                        &cfg.defaults.frame_id,
+                    ))?;
+                    stats.cmd_vel_published += 1;
+                    r.moving = v != 0.0 || w != 0.0;
+                    if let Some(s) = sent_ns {
+                        latencies.push((now_ns() - s) as f64 * 1e-6);
+                    }
+                    continue;
+                }
+            }
+            if !allowed && (r.moving || r.last_zero.is_none_or(|t| t.elapsed() >= stop_period)) {
+                r.publisher
+                    .put(ros2::encode_command(r.spec.command, 0.0, 0.0, now_ns(), ""))?;
+                stats.zero_commands += 1;
+                r.last_zero = Some(Instant::now());
+                r.moving = false;
+            }
+        }
+        // 5. the world's health
+        if last_alive_check.elapsed() > Duration::from_millis(50) {
+            last_alive_check = Instant::now();
+            if !link.world_alive() {
+                world_gone.get_or_insert_with(Instant::now);
+            }
+        }
+        if stop {
+            exit = "world said stop";
+            break;
+        }
+        if QUIT.load(Ordering::SeqCst) {
+            exit = "signal";
+            break;
+        }
+        if world_gone.is_some_and(|t| t.elapsed().as_secs_f64() > cfg.safety.world_gone_exit_s) {
+            exit = "world gone";
+            break;
+        }
+    }
+    // final stop: every robot, several times (a lossy link may drop one)
+    for k in 0..cfg.safety.stop_repeats {
+        for r in robots.iter_mut() {
+            let _ = r
+                .publisher
+                .put(ros2::encode_command(r.spec.command, 0.0, 0.0, now_ns(), ""));
+            stats.zero_commands += 1;
+        }
+        if k + 1 < cfg.safety.stop_repeats {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    stats.watchdog_trips = robots.iter().map(|r| r.watchdog.trips).sum();
+    stats.estop_trips = estop.trips;
+    stats.stale_poses = robots.iter().map(|r| r.filter.stale).sum();
+    stats.out_of_order_poses = robots.iter().map(|r| r.filter.out_of_order).sum();
+    stats.rejected_from_world = link.rejected;
+    stats.latency_ms_p50 = percentile(&mut latencies, 0.5);
+    stats.latency_ms_p99 = percentile(&mut latencies, 0.99);
+    stats.latency_ms_max = latencies.last().copied().unwrap_or(0.0);
+    stats.exit = exit.into();
+    std::fs::write(&stats_path, serde_json::to_string_pretty(&stats)? + "\n")
+        .with_context(|| format!("writing {}", stats_path.display()))?;
+    drop(robots);
+    // give the last zero commands time to leave before the session closes
+    std::thread::sleep(Duration::from_millis(50));
+    ros.close()?;
+    Ok(if exit == "world gone" {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

@@ -1,0 +1,202 @@
+//! The bridge side: a process that owns some robots' bodies (a real robot, a hardware
+//! emulator). It claims robot ids, receives their commands of every tick from the world and
+//! reports their measured states back (docs/bridge.md, docs/protocol.md).
+//!
+//! Reports and claims travel on the run's shared action service (sized with spare publishers
+//! for bridges) and wake the world through its `done` event; commands come on the
+//! `swarmseg/bridge` service with its own wake event.
+
+use crate::registry::RunInfo;
+use crate::services::{self, EVENT_ACTION, EVENT_HELLO, EVENT_STOP, Event, PubSub};
+use crate::wire::{self, BridgeClaim, BridgeCommand, BridgeReport, Header, Kind};
+use crate::{IpcError, ice};
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use std::time::Duration;
+
+/// What the world sent a bridge.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FromWorld {
+    Command { tick: u64, command: BridgeCommand },
+    Stop { tick: u64 },
+}
+
+pub struct BridgeLink {
+    pub info: RunInfo,
+    pub robots: Vec<u32>,
+    cmd_sub: Subscriber<ipc::Service, [u8], Header>,
+    cmd_listener: Listener<ipc::Service>,
+    rep_pub: Publisher<ipc::Service, [u8], Header>,
+    done_notifier: Notifier<ipc::Service>,
+    _services: (PubSub, Event, PubSub, Event),
+    _node: Node<ipc::Service>,
+    tag: u64,
+    seq: u64,
+    buf: Vec<u8>,
+    /// Samples from the world that did not decode (or came from another run).
+    pub rejected: u64,
+}
+
+impl BridgeLink {
+    /// Attach to run `run_id` and claim `robots` (ids must exist and be distinct).
+    pub fn connect(run_id: &str, robots: &[u32], name: &str) -> Result<Self, IpcError> {
+        let info = RunInfo::load(run_id)?;
+        let mut seen = std::collections::BTreeSet::new();
+        for &r in robots {
+            if r >= info.robots {
+                return Err(IpcError::Malformed(format!(
+                    "robots = {r}: the run has {} robots (ids 0..{})",
+                    info.robots, info.robots
+                )));
+            }
+            if !seen.insert(r) {
+                return Err(IpcError::Malformed(format!("robots = {r}: listed twice")));
+            }
+        }
+        let n = info.robots as usize;
+        let cfg = services::config(&info.prefix)?;
+        let node = ice!(
+            NodeBuilder::new()
+                .name(&ice!(
+                    NodeName::new(&format!("swarmseg-bridge-{name}")),
+                    "node name"
+                )?)
+                .config(&cfg)
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>(),
+            "bridge node"
+        )?;
+        let cmds = services::bridge_service(&node)?;
+        let cmd_sub = ice!(
+            cmds.subscriber_builder().buffer_size(8).create(),
+            "bridge subscriber"
+        )?;
+        let wake = services::bridge_wake_service(&node)?;
+        let cmd_listener = ice!(wake.listener_builder().create(), "bridge wake listener")?;
+        let actions = services::action_service(&node, n)?;
+        let rep_pub = ice!(
+            actions
+                .publisher_builder()
+                .initial_max_slice_len(256)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                .max_loaned_samples(2)
+                .create(),
+            "report publisher"
+        )?;
+        let done = services::done_service(&node, n)?;
+        let done_notifier = ice!(done.notifier_builder().create(), "done notifier")?;
+        ice!(rep_pub.update_connections(), "connect report publisher")?;
+        let mut link = Self {
+            tag: wire::run_tag(&info.run_id),
+            info,
+            robots: robots.to_vec(),
+            cmd_sub,
+            cmd_listener,
+            rep_pub,
+            done_notifier,
+            _services: (cmds, wake, actions, done),
+            _node: node,
+            seq: 0,
+            buf: Vec::new(),
+            rejected: 0,
+        };
+        wire::encode(
+            &BridgeClaim {
+                pid: std::process::id(),
+                protocol: wire::PROTOCOL_VERSION,
+                robots: robots.to_vec(),
+                name: name.to_string(),
+            },
+            &mut link.buf,
+        );
+        let first = robots.first().copied().unwrap_or(0);
+        link.publish(first, u64::MAX, Kind::BridgeClaim, EVENT_HELLO)?;
+        Ok(link)
+    }
+
+    fn publish(&mut self, robot: u32, tick: u64, kind: Kind, event: usize) -> Result<(), IpcError> {
+        let mut s = ice!(
+            self.rep_pub.loan_slice_uninit(self.buf.len()),
+            "loan report"
+        )?;
+        *s.user_header_mut() = Header {
+            run: self.tag,
+            tick,
+            seq: self.seq,
+            robot,
+            kind: kind as u32,
+            body_len: self.buf.len() as u32,
+            _reserved: 0,
+        };
+        self.seq += 1;
+        ice!(s.write_from_slice(&self.buf).send(), "send report")?;
+        ice!(
+            self.done_notifier
+                .notify_with_custom_event_id(EventId::new(event)),
+            "notify report"
+        )?;
+        Ok(())
+    }
+
+    /// Report robot `robot`'s measured state; `tick` is the last command tick forwarded.
+    pub fn report(&mut self, robot: u32, tick: u64, r: &BridgeReport) -> Result<(), IpcError> {
+        wire::encode(r, &mut self.buf);
+        self.publish(robot, tick, Kind::BridgeReport, EVENT_ACTION)
+    }
+
+    /// Wait up to `timeout` for the world, then drain what it sent.
+    pub fn poll(&mut self, timeout: Duration, out: &mut Vec<FromWorld>) -> Result<(), IpcError> {
+        match self.cmd_listener.timed_wait(
+            |e| {
+                let _ = e.id == EventId::new(EVENT_STOP);
+            },
+            timeout,
+        ) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => {
+                return Err(IpcError::Iceoryx {
+                    what: "wait for world",
+                    detail: format!("{e:?}"),
+                });
+            }
+        }
+        loop {
+            let sample = match self.cmd_sub.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => return Ok(()),
+                Err(e) => {
+                    return Err(IpcError::Iceoryx {
+                        what: "receive command",
+                        detail: format!("{e:?}"),
+                    });
+                }
+            };
+            let h = *sample.user_header();
+            let body: &[u8] = sample.payload();
+            if h.run != self.tag || h.body_len as usize != body.len() {
+                self.rejected += 1;
+                continue;
+            }
+            match Kind::from_u32(h.kind) {
+                Some(Kind::Stop) => out.push(FromWorld::Stop { tick: h.tick }),
+                Some(Kind::BridgeCommand) => match wire::decode::<BridgeCommand>(body) {
+                    Ok(command) => out.push(FromWorld::Command {
+                        tick: h.tick,
+                        command,
+                    }),
+                    Err(_) => self.rejected += 1,
+                },
+                _ => self.rejected += 1,
+            }
+        }
+    }
+
+    /// Is the world process still there?
+    pub fn world_alive(&self) -> bool {
+        self.info.world_pid.is_none_or(crate::pid_alive)
+    }
+}
