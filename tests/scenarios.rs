@@ -81,3 +81,54 @@ fn same_seed_gives_identical_bits_and_another_seed_does_not() {
     let c = run_to_end(&f);
     assert_ne!(bits(&a), bits(&c));
 }
+
+#[test]
+fn a_run_that_blows_up_is_reported_diverged_not_segregated() {
+    // the thesis's γ = 8 at the Robotarium's dt = 0.033 s: the stepped consensus (4.34) is
+    // unstable with this many neighbours in range (docs/results.md, Fig. 5.19)
+    let mut f = example("radial-robotarium.toml");
+    if let swarmseg_world::scenario::ControllerFile::Radial { gamma, .. } = &mut f.controller {
+        *gamma = 8.0;
+    }
+    let sim = run_to_end(&f);
+    let p = sim.engine.progress();
+    let k = p.diverged_tick.expect("γ = 8 at dt = 0.033 diverges");
+    assert!(k < f.steps, "the run stops at the divergence");
+    assert_eq!(sim.engine.tick(), k + 1);
+    let s = swarmseg_world::recorder::Summary::from_engine(&sim.engine, "sim", 0.0, false);
+    assert!(!s.segregated);
+    assert_eq!(s.diverged_tick, Some(k));
+    // with the example's γ = 4 the same swarm segregates and stays finite
+    let sim = run_to_end(&example("radial-robotarium.toml"));
+    let p = sim.engine.progress();
+    assert_eq!(p.diverged_tick, None);
+    assert!(p.last.unwrap().0.segregated());
+}
+
+#[test]
+fn unicycle_bodies_segregate_and_respect_the_wheel_limit() {
+    let f = example("radial-robotarium-unicycle.toml");
+    let mut sim = Sim::radial(f.validate().unwrap());
+    let lim = swarmseg_core::unicycle::UnicycleLimits::robotarium();
+    let mut worst: f64 = 0.0;
+    while !sim.engine.is_done() {
+        sim.step(None).unwrap();
+        for u in sim.engine.unicycles() {
+            let w = swarmseg_core::unicycle::to_wheels(u.v, u.omega, &lim);
+            worst = worst.max(w.left.abs()).max(w.right.abs());
+        }
+    }
+    assert!(
+        worst <= lim.max_wheel_speed * (1.0 + 1e-9),
+        "wheel speed {worst} over the limit"
+    );
+    assert!(worst > 0.5 * lim.max_wheel_speed, "the limit was never approached: {worst}");
+    let p = sim.engine.progress();
+    assert!(p.last.unwrap().0.segregated(), "unicycle swarm not segregated");
+    assert_eq!(p.diverged_tick, None);
+    // the controlled point is d_a ahead of each body's centre
+    for (u, s) in sim.engine.unicycles().iter().zip(sim.engine.states()) {
+        let (p, _) = u.projection(0.05);
+        assert!((p - s.position).norm() < 1e-12);
+    }
+}

@@ -32,12 +32,14 @@
 //!   100 is tuned for it, so a controller tried there behaves the same here. The cubic brakes
 //!   early and gently (at 0.3 m apart with the defaults two robots may close at only 0.04 m/s)
 //!   and, inside `D_s`, asks only for a slow separation. [`ClassK::Linear`] brakes late and hard.
-//! - The speed limit is a constraint (rps only scales the nominal before the QP), so every output
-//!   is `≤ s` and the QP stays exact when constraints that the speed limit already implies are
-//!   left out: a pair whose bound satisfies `γα(h) ≥ 4 s ‖p_i − p_j‖` (the most that
-//!   `|2 (p_i−p_j)ᵀ(u_i−u_j)|` can be when `‖u‖ ≤ s`), a wall whose bound is `≥ s`. So the QP
-//!   holds only nearby pairs and walls, and a robot with none of them keeps its (scaled) nominal
-//!   exactly, without a solve.
+//! - The speed limit is a constraint (rps only scales the nominal before the QP, and its QP may
+//!   return faster velocities), so every output is `≤ s`, and the QP stays exact when
+//!   constraints that the speed limit already implies are left out: a pair whose bound satisfies
+//!   `γα(h) ≥ 4 s ‖p_i − p_j‖` (the most that `|2 (p_i−p_j)ᵀ(u_i−u_j)|` can be when `‖u‖ ≤ s`),
+//!   a wall whose bound is `≥ s`. So the QP holds only nearby pairs and walls, and a robot with
+//!   none of them keeps its (scaled) nominal exactly, without a solve. The cones are added
+//!   lazily: the first QP is rps's, and only robots that come out faster than `s` get theirs
+//!   before a re-solve (see `BarrierFilter::solve` for why); usually one solve suffices.
 //! - Recovery is capped: in a state that is already unsafe, a pair is asked to separate at no
 //!   more than `s/2` along its line and a robot to come back from a wall at no more than `s/2`
 //!   per axis, where the formula would ask for more than the robots can do (and rps's QP would
@@ -61,10 +63,8 @@ const COINCIDENT: f64 = 1e-9;
 const ACTIVE_TOL: f64 = 1e-6;
 /// A solution violating a constraint by more than this is rejected.
 const VIOLATION_TOL: f64 = 1e-4;
-/// The speed cone is `‖u‖ ≤ s·(1 + CONE_SLACK)` and outputs are then clamped to `s`: a saturated
-/// nominal (speed exactly `s`, common) would otherwise sit on the cone's boundary with a zero
-/// multiplier, where the interior-point method converges only to about 1e-4.
-const CONE_SLACK: f64 = 1e-6;
+/// A QP solution faster than `s·(1 + SPEED_TOL)` gets its speed cone; slower, it is clamped.
+const SPEED_TOL: f64 = 1e-7;
 
 /// The class-K function `α` in `ḣ ≥ −γ α(h)`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -172,7 +172,8 @@ pub enum BarrierError {
 pub struct BarrierStats {
     /// Calls of [`BarrierFilter::filter`].
     pub calls: u64,
-    /// QPs solved (calls in which some constraint was in play).
+    /// QPs solved: one per call in which some constraint was in play, one more per round of
+    /// speed limits added.
     pub solves: u64,
     /// Calls that returned an error.
     pub failures: u64,
@@ -182,9 +183,11 @@ pub struct BarrierStats {
     pub constraints: usize,
     /// Last call: of those, the ones binding at the solution.
     pub active: usize,
+    /// Last call: robots whose speed limit had to be a constraint of the QP.
+    pub speed_limited: usize,
     /// Last call: largest `‖u_i − nominal_i‖`, speed scaling included.
     pub max_correction: f64,
-    /// Last call: solver iterations (0 without a solve).
+    /// Last call: solver iterations, all its QPs (0 without a solve).
     pub iterations: u32,
 }
 
@@ -207,6 +210,8 @@ pub struct BarrierFilter {
     /// Robot → its index in the QP, `usize::MAX` when it is not in it.
     qp_index: Vec<usize>,
     qp_robots: Vec<usize>,
+    /// Per QP robot: does it have its speed cone.
+    limited: Vec<bool>,
 }
 
 impl std::fmt::Debug for BarrierFilter {
@@ -231,6 +236,7 @@ impl BarrierFilter {
             scaled: Vec::new(),
             qp_index: Vec::new(),
             qp_robots: Vec::new(),
+            limited: Vec::new(),
         }
     }
 
@@ -258,6 +264,7 @@ impl BarrierFilter {
         self.stats.active = 0;
         self.stats.max_correction = 0.0;
         self.stats.iterations = 0;
+        self.stats.speed_limited = 0;
         let out = self.filter_inner(points, nominal);
         match &out {
             Ok(u) => {
@@ -314,9 +321,25 @@ impl BarrierFilter {
                 }
             }
         }
-        let x = self.solve()?;
+        // Speed cones only for the robots that need one (see `solve`), added until none does.
+        self.limited.clear();
+        self.limited.resize(self.qp_robots.len(), false);
+        let x = loop {
+            let x = self.solve()?;
+            let mut added = false;
+            for q in 0..self.qp_robots.len() {
+                if !self.limited[q] && x[2 * q].hypot(x[2 * q + 1]) > s * (1.0 + SPEED_TOL) {
+                    self.limited[q] = true;
+                    added = true;
+                }
+            }
+            if !added {
+                break x;
+            }
+        };
+        self.stats.speed_limited = self.limited.iter().filter(|&&l| l).count();
         for (q, &k) in self.qp_robots.iter().enumerate() {
-            // The cone holds to the solver's tolerance; make the limit exact.
+            // The limit holds to the solver's tolerance; make it exact.
             out[k] = clamp_speed([x[2 * q], x[2 * q + 1]], s);
         }
 
@@ -349,7 +372,6 @@ impl BarrierFilter {
             class_k,
         } = self.params;
         let cap = RECOVERY_FRACTION * s;
-        let s_cone = s * (1.0 + CONE_SLACK);
         self.rows.clear();
         let m = points.len();
         for i in 0..m {
@@ -362,7 +384,7 @@ impl BarrierFilter {
                 }
                 let b = gain * class_k.eval(d2 - ds * ds);
                 // |2eᵀ(u_i − u_j)| ≤ 4 d s whenever both speeds are ≤ s.
-                if b >= 4.0 * d * s_cone {
+                if b >= 4.0 * d * s {
                     continue;
                 }
                 // Separation rate along the line asked for is −b/(2d); cap it at `cap`.
@@ -386,7 +408,7 @@ impl BarrierFilter {
                         (-1.0, p[axis] - lo[axis] - ds / 2.0),
                     ] {
                         let b = wall_gain * class_k.eval(room);
-                        if b >= s_cone {
+                        if b >= s {
                             continue;
                         }
                         a[axis] = sign;
@@ -403,12 +425,21 @@ impl BarrierFilter {
         Ok(())
     }
 
-    /// Solves the QP over the robots in `qp_robots`; the solution, two entries per robot.
+    /// Solves the QP over the robots in `qp_robots`, with speed cones for those `limited`; the
+    /// solution, two entries per robot.
+    ///
+    /// A cone for every robot would be simpler, but a saturated nominal (speed exactly `s`, as
+    /// controllers often send) then sits on its cone's boundary with a zero multiplier, where the
+    /// interior-point method gets only to about 1e-4 of the answer. So the first QP is rps's
+    /// (no cones) and a cone is added for each robot that comes out too fast, then re-solved.
+    /// The result is the solution of the full problem: optimal for a relaxation and feasible
+    /// for all cones, so also for the pair and wall constraints that the cones imply.
     fn solve(&mut self) -> Result<Vec<f64>, BarrierError> {
         let k = self.qp_robots.len();
         let n = 2 * k;
         let n_lin = self.rows.len();
-        let n_rows = n_lin + 3 * k;
+        let n_cones = self.limited.iter().filter(|&&l| l).count();
+        let n_rows = n_lin + 3 * n_cones;
 
         // P = 2I (upper triangle), q = −2û: the objective Σ‖u_i − û_i‖² less a constant.
         let p_mat = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), vec![2.0; n]);
@@ -435,22 +466,25 @@ impl BarrierFilter {
             }
             b.push(row.b);
         }
-        for q_i in 0..k {
-            let r = n_lin + 3 * q_i;
-            b.extend([self.params.max_speed * (1.0 + CONE_SLACK), 0.0, 0.0]);
+        for (q_i, _) in self.limited.iter().enumerate().filter(|(_, l)| **l) {
+            let r = b.len();
+            b.extend([self.params.max_speed, 0.0, 0.0]);
             entries.push((r + 1, 2 * q_i, -1.0));
             entries.push((r + 2, 2 * q_i + 1, -1.0));
         }
         let a_mat = csc_from_row_ordered(n_rows, n, &entries);
-        let mut cones = Vec::with_capacity(1 + k);
+        let mut cones = Vec::with_capacity(1 + n_cones);
         cones.push(SupportedConeT::NonnegativeConeT(n_lin));
-        cones.extend(std::iter::repeat_n(SupportedConeT::SecondOrderConeT(3), k));
+        cones.extend(std::iter::repeat_n(
+            SupportedConeT::SecondOrderConeT(3),
+            n_cones,
+        ));
 
         let mut solver = DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, self.settings.clone())
             .map_err(|e| BarrierError::Solver(e.to_string()))?;
         solver.solve();
         self.stats.solves += 1;
-        self.stats.iterations = solver.solution.iterations;
+        self.stats.iterations += solver.solution.iterations;
         let status = solver.solution.status;
         match status {
             SolverStatus::Solved => {}
@@ -680,6 +714,49 @@ mod tests {
     }
 
     #[test]
+    fn barrier_pushed_robot_gets_speed_limit() {
+        // Robot 1 drives at robot 0, which crosses at full speed: sharing the correction, rps's
+        // QP would push robot 0 to 0.22 m/s; here it stays at 0.2 and robot 1 brakes more.
+        let params = BarrierParams::default();
+        let mut f = BarrierFilter::new(params);
+        let p = [[0.0, 0.0], [0.2, 0.0]];
+        let nom = [[0.0, 0.2], [-0.2, 0.0]];
+        let u = f.filter(&p, &nom).unwrap();
+        let st = f.stats();
+        assert_eq!(
+            (st.solves, st.speed_limited, st.active),
+            (2, 1, 1),
+            "{st:?}"
+        );
+        assert!(norm(u[0]) <= params.max_speed && norm(u[1]) <= params.max_speed);
+        assert!((norm(u[0]) - params.max_speed).abs() < 1e-6, "{u:?}");
+        assert!(
+            pair_violation(&params, p[0], p[1], u[0], u[1]) <= 1e-7,
+            "{u:?}"
+        );
+        assert!(u[0][0] < 0.0 && u[1][0] > -0.1, "{u:?}");
+        // Optimality: no feasible point on a fine grid around it does better.
+        let cost = |u: &[[f64; 2]]| -> f64 { (0..2).map(|i| dist(u[i], nom[i]).powi(2)).sum() };
+        let best = cost(&u);
+        let step = 0.002;
+        for a in -20..=20 {
+            for b in -20..=20 {
+                for c in -20..=20 {
+                    let v0 = [u[0][0] + a as f64 * step, u[0][1] + b as f64 * step];
+                    let v1 = [u[1][0] + c as f64 * step, u[1][1]];
+                    let ok = norm(v0) <= params.max_speed
+                        && norm(v1) <= params.max_speed
+                        && pair_violation(&params, p[0], p[1], v0, v1) <= 0.0;
+                    assert!(
+                        !ok || cost(&[v0, v1]) >= best - 1e-9,
+                        "{v0:?} {v1:?} beat {u:?}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn barrier_outputs_within_speed_limit() {
         use rand::{Rng, SeedableRng};
         let params = BarrierParams::robotarium();
@@ -834,6 +911,54 @@ mod tests {
         }
     }
 
+    /// One random case (8 robots near the arena's corner, some nominals over 0.2 m/s) solved by
+    /// the Robotarium's own `create_single_integrator_barrier_certificate_with_boundary` with
+    /// cvxopt's tolerances tightened to 1e-10 (as shipped, 1e-2, it is off by ~2e-3).
+    #[test]
+    fn barrier_matches_robotarium_reference() {
+        const POINTS: [[f64; 2]; 8] = [
+            [1.214770299190658, 0.8845351732404503],
+            [0.9886581618225748, 0.883419409989405],
+            [1.0917763429864487, 0.560345766118134],
+            [1.4090370951995719, 0.5516574688670342],
+            [1.2380001179189317, 0.316948854644487],
+            [1.491419174103229, 0.7457458135757231],
+            [1.0176642145251782, 0.3501548596785603],
+            [0.9651415605750046, 0.689393366812483],
+        ];
+        const NOMINAL: [[f64; 2]; 8] = [
+            [-0.0993271393493686, 0.09277735672947796],
+            [-0.007587368781460361, -0.04848413172455282],
+            [-0.14144260094764904, -0.20496968081364836],
+            [-0.05521489639995619, 0.025464197324891222],
+            [0.04316516075892857, -0.04754550324830963],
+            [-0.012345453288744796, -0.013505145376211166],
+            [0.023829177874251165, -0.059883831641897665],
+            [-0.10403610315701978, 0.15991970348843648],
+        ];
+        const RPS: [[f64; 2]; 8] = [
+            [-0.0456479649810184, 0.0011309831372252029],
+            [-0.04322006803251677, 0.0012598554233694645],
+            [-0.08990748903431436, -0.09743765715207861],
+            [-0.05877609056604758, 0.017074189569263164],
+            [0.043165160760738674, -0.04754550324975951],
+            [-0.008784259245196904, -0.0051151376204256645],
+            [0.00014425462528606445, -0.12705712148882278],
+            [-0.12208257827467883, 0.01102547666260331],
+        ];
+        let mut f = BarrierFilter::new(BarrierParams::robotarium());
+        let u = f.filter(&POINTS, &NOMINAL).unwrap();
+        for i in 0..8 {
+            assert!(
+                dist(u[i], RPS[i]) < 1e-6,
+                "robot {i}: {:?} vs rps {:?}",
+                u[i],
+                RPS[i]
+            );
+        }
+        assert!(f.stats().active > 0);
+    }
+
     #[test]
     fn barrier_is_deterministic() {
         let p = [[0.0, 0.0], [0.15, 0.05], [0.1, -0.12], [1.4, 0.9]];
@@ -845,18 +970,5 @@ mod tests {
             .unwrap();
         assert_eq!(a, b);
         assert_eq!(a, f.filter(&p, &nom).unwrap());
-    }
-}
-#[cfg(test)]
-mod dbg_tmp {
-    use super::*;
-    #[test]
-    fn barrier_dbg_tmp() {
-        let params = BarrierParams::robotarium();
-        let mut f = BarrierFilter::new(params);
-        f.settings.verbose = true;
-        let margin = 1.6 - params.safety_distance / 2.0;
-        let u = f.filter(&[[margin, 0.0]], &[[-0.2, 0.0]]);
-        println!("{u:?} {:?}", f.stats());
     }
 }

@@ -186,6 +186,11 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
         s.wall_seconds,
         s.ticks_per_second
     );
+    if let Some(t) = s.diverged_tick {
+        println!(
+            "DIVERGED at tick {t}: a robot's state stopped being finite (gains too high for dt? see docs/results.md)"
+        );
+    }
     println!("run directory: {}", dir.display());
 }
 

@@ -508,5 +508,8 @@ fn print_run_summary(dir: &Path, s: &serde_json::Value) {
     if s["interrupted"].as_bool() == Some(true) {
         println!("interrupted: the run directory holds the ticks run so far");
     }
+    if let Some(t) = s["diverged_tick"].as_u64() {
+        println!("DIVERGED at tick {t}: a robot's state stopped being finite");
+    }
     println!("run directory: {}", dir.display());
 }

@@ -68,6 +68,9 @@ pub struct Progress {
     pub first_collision_tick: Option<u64>,
     /// Santos et al. (2014) hull overlap and its disc-inflated variant at the last recorded tick.
     pub last_overlap: Option<swarmseg_core::cluster::ClusterOverlap>,
+    /// The tick at which a body's state stopped being finite (the controller or the
+    /// integration blew up); the run ends there and counts as not segregated.
+    pub diverged_tick: Option<u64>,
 }
 
 pub struct Engine<M> {
@@ -185,7 +188,7 @@ impl<M: Clone> Engine<M> {
         self.states.is_empty()
     }
     pub fn is_done(&self) -> bool {
-        self.tick >= self.scenario.steps
+        self.tick >= self.scenario.steps || self.progress.diverged_tick.is_some()
     }
     pub fn states(&self) -> &[BodyState] {
         &self.states
@@ -455,6 +458,15 @@ impl<M: Clone> Engine<M> {
                 }
                 self.positions[i] = self.states[i].position;
             }
+        }
+        let finite = |v: &Vec3| v.iter().all(|x| x.is_finite());
+        if (0..self.states.len())
+            .any(|i| self.alive[i] && !(finite(&self.states[i].position) && finite(&self.states[i].velocity)))
+        {
+            // a run whose numbers blew up proves nothing: stop it and say so
+            self.progress.diverged_tick = Some(k);
+            self.progress.settled_tick = None;
+            self.progress.last = None;
         }
         self.tick += 1;
         self.last_metrics = Some(m);

@@ -214,6 +214,8 @@ pub struct Summary {
     /// in 3D) and the same with every robot a disc/ball of its radius, at the last recorded tick.
     pub final_hull_overlap: Option<f64>,
     pub final_disc_overlap: Option<f64>,
+    /// The tick at which a state stopped being finite (the run ended there).
+    pub diverged_tick: Option<u64>,
     /// Figures specific to the driver (the per-process figures of `swarmseg run`).
     #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
     pub runtime: serde_json::Map<String, serde_json::Value>,
@@ -269,6 +271,7 @@ impl Summary {
             first_collision_tick: p.first_collision_tick,
             final_hull_overlap: p.last_overlap.and_then(|o| o.hull),
             final_disc_overlap: p.last_overlap.map(|o| o.discs),
+            diverged_tick: p.diverged_tick,
             runtime: serde_json::Map::new(),
         }
     }
