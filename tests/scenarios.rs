@@ -122,9 +122,15 @@ fn unicycle_bodies_segregate_and_respect_the_wheel_limit() {
         worst <= lim.max_wheel_speed * (1.0 + 1e-9),
         "wheel speed {worst} over the limit"
     );
-    assert!(worst > 0.5 * lim.max_wheel_speed, "the limit was never approached: {worst}");
+    assert!(
+        worst > 0.5 * lim.max_wheel_speed,
+        "the limit was never approached: {worst}"
+    );
     let p = sim.engine.progress();
-    assert!(p.last.unwrap().0.segregated(), "unicycle swarm not segregated");
+    assert!(
+        p.last.unwrap().0.segregated(),
+        "unicycle swarm not segregated"
+    );
     assert_eq!(p.diverged_tick, None);
     // the controlled point is d_a ahead of each body's centre
     for (u, s) in sim.engine.unicycles().iter().zip(sim.engine.states()) {

@@ -32,6 +32,8 @@
 //!   100 is tuned for it, so a controller tried there behaves the same here. The cubic brakes
 //!   early and gently (at 0.3 m apart with the defaults two robots may close at only 0.04 m/s)
 //!   and, inside `D_s`, asks only for a slow separation. [`ClassK::Linear`] brakes late and hard.
+//!   Like any such filter it can deadlock: robots crossing symmetrically may stop facing each
+//!   other (the nominal controller has to break the symmetry).
 //! - The speed limit is a constraint (rps only scales the nominal before the QP, and its QP may
 //!   return faster velocities), so every output is `≤ s`, and the QP stays exact when
 //!   constraints that the speed limit already implies are left out: a pair whose bound satisfies
@@ -225,9 +227,12 @@ impl std::fmt::Debug for BarrierFilter {
 
 impl BarrierFilter {
     pub fn new(params: BarrierParams) -> Self {
-        let mut settings = DefaultSettings::<f64>::default();
-        settings.verbose = false;
-        settings.max_iter = 100;
+        // Clarabel's tolerances (1e-8); no time limit, so that results do not depend on load.
+        let settings = DefaultSettings::<f64> {
+            verbose: false,
+            max_iter: 100,
+            ..DefaultSettings::default()
+        };
         Self {
             params,
             settings,

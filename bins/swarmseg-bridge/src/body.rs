@@ -58,6 +58,24 @@ impl Tracked {
     }
 }
 
+impl Tracked {
+    /// The point velocity the double-integrator command `u` asks for over one period `dt`.
+    pub fn desired(&self, u: &Vec3, dt: f64, d: f64) -> Option<Vec3> {
+        let s = self.state?;
+        let (_, pv) = s.projection(d);
+        Some(unicycle::desired_point_velocity(&pv, u, dt))
+    }
+
+    /// (v, ω) for a desired point velocity (eq. A.8 inverted), saturated in wheel space.
+    pub fn command_for(&self, want: &Vec3, d: f64, limits: &UnicycleLimits) -> (f64, f64, f64) {
+        let Some(s) = self.state else {
+            return (0.0, 0.0, 1.0);
+        };
+        let (v, w) = unicycle::velocity_command(s.theta, d, want);
+        unicycle::saturate(v, w, limits)
+    }
+}
+
 pub fn wrap(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }

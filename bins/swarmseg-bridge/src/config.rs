@@ -182,6 +182,30 @@ pub struct SafetyFile {
     /// Seconds the bridge keeps its robots stopped after the world disappeared, then exits.
     #[serde(default = "default_linger")]
     pub world_gone_exit_s: f64,
+    /// A barrier-certificate safety filter over the bridged robots' controlled points, as the
+    /// Robotarium applies before sending (a QP, solved by clarabel; `crate::barrier`).
+    #[serde(default)]
+    pub barrier: bool,
+    /// γ of the barrier (class-K h³, as the Robotarium's).
+    #[serde(default = "default_barrier_gain")]
+    pub barrier_gain: f64,
+    /// Least distance between two controlled points, m: the robot diameter plus twice the
+    /// projection distance keeps the bodies apart whatever their headings (0.11 + 0.1 + margin).
+    #[serde(default = "default_barrier_distance")]
+    pub barrier_safety_distance: f64,
+    /// Speed limit of the filtered point velocities, m/s.
+    #[serde(default = "default_barrier_speed")]
+    pub barrier_max_speed: f64,
+}
+
+fn default_barrier_gain() -> f64 {
+    100.0
+}
+fn default_barrier_distance() -> f64 {
+    0.22
+}
+fn default_barrier_speed() -> f64 {
+    0.2
 }
 
 fn default_watchdog() -> f64 {
@@ -210,6 +234,10 @@ impl Default for SafetyFile {
             stop_repeats: default_stop_repeats(),
             stop_period_ms: default_stop_period(),
             world_gone_exit_s: default_linger(),
+            barrier: false,
+            barrier_gain: default_barrier_gain(),
+            barrier_safety_distance: default_barrier_distance(),
+            barrier_max_speed: default_barrier_speed(),
         }
     }
 }
@@ -323,6 +351,12 @@ impl BridgeConfig {
             ("safety.watchdog_ms", self.safety.watchdog_ms),
             ("safety.stop_period_ms", self.safety.stop_period_ms),
             ("safety.world_gone_exit_s", self.safety.world_gone_exit_s),
+            ("safety.barrier_gain", self.safety.barrier_gain),
+            (
+                "safety.barrier_safety_distance",
+                self.safety.barrier_safety_distance,
+            ),
+            ("safety.barrier_max_speed", self.safety.barrier_max_speed),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(f, v.to_string(), "must be > 0"));

@@ -17,6 +17,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
+use swarmseg_bridge::barrier::{BarrierFilter, BarrierParams};
 use swarmseg_bridge::body::Tracked;
 use swarmseg_bridge::config::{BridgeConfig, RobotSpec};
 use swarmseg_bridge::node::{self, RosNode, RosPublisher, now_ns};
@@ -96,6 +97,9 @@ struct Stats {
     zero_commands: u64,
     saturated_commands: u64,
     arena_stops: u64,
+    barrier_solves: u64,
+    barrier_corrected: u64,
+    barrier_failures: u64,
     watchdog_trips: u64,
     estop_trips: u64,
     poses_received: u64,
@@ -184,6 +188,16 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         _ => None,
     };
     let stop_period = Duration::from_secs_f64(cfg.safety.stop_period_ms * 1e-3);
+    let mut barrier = cfg.safety.barrier.then(|| {
+        BarrierFilter::new(BarrierParams {
+            gain: cfg.safety.barrier_gain,
+            safety_distance: cfg.safety.barrier_safety_distance,
+            max_speed: cfg.safety.barrier_max_speed,
+            boundary: arena.map(|a| (a.min, a.max)),
+            ..BarrierParams::default()
+        })
+    });
+    let mut wanted: Vec<Option<Vec3>> = vec![None; specs.len()];
     let t0 = Instant::now();
     let secs = || t0.elapsed().as_secs_f64();
     let mut stats = Stats {
@@ -282,12 +296,66 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 stats.reports_to_world += 1;
             }
         }
-        // 4. commands → cmd_vel, through the safety layer
+        // 4. commands → the point velocities they ask for (u·dt on the measured velocity) →
+        // optionally the barrier certificate over all bridged robots → (v, ω) → safety layer
+        for (k, r) in robots.iter().enumerate() {
+            wanted[k] = r
+                .pending
+                .as_ref()
+                .and_then(|e| r.tracked.desired(&Vec3::from(e.accel), dt, d));
+        }
+        if let Some(bf) = barrier.as_mut()
+            && wanted.iter().any(Option::is_some)
+        {
+            let idx: Vec<usize> = (0..robots.len())
+                .filter(|&k| robots[k].tracked.state.is_some())
+                .collect();
+            let points: Vec<[f64; 2]> = idx
+                .iter()
+                .map(|&k| {
+                    let (p, _) = robots[k].tracked.point(d).expect("has a state");
+                    [p.x, p.y]
+                })
+                .collect();
+            // robots without a new command keep their current point velocity as the nominal
+            let nominal: Vec<[f64; 2]> = idx
+                .iter()
+                .map(|&k| {
+                    let w =
+                        wanted[k].unwrap_or_else(|| robots[k].tracked.point(d).expect("state").1);
+                    [w.x, w.y]
+                })
+                .collect();
+            stats.barrier_solves += 1;
+            match bf.filter(&points, &nominal) {
+                Ok(safe) => {
+                    for (j, &k) in idx.iter().enumerate() {
+                        if let Some(w) = wanted[k].as_mut() {
+                            if (safe[j][0] - w.x).hypot(safe[j][1] - w.y) > 1e-9 {
+                                stats.barrier_corrected += 1;
+                            }
+                            *w = Vec3::new(safe[j][0], safe[j][1], 0.0);
+                        }
+                    }
+                }
+                Err(e) => {
+                    // no certificate: nobody moves this round
+                    stats.barrier_failures += 1;
+                    tracing::warn!("barrier certificate failed ({e}): stopping the robots");
+                    for w in wanted.iter_mut().flatten() {
+                        *w = Vec3::zeros();
+                    }
+                }
+            }
+        }
         let now = secs();
-        for r in robots.iter_mut() {
+        for (k, r) in robots.iter_mut().enumerate() {
             let allowed = !estop.latched() && r.watchdog.ok(now);
-            if let Some(e) = r.pending.take() {
-                let (mut v, mut w, scale) = r.tracked.command(&Vec3::from(e.accel), dt, d, &limits);
+            if r.pending.take().is_some() {
+                let (mut v, mut w, scale) = match wanted[k] {
+                    Some(want) => r.tracked.command_for(&want, d, &limits),
+                    None => (0.0, 0.0, 1.0), // no pose yet: nothing to steer
+                };
                 if scale < 1.0 {
                     stats.saturated_commands += 1;
                 }

@@ -460,9 +460,9 @@ impl<M: Clone> Engine<M> {
             }
         }
         let finite = |v: &Vec3| v.iter().all(|x| x.is_finite());
-        if (0..self.states.len())
-            .any(|i| self.alive[i] && !(finite(&self.states[i].position) && finite(&self.states[i].velocity)))
-        {
+        if (0..self.states.len()).any(|i| {
+            self.alive[i] && !(finite(&self.states[i].position) && finite(&self.states[i].velocity))
+        }) {
             // a run whose numbers blew up proves nothing: stop it and say so
             self.progress.diverged_tick = Some(k);
             self.progress.settled_tick = None;

@@ -1,0 +1,563 @@
+//! The hardware bridge end to end, against robot software we did not write: a Zenoh router
+//! (eclipse-zenoh), the Robotarium's own simulator wrapped as ROS 2 robots by
+//! `tests/bridge/robotarium_node.py` (zenoh-ros2-sdk, rmw_zenoh's wire format), and
+//! `swarmseg run --bridge` with some robots' bodies owned by `swarmseg-bridge`.
+//!
+//! The Python side comes from `scripts/py-env.sh` (a pinned venv; `SWARMSEG_PEER_PYTHON` overrides).
+//! Without it the tests print why and pass, unless `SWARMSEG_REQUIRE_BRIDGE_PEERS` is set (CI
+//! sets it), in which case they fail. Every child has a watchdog and dies with the test.
+
+use std::io::{BufRead, BufReader, Write as _};
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use swarmseg_bridge::ros2::{self, Measured, MsgType};
+use zenoh::Wait;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// swarmseg, swarmseg-world and swarmseg-robot live in another package: next to our own binary.
+fn swarmseg_bin() -> PathBuf {
+    let own = PathBuf::from(env!("CARGO_BIN_EXE_swarmseg-bridge"));
+    let p = own.with_file_name("swarmseg");
+    assert!(
+        p.exists(),
+        "{} missing: build the workspace (cargo test --workspace builds it)",
+        p.display()
+    );
+    p
+}
+
+fn unique_dir(tag: &str) -> PathBuf {
+    static K: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let k = K.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("bridge-{tag}-{}-{k}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The venv's python, or None (skip) when it cannot be set up here.
+fn python() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("SWARMSEG_PEER_PYTHON") {
+        return Some(PathBuf::from(p));
+    }
+    let out = Command::new("bash")
+        .arg(repo().join("scripts/py-env.sh"))
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .output();
+    let found = match &out {
+        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .last()
+            .map(|l| PathBuf::from(l.trim()))
+            .filter(|p| p.exists()),
+        _ => None,
+    };
+    if found.is_none() {
+        let why = match &out {
+            Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
+            Err(e) => e.to_string(),
+        };
+        if std::env::var_os("SWARMSEG_REQUIRE_BRIDGE_PEERS").is_some() {
+            panic!("SWARMSEG_REQUIRE_BRIDGE_PEERS is set but scripts/py-env.sh failed: {why}");
+        }
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED bridge test: the Python peers are not available ({why})"
+        );
+    }
+    found
+}
+
+/// Children that die with the test (SIGTERM, then SIGKILL), whatever happens.
+#[derive(Default)]
+struct Procs(Vec<(String, Child)>);
+
+impl Procs {
+    fn spawn(&mut self, name: &str, mut c: Command) -> usize {
+        let child = c
+            .process_group(0)
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
+        self.0.push((name.into(), child));
+        self.0.len() - 1
+    }
+
+    fn child(&mut self, k: usize) -> &mut Child {
+        &mut self.0[k].1
+    }
+
+    /// Wait for child k at most `secs` (the watchdog): its exit status.
+    fn wait(&mut self, k: usize, secs: f64) -> std::process::ExitStatus {
+        let t = Instant::now();
+        loop {
+            if let Some(st) = self.child(k).try_wait().unwrap() {
+                return st;
+            }
+            if t.elapsed().as_secs_f64() > secs {
+                panic!("watchdog: {} still running after {secs} s", self.0[k].0);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn term(&mut self, k: usize, secs: f64) -> std::process::ExitStatus {
+        signal(self.child(k).id(), libc::SIGTERM);
+        self.wait(k, secs)
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            if c.try_wait().ok().flatten().is_none() {
+                signal(c.id(), libc::SIGTERM);
+            }
+        }
+        let t = Instant::now();
+        for (_, c) in &mut self.0 {
+            while c.try_wait().ok().flatten().is_none() && t.elapsed() < Duration::from_secs(3) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if c.try_wait().ok().flatten().is_none() {
+                // a swarmseg launcher reaps its own children; the group catches strays
+                // SAFETY: signalling the process group of a child this test started.
+                unsafe {
+                    libc::kill(-(c.id() as i32), libc::SIGKILL);
+                }
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: a pid of a child this test started and has not reaped.
+    unsafe {
+        libc::kill(pid as i32, sig);
+    }
+}
+
+/// Read a child's stdout until a line starting with `prefix` (under a watchdog).
+fn wait_line(child: &mut Child, prefix: &str, secs: u64) -> String {
+    let out = child.stdout.take().expect("piped stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let want = prefix.to_string();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if line.starts_with(&want) {
+                let _ = tx.send(line);
+                break;
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(secs))
+        .unwrap_or_else(|_| panic!("no {prefix:?} line within {secs} s"))
+}
+
+struct Peers {
+    procs: Procs,
+    endpoint: String,
+    node: usize,
+    node_report: PathBuf,
+}
+
+/// A router on a free loopback port and the Robotarium node for `names` at `poses`.
+fn start_peers(
+    py: &Path,
+    dir: &Path,
+    names: &[String],
+    poses: &[[f64; 3]],
+    extra: &[&str],
+) -> Peers {
+    let mut procs = Procs::default();
+    let mut r = Command::new(py);
+    r.arg(repo().join("tests/bridge/zenoh_router.py"))
+        .args(["--listen", "tcp/127.0.0.1:0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("router.err")).unwrap());
+    let k = procs.spawn("router", r);
+    let ready = wait_line(procs.child(k), "READY", 30);
+    let endpoint = ready
+        .split_whitespace()
+        .nth(1)
+        .expect("READY <endpoint>")
+        .to_string();
+    let node_report = dir.join("node.json");
+    let pose_arg: Vec<String> = poses
+        .iter()
+        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
+        .collect();
+    let mut n = Command::new(py);
+    n.arg(repo().join("tests/bridge/robotarium_node.py"))
+        .args(["--router", &endpoint, "--names", &names.join(",")])
+        .arg(format!("--poses={}", pose_arg.join(";")))
+        .args(["--report".as_ref(), node_report.as_os_str()])
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("node.err")).unwrap());
+    let node = procs.spawn("robotarium node", n);
+    wait_line(procs.child(node), "READY", 60);
+    Peers {
+        procs,
+        endpoint,
+        node,
+        node_report,
+    }
+}
+
+/// The radial swarm of these tests: 15 robots in 5 groups at the Robotarium's scale, on
+/// unicycle bodies, with `bridged` owned by the bridge. Returns the scenario path and each
+/// bridged robot's initial pose (centre x, y, heading) for the Robotarium.
+fn scenario(dir: &Path, seed: u64, steps: u64, bridged: &[u32]) -> (PathBuf, Vec<[f64; 3]>) {
+    // spread-out start positions from a small deterministic generator
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    let mut next = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let mut pts: Vec<[f64; 2]> = Vec::new();
+    while pts.len() < 15 {
+        let p = [-1.3 + 2.6 * next(), -0.75 + 1.5 * next()];
+        if pts.iter().all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 0.3) {
+            pts.push(p);
+        }
+    }
+    let list: Vec<String> = pts
+        .iter()
+        .map(|p| format!("[{}, {}]", p[0], p[1]))
+        .collect();
+    let ids: Vec<String> = bridged.iter().map(u32::to_string).collect();
+    let text = format!(
+        "name = \"bridge-test\"\nseed = {seed}\nsteps = {steps}\ndt = 0.033\ncomm_radius = 0.48\n\
+         [groups]\nsizes = [3, 3, 3, 3, 3]\n\
+         [initial]\ndistribution = \"explicit\"\npositions = [{}]\n\
+         [physics]\nbody = \"unicycle\"\n\
+         [controller]\nkind = \"radial\"\nscenario = 2\nd = 0.19\ngamma = 4.0\nkp = 0.001\n\
+         kd = 0.005\nkomega = 0.03\nkbeta = 0.1\nreference_point = [0.0, 0.0]\n\
+         [record]\nevery = 1\n[bridge]\nrobots = [{}]\n",
+        list.join(", "),
+        ids.join(", ")
+    );
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    // the controlled point is 0.05 m ahead of the centre (the bridge's projection distance)
+    let poses = bridged
+        .iter()
+        .map(|&i| {
+            let th = 0.7 * f64::from(i) - 2.0;
+            let p = pts[i as usize];
+            [p[0] - 0.05 * th.cos(), p[1] - 0.05 * th.sin(), th]
+        })
+        .collect();
+    (path, poses)
+}
+
+fn bridge_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
+    let p = dir.join("bridge.toml");
+    std::fs::write(
+        &p,
+        format!(
+            "[zenoh]\nconnect = [\"{endpoint}\"]\nnode_name = \"swarmseg_bridge_test\"\n\
+             [defaults]\nname_template = \"gb_{{id}}\"\n\
+             [safety]\narena_min = [-1.6, -1.0]\narena_max = [1.6, 1.0]\n{extra}"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&t).unwrap()
+}
+
+#[test]
+fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
+    let Some(py) = python() else { return };
+    let dir = unique_dir("e2e");
+    let bridged = [2u32, 5, 8, 11, 14];
+    let (sc, poses) = scenario(&dir, 11, 1200, &bridged);
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let mut peers = start_peers(
+        &py,
+        &dir,
+        &names,
+        &poses,
+        &["--lockstep", "--cmd-timeout", "30"],
+    );
+    let cfg = bridge_config(&dir, &peers.endpoint, "barrier = true\n");
+    let out = dir.join("run");
+    let runtime = dir.join("runtime");
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(&sc)
+        .args([
+            "--mode",
+            "lockstep",
+            "--no-viz",
+            "-q",
+            "--run-id",
+            "bridge-e2e",
+        ])
+        .arg("--bridge")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", &runtime)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    let run = peers.procs.spawn("swarmseg run", c);
+
+    // once the swarm moves, inject what a broken or hostile peer might publish on a bridged
+    // robot's pose topic: 4 undecodable payloads and 1 well-formed pose from the past
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 2000 {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the run made no progress"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut zc = zenoh::Config::default();
+    zc.insert_json5("mode", "\"client\"").unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"{}\"]", peers.endpoint))
+        .unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    let session = zenoh::open(zc).wait().unwrap();
+    let key = ros2::topic_key(0, "/gb_5/odom", MsgType::Odometry);
+    let old = ros2::encode_measured(
+        MsgType::Odometry,
+        &Measured {
+            stamp_ns: 0,
+            x: 9.0,
+            y: 9.0,
+            theta: 0.0,
+            twist: None,
+        },
+        "world",
+        "gb_5/base_link",
+    );
+    let mut truncated = old.clone();
+    truncated.truncate(100);
+    let mut nan = old.clone();
+    nan[44..52].copy_from_slice(&f64::NAN.to_le_bytes()); // pose.position.x
+    let garbage: Vec<Vec<u8>> = vec![
+        vec![],
+        vec![0xde, 0xad, 0xbe, 0xef, 1, 2, 3],
+        truncated,
+        nan,
+    ];
+    for g in &garbage {
+        session.put(key.clone(), g.clone()).wait().unwrap();
+    }
+    session.put(key.clone(), old).wait().unwrap();
+    std::thread::sleep(Duration::from_millis(200));
+    session.close().wait().unwrap();
+
+    let st = peers.procs.wait(run, 240.0);
+    assert!(
+        st.success(),
+        "swarmseg run failed: {st}: {}",
+        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
+    );
+    let st = peers.procs.term(peers.node, 60.0);
+    assert!(st.success(), "robotarium node: {st}");
+
+    let s = json(&out.join("summary.json"));
+    let rt = &s["runtime"];
+    assert_eq!(
+        s["segregated"], true,
+        "swarm not segregated: final error {}",
+        s["final_error"]
+    );
+    assert!(s["first_segregated_tick"].as_u64().is_some());
+    assert_eq!(rt["bridged_robots"], serde_json::json!(bridged));
+    for r in rt["bridge_reports_per_robot"].as_array().unwrap() {
+        assert!(
+            r.as_u64().unwrap() >= 1190,
+            "a bridged robot reported {r} times in 1200 ticks"
+        );
+    }
+    assert_eq!(
+        rt["bridge_late_ticks"], 0,
+        "lockstep waited in vain for the bridge"
+    );
+
+    let b = json(&out.join("bridge-ros2.json"));
+    assert_eq!(b["exit"], "world said stop");
+    assert_eq!(b["malformed_payloads"], garbage.len() as u64, "{b}");
+    assert!(
+        b["out_of_order_poses"].as_u64().unwrap() >= 1,
+        "the pose from the past was taken: {b}"
+    );
+    assert_eq!(b["commands_from_world"], 1200);
+    assert!(b["latency_ms_p50"].as_f64().unwrap() > 0.0);
+
+    let n = json(&peers.node_report);
+    assert_eq!(
+        n["validator_errors"],
+        serde_json::json!({}),
+        "the Robotarium's validator: {}",
+        n["validator"]["output"]
+    );
+    assert_eq!(
+        n["malformed"], 0,
+        "the bridge sent something the robots could not decode"
+    );
+    for name in &names {
+        assert!(
+            n["commands_received"][name].as_u64().unwrap() >= 1200,
+            "{name}: {}",
+            n["commands_received"]
+        );
+    }
+    // the world's record of a bridged robot is the Robotarium's pose (its controlled point)
+    let last: Vec<Vec<f64>> = serde_json::from_value(n["final_poses"].clone()).unwrap();
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let final_tick = traj
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .to_string();
+    for (k, &id) in bridged.iter().enumerate() {
+        let row: Vec<f64> = traj
+            .lines()
+            .filter(|l| l.starts_with(&format!("{final_tick},")))
+            .map(|l| {
+                l.split(',')
+                    .map(|x| x.parse().unwrap_or(f64::NAN))
+                    .collect::<Vec<f64>>()
+            })
+            .find(|r| r[2] as u32 == id)
+            .unwrap();
+        let (x, y, th) = (last[k][0], last[k][1], last[k][2]);
+        let (px, py) = (x + 0.05 * th.cos(), y + 0.05 * th.sin());
+        let gap = (row[4] - px).hypot(row[5] - py);
+        assert!(
+            gap < 0.02,
+            "robot {id}: world ({}, {}) vs Robotarium point ({px}, {py})",
+            row[4],
+            row[5]
+        );
+    }
+}
+
+#[test]
+fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
+    let Some(py) = python() else { return };
+    let dir = unique_dir("watchdog");
+    let bridged = [0u32, 6, 9, 13];
+    let (sc, poses) = scenario(&dir, 23, 1_000_000, &bridged);
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let mut peers = start_peers(&py, &dir, &names, &poses, &["--cmd-timeout", "30"]);
+    let cfg = bridge_config(&dir, &peers.endpoint, "world_gone_exit_s = 1.0\n");
+    let out = dir.join("run");
+    let runtime = dir.join("runtime");
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(&sc)
+        .args([
+            "--mode",
+            "realtime",
+            "--rate",
+            "30.3",
+            "--no-viz",
+            "-q",
+            "--run-id",
+            "bridge-watchdog",
+        ])
+        .arg("--bridge")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", &runtime)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    let run = peers.procs.spawn("swarmseg run", c);
+    // the robots are moving (about 3 s of real time), then the world dies without a word
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 4000 {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the run made no progress"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let info = json(&runtime.join("bridge-watchdog.json"));
+    let world = info["world_pid"].as_u64().unwrap() as u32;
+    let killed_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64;
+    // SAFETY: the world process our own launcher child started (pid from its run registry).
+    unsafe {
+        libc::kill(world as i32, libc::SIGKILL);
+    }
+    peers.procs.wait(run, 60.0); // the launcher ends (without a summary: the world died)
+    std::thread::sleep(Duration::from_millis(300));
+    let st = peers.procs.term(peers.node, 60.0);
+    assert!(st.success(), "robotarium node: {st}");
+
+    let b = json(&out.join("bridge-ros2.json"));
+    assert_eq!(b["exit"], "world gone", "{b}");
+    assert!(
+        b["watchdog_trips"].as_u64().unwrap() >= bridged.len() as u64,
+        "{b}"
+    );
+    let n = json(&peers.node_report);
+    for name in &names {
+        let log: Vec<(i64, f64, f64)> = n["command_log"][name]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| {
+                (
+                    e[0].as_i64().unwrap(),
+                    e[1].as_f64().unwrap(),
+                    e[2].as_f64().unwrap(),
+                )
+            })
+            .collect();
+        assert!(
+            log.iter()
+                .any(|c| c.0 < killed_ns && (c.1 != 0.0 || c.2 != 0.0)),
+            "{name} never moved before the kill"
+        );
+        let first_zero = log
+            .iter()
+            .find(|c| c.0 > killed_ns && c.1 == 0.0 && c.2 == 0.0)
+            .unwrap_or_else(|| panic!("{name}: no zero command after the world died"));
+        let after_ms = (first_zero.0 - killed_ns) as f64 * 1e-6;
+        eprintln!("{name}: zero command {after_ms:.1} ms after the world was killed");
+        // the bridge's watchdog is 250 ms from the last command (sent before the kill)
+        assert!(
+            after_ms <= 250.0 + 100.0,
+            "{name}: stopped {after_ms:.0} ms after the kill"
+        );
+        assert!(
+            log.iter()
+                .all(|c| c.0 < first_zero.0 || (c.1 == 0.0 && c.2 == 0.0)),
+            "{name}: moved again after the watchdog stopped it"
+        );
+    }
+}
