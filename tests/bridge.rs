@@ -280,6 +280,41 @@ fn bridge_config(dir: &Path, endpoint: &str, extra: &str) -> PathBuf {
     p
 }
 
+/// A plain zenoh client of the router (a tool, or a hostile peer).
+fn client(endpoint: &str) -> zenoh::Session {
+    let mut zc = zenoh::Config::default();
+    zc.insert_json5("mode", "\"client\"").unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+        .unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    zenoh::open(zc).wait().unwrap()
+}
+
+fn unix_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64
+}
+
+/// The pid of a live process whose command line holds all of `args` (a child of our child).
+fn pid_with_args(args: &[&str]) -> Option<u32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(raw) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let line = String::from_utf8_lossy(&raw).replace('\0', " ");
+        if args.iter().all(|a| line.contains(a)) && swarmseg_ipc::pid_alive(pid) {
+            return Some(pid);
+        }
+    }
+    None
+}
+
 fn json(p: &Path) -> serde_json::Value {
     let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     serde_json::from_str(&t).unwrap()
@@ -333,13 +368,7 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-    let mut zc = zenoh::Config::default();
-    zc.insert_json5("mode", "\"client\"").unwrap();
-    zc.insert_json5("connect/endpoints", &format!("[\"{}\"]", peers.endpoint))
-        .unwrap();
-    zc.insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    let session = zenoh::open(zc).wait().unwrap();
+    let session = client(&peers.endpoint);
     let key = ros2::topic_key(0, "/gb_5/odom", MsgType::Odometry);
     let old = ros2::encode_measured(
         MsgType::Odometry,
@@ -503,6 +532,20 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    // the e-stop: SIGUSR1 latches every robot to zero until `arm` on the bridge's Zenoh key
+    let bridge_pid = pid_with_args(&["swarmseg-bridge", "--run", "bridge-watchdog"])
+        .expect("the bridge process of this run");
+    let estop_ns = unix_ns();
+    signal(bridge_pid, libc::SIGUSR1);
+    std::thread::sleep(Duration::from_millis(1500));
+    let session = client(&peers.endpoint);
+    let arm_ns = unix_ns();
+    session
+        .put("swarmseg/swarmseg_bridge_test/estop", "arm")
+        .wait()
+        .unwrap();
+    session.close().wait().unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
     let info = json(&runtime.join("bridge-watchdog.json"));
     let world = info["world_pid"].as_u64().unwrap() as u32;
     let killed_ns = std::time::SystemTime::now()
@@ -542,6 +585,24 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
             log.iter()
                 .any(|c| c.0 < killed_ns && (c.1 != 0.0 || c.2 != 0.0)),
             "{name} never moved before the kill"
+        );
+        let moving = |c: &&(i64, f64, f64)| c.1 != 0.0 || c.2 != 0.0;
+        // e-stop: a zero at once, no motion while latched, motion again once re-armed
+        let stop = log
+            .iter()
+            .find(|c| c.0 > estop_ns && !moving(c))
+            .unwrap_or_else(|| panic!("{name}: no zero command after the e-stop"));
+        let stop_ms = (stop.0 - estop_ns) as f64 * 1e-6;
+        assert!(stop_ms < 100.0, "{name}: e-stop took {stop_ms:.0} ms");
+        assert!(
+            !log.iter()
+                .any(|c| c.0 > stop.0 && c.0 < arm_ns && moving(&c)),
+            "{name}: moved while the e-stop was latched"
+        );
+        assert!(
+            log.iter()
+                .any(|c| c.0 > arm_ns && c.0 < killed_ns && moving(&c)),
+            "{name}: never moved again after re-arming"
         );
         let first_zero = log
             .iter()

@@ -153,6 +153,28 @@ impl RosNode {
             .map_err(|e| anyhow!("subscriber {key}: {e}"))
     }
 
+    /// A subscription whose samples are stamped with the wall clock (ns) the moment zenoh hands
+    /// them over, in zenoh's own thread: arrival times that do not depend on how often the
+    /// caller drains the channel (latency measurements).
+    pub fn subscriber_stamped(
+        &mut self,
+        topic: &str,
+        ty: MsgType,
+    ) -> anyhow::Result<StampedSubscriber> {
+        self.endpoint("MS", topic, ty)?;
+        let key = ros2::subscription_key(self.domain, topic, ty);
+        let (tx, rx) = std::sync::mpsc::channel();
+        let sub = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |s: Sample| {
+                let _ = tx.send((now_ns(), s));
+            })
+            .wait()
+            .map_err(|e| anyhow!("subscriber {key}: {e}"))?;
+        Ok(StampedSubscriber { _sub: sub, rx })
+    }
+
     pub fn close(self) -> anyhow::Result<()> {
         drop(self.tokens);
         self.session
@@ -160,6 +182,18 @@ impl RosNode {
             .wait()
             .map_err(|e| anyhow!("closing the zenoh session: {e}"))
             .context("zenoh")
+    }
+}
+
+/// Samples with their arrival time (ns since the Unix epoch).
+pub struct StampedSubscriber {
+    _sub: Subscriber<()>,
+    pub rx: std::sync::mpsc::Receiver<(i64, Sample)>,
+}
+
+impl StampedSubscriber {
+    pub fn try_recv(&self) -> Option<(i64, Sample)> {
+        self.rx.try_recv().ok()
     }
 }
 

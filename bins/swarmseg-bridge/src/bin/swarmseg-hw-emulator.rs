@@ -42,9 +42,6 @@ use swarmseg_bridge::node::{self, RosNode, RosPublisher, now_ns};
 use swarmseg_bridge::ros2::{self, Measured, MsgType};
 use swarmseg_bridge::safety::Watchdog;
 use swarmseg_core::unicycle::{self, UnicycleCommand, UnicycleLimits, UnicycleState};
-use zenoh::handlers::FifoChannelHandler;
-use zenoh::pubsub::Subscriber;
-use zenoh::sample::Sample;
 
 const DEFAULT_CONNECT: &str = "tcp/127.0.0.1:7447";
 /// How often the command queues are drained while waiting for the next step.
@@ -563,7 +560,7 @@ struct Pending {
 struct Robot {
     name: String,
     child_frame: String,
-    commands: Subscriber<FifoChannelHandler<Sample>>,
+    commands: node::StampedSubscriber,
     poses: RosPublisher,
     state: UnicycleState,
     pending: VecDeque<Pending>,
@@ -588,9 +585,10 @@ struct Latencies {
 impl Robot {
     /// Take every queued command: decode, record, and schedule it `latency` after arrival.
     fn drain(&mut self, s: &Setup, lat: &mut Latencies) {
-        while let Ok(Some(sample)) = self.commands.try_recv() {
-            let arrived = Instant::now();
-            let arrived_ns = now_ns();
+        while let Some((arrived_ns, sample)) = self.commands.try_recv() {
+            // the arrival as zenoh delivered it (stamped in its thread), on the monotonic clock
+            let age = Duration::from_nanos((now_ns() - arrived_ns).max(0) as u64);
+            let arrived = Instant::now().checked_sub(age).unwrap_or_else(Instant::now);
             let (payload, att) = node::split_sample(&sample);
             let (v, omega, stamp) = match ros2::decode_command(s.command, &payload) {
                 Ok(c) => c,
@@ -732,7 +730,7 @@ fn run(s: &Setup, report: &mut Report) -> anyhow::Result<()> {
         robots.push(Robot {
             name: r.name.clone(),
             child_frame: format!("{}/base_link", r.name),
-            commands: ros.subscriber(&r.cmd_topic, s.command)?,
+            commands: ros.subscriber_stamped(&r.cmd_topic, s.command)?,
             poses: ros.publisher(&r.pose_topic, s.feedback)?,
             // through `step` once so θ is wrapped like every later pose
             state: unicycle::step(
