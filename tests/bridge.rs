@@ -368,6 +368,51 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
+    // the ROS 2 graph, as zenoh-ros2-sdk's discovery (`ros2 topic info -v`) reads it
+    let graph = Command::new(&py)
+        .arg(repo().join("tests/bridge/ros_graph.py"))
+        .args(["--router", &peers.endpoint, "/gb_5/cmd_vel", "/gb_5/odom"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(
+        graph.status.success(),
+        "ros_graph.py: {}",
+        String::from_utf8_lossy(&graph.stderr)
+    );
+    let g: serde_json::Value = serde_json::from_slice(&graph.stdout).unwrap();
+    let has = |topic: &str, side: &str, node: &str, ty: &str| {
+        g[topic][side]
+            .as_array()
+            .is_some_and(|v| v.iter().any(|e| e["node"] == node && e["type"] == ty))
+    };
+    assert!(
+        has(
+            "/gb_5/cmd_vel",
+            "publishers",
+            "swarmseg_bridge_test",
+            "geometry_msgs/msg/Twist"
+        ),
+        "the bridge does not show as the publisher of /gb_5/cmd_vel: {g}"
+    );
+    assert!(
+        has(
+            "/gb_5/odom",
+            "subscribers",
+            "swarmseg_bridge_test",
+            "nav_msgs/msg/Odometry"
+        ),
+        "the bridge does not show as a subscriber of /gb_5/odom: {g}"
+    );
+    assert!(
+        has(
+            "/gb_5/cmd_vel",
+            "subscribers",
+            "robotarium_gb_5",
+            "geometry_msgs/msg/Twist"
+        ),
+        "{g}"
+    );
     let session = client(&peers.endpoint);
     let key = ros2::topic_key(0, "/gb_5/odom", MsgType::Odometry);
     let old = ros2::encode_measured(
@@ -621,4 +666,121 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
             "{name}: moved again after the watchdog stopped it"
         );
     }
+}
+
+#[test]
+fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
+    // the other message pair (TwistStamped out, PoseStamped in: a mocap set-up), with actuator
+    // delay and pose noise, against our own ROS 2 robot emulator
+    let Some(py) = python() else { return };
+    let dir = unique_dir("emulator");
+    let bridged = [1u32, 7, 12];
+    let (sc, poses) = scenario(&dir, 5, 240, &bridged);
+    let mut procs = Procs::default();
+    let mut r = Command::new(&py);
+    r.arg(repo().join("tests/bridge/zenoh_router.py"))
+        .args(["--listen", "tcp/127.0.0.1:0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    let k = procs.spawn("router", r);
+    let ready = wait_line(procs.child(k), "READY", 30);
+    let endpoint = ready.split_whitespace().nth(1).unwrap().to_string();
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let pose_arg: Vec<String> = poses
+        .iter()
+        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
+        .collect();
+    let report = dir.join("emulator.json");
+    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+    e.args(["--connect", &endpoint, "--names", &names.join(",")])
+        .arg(format!("--poses={}", pose_arg.join(";")))
+        .args(["--feedback", "pose_stamped", "--command", "twist_stamped"])
+        .args(["--pose-topic", "mocap/{name}/pose", "--rate", "30.3"])
+        .args(["--latency-ms", "20", "--pose-noise", "0.002", "--seed", "9"])
+        .arg("--report")
+        .arg(&report)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("emulator.err")).unwrap());
+    let em = procs.spawn("hw emulator", e);
+    wait_line(procs.child(em), "READY", 30);
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "name_template = \"gb_{id}\"\n",
+        "name_template = \"gb_{id}\"\ncommand = \"twist_stamped\"\nfeedback = \"pose_stamped\"\n\
+         pose_topic = \"mocap/{name}/pose\"\n",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.join("run");
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(&sc)
+        .args([
+            "--mode",
+            "realtime",
+            "--rate",
+            "30.3",
+            "--no-viz",
+            "-q",
+            "--run-id",
+            "bridge-emu",
+        ])
+        .arg("--bridge")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    let run = procs.spawn("swarmseg run", c);
+    let st = procs.wait(run, 120.0);
+    assert!(
+        st.success(),
+        "swarmseg run: {st}: {}",
+        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
+    );
+    let st = procs.term(em, 30.0);
+    assert!(st.success(), "emulator: {st}");
+
+    let s = json(&out.join("summary.json"));
+    for r in s["runtime"]["bridge_reports_per_robot"].as_array().unwrap() {
+        assert!(
+            r.as_u64().unwrap() >= 200,
+            "a bridged robot reported {r} times in 240 ticks"
+        );
+    }
+    let b = json(&out.join("bridge-ros2.json"));
+    assert_eq!(b["malformed_payloads"], 0, "{b}");
+    assert_eq!(b["missing_attachments"], 0, "{b}");
+    assert_eq!(b["exit"], "world said stop");
+    let n = json(&report);
+    for name in &names {
+        assert!(
+            n["commands_received"][name].as_u64().unwrap() >= 240,
+            "{name}: {n}"
+        );
+        assert_eq!(n["malformed"][name], 0, "{name}");
+        assert_eq!(n["missing_attachments"][name], 0, "{name}");
+        // the bridge saturates in wheel space: the robot never sees an over-limit command
+        assert_eq!(
+            n["saturated"][name], 0,
+            "{name}: over-limit commands reached the robot"
+        );
+    }
+    assert!(
+        n["stamped_latency_ms"]["count"].as_u64().unwrap() >= 720,
+        "{}",
+        n["stamped_latency_ms"]
+    );
+    // the robots moved from where they started (poses in, commands out)
+    let start: Vec<Vec<f64>> = serde_json::from_value(n["initial_poses"].clone()).unwrap();
+    let end: Vec<Vec<f64>> = serde_json::from_value(n["final_poses"].clone()).unwrap();
+    let moved = start
+        .iter()
+        .zip(&end)
+        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
+        .fold(0.0f64, f64::max);
+    assert!(moved > 0.05, "no robot moved more than {moved} m");
 }
