@@ -531,6 +531,22 @@ pub struct Run {
     pub plan: FramePlan,
 }
 
+impl Run {
+    /// Robots whose bodies a bridge owned (`summary.json` → `runtime.bridged_robots`).
+    pub fn bridged(&self) -> Vec<u32> {
+        self.summary
+            .as_ref()
+            .and_then(|s| s["runtime"]["bridged_robots"].as_array())
+            .map(|v| {
+                v.iter()
+                    .filter_map(|x| x.as_u64())
+                    .map(|x| x as u32)
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+}
+
 /// Which recorded frames each output uses (indices into all recorded ticks).
 #[derive(Clone, Debug, Default)]
 pub struct FramePlan {

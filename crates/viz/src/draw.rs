@@ -297,6 +297,14 @@ pub(crate) fn draw_scene<DB: DrawingBackend>(
             rgb(group_rgb(r.group as usize)).filled(),
         )
     }))?;
+    // robots with a real (bridged) body: a black ring
+    let bridged = run.bridged();
+    chart.draw_series(
+        robots
+            .iter()
+            .filter(|r| bridged.contains(&r.id))
+            .map(|r| Circle::new(pos(r), opts.marker + 3, BLACK.stroke_width(2))),
+    )?;
     Ok(())
 }
 
@@ -327,6 +335,7 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
         opts.highlight.is_some() && run.scenario.comm_radius.is_some(),
         opts.topology && !run.scenario.topology.is_empty(),
         run.scenario.reference_point.is_some(),
+        !run.bridged().is_empty(),
     ];
     let rows = counts.len() + 1 + scenery.iter().filter(|s| **s).count();
     let row = ((h as i32 - 24) / rows.max(1) as i32).clamp(8, text_px as i32 + 10);
@@ -413,6 +422,11 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
             ink,
         ))?;
         area.draw(&entry(y, "reference point o"))?;
+        y += row;
+    }
+    if scenery[5] {
+        area.draw(&Circle::new((x + 16, y), 7, BLACK.stroke_width(2)))?;
+        area.draw(&entry(y, "bridged robot (real body)"))?;
     }
     let _ = w;
     Ok(())
