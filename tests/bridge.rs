@@ -784,3 +784,137 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
         .fold(0.0f64, f64::max);
     assert!(moved > 0.05, "no robot moved more than {moved} m");
 }
+
+#[test]
+fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
+    // `swarmseg-bridge --run ID --robots 4,9` while the run goes: no [bridge] in the scenario
+    let Some(py) = python() else { return };
+    let dir = unique_dir("attach");
+    let (sc, _) = scenario(&dir, 8, 1_000_000, &[4, 9]);
+    let text = std::fs::read_to_string(&sc).unwrap();
+    let text = &text[..text.find("[bridge]").unwrap()];
+    std::fs::write(&sc, text).unwrap();
+    let mut procs = Procs::default();
+    let mut r = Command::new(&py);
+    r.arg(repo().join("tests/bridge/zenoh_router.py"))
+        .args(["--listen", "tcp/127.0.0.1:0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    let k = procs.spawn("router", r);
+    let ready = wait_line(procs.child(k), "READY", 30);
+    let endpoint = ready.split_whitespace().nth(1).unwrap().to_string();
+    let report = dir.join("emulator.json");
+    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+    e.args([
+        "--connect",
+        &endpoint,
+        "--names",
+        "gb_4,gb_9",
+        "--rate",
+        "30.3",
+    ])
+    .arg("--poses=0.5,0.5,0;-0.5,-0.5,1.5")
+    .arg("--report")
+    .arg(&report)
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::null());
+    let em = procs.spawn("hw emulator", e);
+    wait_line(procs.child(em), "READY", 30);
+    let out = dir.join("run");
+    let runtime = dir.join("runtime");
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(&sc)
+        .args([
+            "--mode",
+            "realtime",
+            "--rate",
+            "30.3",
+            "--no-viz",
+            "-q",
+            "--run-id",
+            "bridge-attach",
+        ])
+        .arg("--out")
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", &runtime)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    let run = procs.spawn("swarmseg run", c);
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 3000 {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the run made no progress"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let mut b = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"));
+    b.args([
+        "--run",
+        "bridge-attach",
+        "--robots",
+        "4,9",
+        "--name",
+        "late",
+    ])
+    .arg("--config")
+    .arg(&cfg)
+    .env("SWARMSEG_RUNTIME_DIR", &runtime)
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(std::fs::File::create(dir.join("bridge.err")).unwrap());
+    let br = procs.spawn("swarmseg-bridge", b);
+    wait_line(procs.child(br), "READY 4,9", 30);
+    std::thread::sleep(Duration::from_secs(3));
+    // Ctrl-C to the launcher: the world stops, tells the bridge, writes the summary
+    let st = procs.term(run, 60.0);
+    assert_eq!(st.code(), Some(130), "an interrupted run exits 130");
+    let st = procs.wait(br, 30.0);
+    assert!(st.success(), "bridge: {st}");
+    let s = json(&out.join("summary.json"));
+    let rt = &s["runtime"];
+    assert_eq!(rt["bridged_robots"], serde_json::json!([4, 9]));
+    assert_eq!(rt["bridges"][0]["name"], "late");
+    for r in rt["bridge_reports_per_robot"].as_array().unwrap() {
+        assert!(r.as_u64().unwrap() >= 60, "{r} reports in 3 s at 30 Hz");
+    }
+    let b = json(&out.join("bridge-late.json"));
+    assert_eq!(b["exit"], "world said stop", "{b}");
+    assert!(b["cmd_vel_published"].as_u64().unwrap() >= 120, "{b}");
+    // from the claim on, the world's record of a bridged robot is the emulator's robot (its
+    // controlled point, 0.05 m ahead of the centre); after the final stop it stays there
+    let st = procs.term(em, 30.0);
+    assert!(st.success(), "emulator: {st}");
+    let n = json(&report);
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    for (k, id) in [4u32, 9].into_iter().enumerate() {
+        let row: Vec<f64> = traj
+            .lines()
+            .rev()
+            .map(|l| {
+                l.split(',')
+                    .map(|x| x.parse().unwrap_or(f64::NAN))
+                    .collect::<Vec<f64>>()
+            })
+            .find(|r| r[2] as u32 == id)
+            .unwrap();
+        let p = &n["final_poses"][k];
+        let (x, y, th) = (
+            p[0].as_f64().unwrap(),
+            p[1].as_f64().unwrap(),
+            p[2].as_f64().unwrap(),
+        );
+        let gap = (row[4] - x - 0.05 * th.cos()).hypot(row[5] - y - 0.05 * th.sin());
+        assert!(
+            gap < 0.02,
+            "robot {id}: world ({}, {}), emulator ({x}, {y}, {th})",
+            row[4],
+            row[5]
+        );
+    }
+}
