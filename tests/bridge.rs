@@ -15,6 +15,14 @@ use std::time::{Duration, Instant};
 use swarmseg_bridge::ros2::{self, Measured, MsgType};
 use zenoh::Wait;
 
+/// One bridge test at a time: each runs a 15-robot swarm, a router and a robot peer, and two of
+/// them measure reaction times that a machine running four such swarms at once would blur.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
@@ -323,6 +331,7 @@ fn json(p: &Path) -> serde_json::Value {
 #[test]
 fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
     let Some(py) = python() else { return };
+    let _one = serial();
     let dir = unique_dir("e2e");
     let bridged = [2u32, 5, 8, 11, 14];
     let (sc, poses) = scenario(&dir, 11, 1200, &bridged);
@@ -538,6 +547,7 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
 #[test]
 fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
     let Some(py) = python() else { return };
+    let _one = serial();
     let dir = unique_dir("watchdog");
     let bridged = [0u32, 6, 9, 13];
     let (sc, poses) = scenario(&dir, 23, 1_000_000, &bridged);
@@ -673,6 +683,7 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
     // the other message pair (TwistStamped out, PoseStamped in: a mocap set-up), with actuator
     // delay and pose noise, against our own ROS 2 robot emulator
     let Some(py) = python() else { return };
+    let _one = serial();
     let dir = unique_dir("emulator");
     let bridged = [1u32, 7, 12];
     let (sc, poses) = scenario(&dir, 5, 240, &bridged);
@@ -789,6 +800,7 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
 fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
     // `swarmseg-bridge --run ID --robots 4,9` while the run goes: no [bridge] in the scenario
     let Some(py) = python() else { return };
+    let _one = serial();
     let dir = unique_dir("attach");
     let (sc, _) = scenario(&dir, 8, 1_000_000, &[4, 9]);
     let text = std::fs::read_to_string(&sc).unwrap();
