@@ -930,3 +930,192 @@ fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
         );
     }
 }
+
+#[test]
+fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
+    // lockstep waits for the bridge like for a robot: when its process dies (kill -9), the
+    // world must not wait for it every tick; its robots fail and the others finish the run
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let dir = unique_dir("dead-bridge");
+    let bridged = [3u32, 10];
+    let (sc, poses) = scenario(&dir, 17, 400, &bridged);
+    let mut procs = Procs::default();
+    let mut r = Command::new(&py);
+    r.arg(repo().join("tests/bridge/zenoh_router.py"))
+        .args(["--listen", "tcp/127.0.0.1:0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null());
+    let k = procs.spawn("router", r);
+    let ready = wait_line(procs.child(k), "READY", 30);
+    let endpoint = ready.split_whitespace().nth(1).unwrap().to_string();
+    let pose_arg: Vec<String> = poses
+        .iter()
+        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
+        .collect();
+    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+    e.args([
+        "--connect",
+        &endpoint,
+        "--names",
+        "gb_3,gb_10",
+        "--rate",
+        "50",
+    ])
+    .arg(format!("--poses={}", pose_arg.join(";")))
+    .stdin(Stdio::null())
+    .stdout(Stdio::piped())
+    .stderr(Stdio::null());
+    let em = procs.spawn("hw emulator", e);
+    wait_line(procs.child(em), "READY", 30);
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let out = dir.join("run");
+    let runtime = dir.join("runtime");
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(&sc)
+        .args([
+            "--mode",
+            "lockstep",
+            "--no-viz",
+            "-q",
+            "--run-id",
+            "bridge-dead",
+        ])
+        .arg("--bridge")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", &runtime)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    let run = procs.spawn("swarmseg run", c);
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 6000 {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the run made no progress"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let bridge = pid_with_args(&["swarmseg-bridge", "--run", "bridge-dead"]).expect("the bridge");
+    // SAFETY: the bridge our own launcher child started (found by its unique run id).
+    unsafe {
+        libc::kill(bridge as i32, libc::SIGKILL);
+    }
+    let st = procs.wait(run, 120.0);
+    assert!(
+        st.success(),
+        "swarmseg run: {st}: {}",
+        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
+    );
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["ticks_run"], 400, "the run did not finish");
+    let failed: Vec<u64> = s["failed_robots"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["robot"].as_u64().unwrap())
+        .collect();
+    assert_eq!(failed, vec![3, 10], "{}", s["failed_robots"]);
+    let lost = &s["runtime"]["bridges_lost"];
+    assert_eq!(lost[0]["pid"], bridge, "{lost}");
+    // one lockstep timeout (1 s) to notice, not one per remaining tick
+    assert!(
+        s["runtime"]["bridge_late_ticks"].as_u64().unwrap() <= 2,
+        "{}",
+        s["runtime"]
+    );
+    let _ = procs.term(em, 30.0);
+}
+
+#[test]
+fn bad_bridge_input_is_refused_with_the_field_and_exit_code_2() {
+    let dir = unique_dir("bad-input");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[safety]\nwatchdog_ms = -1\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"))
+        .args(["--run", "no-such-run", "--robots", "1", "--config"])
+        .arg(&bad)
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("safety.watchdog_ms = -1") && err.contains("must be > 0"),
+        "{err}"
+    );
+
+    let good = dir.join("good.toml");
+    std::fs::write(&good, "[zenoh]\nconnect = [\"tcp/127.0.0.1:9\"]\n").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"))
+        .args(["--run", "no-such-run", "--robots", "1", "--config"])
+        .arg(&good)
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--run no-such-run"), "{err}");
+
+    let o = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"))
+        .args(["--run", "x", "--config"])
+        .arg(&good)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--robots"), "no robots named: {err}");
+
+    // the launcher refuses a missing bridge file before it writes anything
+    let (sc, _) = scenario(&dir, 1, 10, &[0]);
+    let out = dir.join("never");
+    let o = Command::new(swarmseg_bin())
+        .arg("run")
+        .arg(&sc)
+        .args(["--bridge", "/no/such/bridge.toml", "--out"])
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--bridge") && err.contains("/no/such/bridge.toml"),
+        "{err}"
+    );
+    assert!(!out.exists(), "a refused run wrote {}", out.display());
+
+    // a bridge that cannot start stops the run at once instead of a 60 s claim timeout
+    let t = Instant::now();
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(&sc)
+        .args(["--no-viz", "-q", "--bridge"])
+        .arg(&bad)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    let mut procs = Procs::default();
+    let k = procs.spawn("swarmseg run", c);
+    let st = procs.wait(k, 60.0);
+    let mut err = String::new();
+    std::io::Read::read_to_string(procs.child(k).stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(!st.success(), "{err}");
+    assert!(
+        err.contains("safety.watchdog_ms = -1"),
+        "the bridge's own message: {err}"
+    );
+    assert!(err.contains("swarmseg-bridge exited"), "{err}");
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "took {:?}",
+        t.elapsed()
+    );
+}

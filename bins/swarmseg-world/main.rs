@@ -76,6 +76,9 @@ struct Bridges {
     stale_after: f64,
     /// Lockstep ticks that ended without a fresh report of every bridged robot.
     late_reports: u64,
+    /// Bridges whose process died: (name, pid, tick).
+    lost: Vec<(String, u32, u64)>,
+    last_check: Option<Instant>,
 }
 
 impl Bridges {
@@ -114,6 +117,36 @@ impl Bridges {
         b.reports += 1;
         b.latest_tick = b.latest_tick.max(tick);
         b.last = Some((Instant::now(), r));
+    }
+
+    /// Bridges whose process is gone: their robots are released and returned so the caller
+    /// can fail them (a body nobody measures any more is not part of the swarm). Checked at
+    /// most every 100 ms unless `now`.
+    fn reap(&mut self, k: u64, now: bool) -> Vec<u32> {
+        if !now
+            && self
+                .last_check
+                .is_some_and(|t| t.elapsed() < Duration::from_millis(100))
+        {
+            return Vec::new();
+        }
+        self.last_check = Some(Instant::now());
+        let mut out = Vec::new();
+        for c in &self.claims {
+            if self.lost.iter().any(|l| l.1 == c.pid) || swarmseg_ipc::pid_alive(c.pid) {
+                continue;
+            }
+            eprintln!(
+                "swarmseg-world: bridge {:?} (pid {}) is gone at tick {k}: robots {:?} fail",
+                c.name, c.pid, c.robots
+            );
+            out.extend(&c.robots);
+            self.lost.push((c.name.clone(), c.pid, k));
+        }
+        for &r in &out {
+            self.robots[r as usize] = None;
+        }
+        out
     }
 
     fn covers(&self, ids: &[u32]) -> bool {
@@ -272,6 +305,11 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 true
             }
         });
+        // a dead bridge's robots fail (their bodies stop where they were last measured)
+        for r in bridges.reap(k, false) {
+            engine.set_external(r as usize, true);
+            engine.fail(r as usize, BodyFate::Stop);
+        }
         // bridged bodies: the world takes their state from the bridge's latest report
         for i in 0..n {
             let Some(b) = bridges.robots[i].as_mut() else {
@@ -438,6 +476,9 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 let now = Instant::now();
                 if now >= deadline || interrupted.load(Ordering::Relaxed) {
                     bridges.late_reports += 1;
+                    for r in bridges.reap(k, true) {
+                        engine.fail(r as usize, BodyFate::Stop);
+                    }
                     break;
                 }
                 link.wait(deadline - now)?;
@@ -502,7 +543,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         serde_json::to_value(&late)?,
     );
     rt.insert("rejected_payloads".into(), link.rejected.into());
-    if bridges.any() || !bridges.claims.is_empty() {
+    if bridges.any() || !bridges.claims.is_empty() || !bridges.lost.is_empty() {
         let ids: Vec<usize> = (0..n).filter(|&i| bridges.robots[i].is_some()).collect();
         let per = |f: &dyn Fn(&Bridged) -> u64| -> Vec<u64> {
             ids.iter()
@@ -541,6 +582,12 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
             "bridge_refused_claims".into(),
             bridges.refused_claims.into(),
         );
+        let lost: Vec<serde_json::Value> = bridges
+            .lost
+            .iter()
+            .map(|(name, pid, tick)| serde_json::json!({"name": name, "pid": pid, "tick": tick}))
+            .collect();
+        rt.insert("bridges_lost".into(), lost.into());
     }
     rt.insert("robot_pids".into(), serde_json::to_value(&pids)?);
     rec.finish(&summary)?;

@@ -128,10 +128,17 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             eprintln!("swarmseg-bridge: error: {e:#}");
-            ExitCode::from(1)
+            // bad input (config, robot ids, run id) is 2, as for swarmseg; a failure while
+            // running is 1
+            ExitCode::from(if e.is::<BadInput>() { 2 } else { 1 })
         }
     }
 }
+
+/// An error in what the user gave: nothing was started.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+struct BadInput(String);
 
 fn percentile(v: &mut [f64], q: f64) -> f64 {
     if v.is_empty() {
@@ -142,9 +149,23 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 }
 
 fn run(a: Args) -> anyhow::Result<ExitCode> {
-    let cfg = BridgeConfig::load(&a.config)?;
-    let specs = cfg.resolve(a.robots.as_deref()).map_err(|e| anyhow!(e))?;
+    let cfg = BridgeConfig::load(&a.config).map_err(|e| BadInput(e.to_string()))?;
+    let specs = cfg.resolve(a.robots.as_deref()).map_err(BadInput)?;
     let ids: Vec<u32> = specs.iter().map(|s| s.id).collect();
+    // the run and the ids first: a typo should not wait for a Zenoh session
+    let info = swarmseg_ipc::registry::RunInfo::load(&a.run)
+        .map_err(|e| BadInput(format!("--run {}: {e}", a.run)))?;
+    if let Some(&bad) = ids.iter().find(|&&r| r >= info.robots) {
+        return Err(BadInput(format!(
+            "--robots: robot {bad} does not exist (run {} has robots 0..{})",
+            a.run, info.robots
+        ))
+        .into());
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(&dup) = ids.iter().find(|&&r| !seen.insert(r)) {
+        return Err(BadInput(format!("--robots: robot {dup} is listed twice")).into());
+    }
     install_signals();
     let mut ros = RosNode::open(&cfg.zenoh)?;
     let watchdog_s = cfg.safety.watchdog_ms * 1e-3;

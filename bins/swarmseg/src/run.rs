@@ -149,11 +149,14 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     let bridge_bin = match &a.bridge {
         None => None,
         Some(cfg) => {
-            anyhow::ensure!(
-                cfg.is_file(),
-                "--bridge {}: no such file (the bridge's TOML, docs/bridge.md)",
-                cfg.display()
-            );
+            if !cfg.is_file() {
+                return Err(swarmseg_world::WorldError::invalid(
+                    "--bridge",
+                    cfg.display(),
+                    "must be an existing file (the bridge's TOML, docs/bridge.md)",
+                )
+                .into());
+            }
             if a.bridge_robots.is_none() && scenario.bridge.is_none() {
                 return Err(swarmseg_world::WorldError::invalid(
                     "--bridge",
@@ -418,6 +421,19 @@ fn supervise(
             {
                 exit_codes[k] = st.code();
                 *slot = None;
+            }
+        }
+        // a bridge that could not start (bad config, no router) ends the run: the world
+        // would otherwise wait for its claim until bridge.claim_timeout. (A bridge that dies
+        // once the run is under way is the world's business: it fails that bridge's robots.)
+        if let Some(c) = &mut bridge_child
+            && let Some(st) = c.try_wait()?
+        {
+            bridge_child = None;
+            if !st.success() && !forwarded && tick.load(Ordering::Relaxed) == 0 {
+                eprintln!("error: swarmseg-bridge exited ({st}); stopping the run");
+                signal(&world, libc::SIGINT);
+                forwarded = true;
             }
         }
         pb.set_position(tick.load(Ordering::Relaxed));
