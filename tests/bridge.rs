@@ -39,6 +39,12 @@ fn swarmseg_bin() -> PathBuf {
     p
 }
 
+/// A run id of this test process only (the iceoryx2 prefix is made from it: two `cargo test`s
+/// on one machine must not share services).
+fn run_id(tag: &str) -> String {
+    format!("{tag}-{}", std::process::id())
+}
+
 fn unique_dir(tag: &str) -> PathBuf {
     static K: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let k = K.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
@@ -332,6 +338,7 @@ fn json(p: &Path) -> serde_json::Value {
 fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
     let Some(py) = python() else { return };
     let _one = serial();
+    let rid = run_id("bridge-e2e");
     let dir = unique_dir("e2e");
     let bridged = [2u32, 5, 8, 11, 14];
     let (sc, poses) = scenario(&dir, 11, 1200, &bridged);
@@ -355,7 +362,7 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
             "--no-viz",
             "-q",
             "--run-id",
-            "bridge-e2e",
+            rid.as_str(),
         ])
         .arg("--bridge")
         .arg(&cfg)
@@ -548,6 +555,7 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
 fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
     let Some(py) = python() else { return };
     let _one = serial();
+    let rid = run_id("bridge-watchdog");
     let dir = unique_dir("watchdog");
     let bridged = [0u32, 6, 9, 13];
     let (sc, poses) = scenario(&dir, 23, 1_000_000, &bridged);
@@ -567,7 +575,7 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
             "--no-viz",
             "-q",
             "--run-id",
-            "bridge-watchdog",
+            rid.as_str(),
         ])
         .arg("--bridge")
         .arg(&cfg)
@@ -588,7 +596,7 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
         std::thread::sleep(Duration::from_millis(50));
     }
     // the e-stop: SIGUSR1 latches every robot to zero until `arm` on the bridge's Zenoh key
-    let bridge_pid = pid_with_args(&["swarmseg-bridge", "--run", "bridge-watchdog"])
+    let bridge_pid = pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()])
         .expect("the bridge process of this run");
     let estop_ns = unix_ns();
     signal(bridge_pid, libc::SIGUSR1);
@@ -601,7 +609,7 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
         .unwrap();
     session.close().wait().unwrap();
     std::thread::sleep(Duration::from_millis(1500));
-    let info = json(&runtime.join("bridge-watchdog.json"));
+    let info = json(&runtime.join(format!("{rid}.json")));
     let world = info["world_pid"].as_u64().unwrap() as u32;
     let killed_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -614,7 +622,17 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
     peers.procs.wait(run, 60.0); // the launcher ends (without a summary: the world died)
     std::thread::sleep(Duration::from_millis(300));
     let st = peers.procs.term(peers.node, 60.0);
-    assert!(st.success(), "robotarium node: {st}");
+    // the moments, for whoever reads a failure
+    std::fs::write(
+        dir.join("times.json"),
+        format!("{{\"estop_ns\": {estop_ns}, \"arm_ns\": {arm_ns}, \"killed_ns\": {killed_ns}}}\n"),
+    )
+    .unwrap();
+    assert!(
+        st.success(),
+        "robotarium node: {st}: {}",
+        std::fs::read_to_string(dir.join("node.err")).unwrap_or_default()
+    );
 
     let b = json(&out.join("bridge-ros2.json"));
     assert_eq!(b["exit"], "world gone", "{b}");
@@ -684,9 +702,14 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
     // delay and pose noise, against our own ROS 2 robot emulator
     let Some(py) = python() else { return };
     let _one = serial();
+    let rid = run_id("bridge-emu");
     let dir = unique_dir("emulator");
     let bridged = [1u32, 7, 12];
     let (sc, poses) = scenario(&dir, 5, 240, &bridged);
+    // robot 7's controller freezes (SIGSTOP) for 60 ticks: its real body must stop meanwhile
+    let mut text = std::fs::read_to_string(&sc).unwrap();
+    text.push_str("[[faults.robot]]\ntick = 60\nrobot = 7\nkind = \"freeze\"\nticks = 60\n");
+    std::fs::write(&sc, text).unwrap();
     let mut procs = Procs::default();
     let mut r = Command::new(&py);
     r.arg(repo().join("tests/bridge/zenoh_router.py"))
@@ -735,7 +758,7 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
             "--no-viz",
             "-q",
             "--run-id",
-            "bridge-emu",
+            rid.as_str(),
         ])
         .arg("--bridge")
         .arg(&cfg)
@@ -769,7 +792,10 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
     let n = json(&report);
     for name in &names {
         assert!(
-            n["commands_received"][name].as_u64().unwrap() >= 240,
+            // about one per tick (none before the first pose); while frozen, gb_7 gets a zero
+            // every stop_period (100 ms) instead
+            n["commands_received"][name].as_u64().unwrap()
+                >= if name == "gb_7" { 150 } else { 200 },
             "{name}: {n}"
         );
         assert_eq!(n["malformed"][name], 0, "{name}");
@@ -781,9 +807,18 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
         );
     }
     assert!(
-        n["stamped_latency_ms"]["count"].as_u64().unwrap() >= 720,
+        n["stamped_latency_ms"]["count"].as_u64().unwrap() >= 600,
         "{}",
         n["stamped_latency_ms"]
+    );
+    // the frozen controller: the bridge stopped its robot (the world's action_age_s grew past
+    // the watchdog), and the robot got zero commands while the others moved on
+    assert!(b["silent_controller_stops"].as_u64().unwrap() >= 1, "{b}");
+    let log7 = n["command_log"]["gb_7"].as_array().unwrap();
+    assert!(
+        log7.iter()
+            .any(|c| c[1].as_f64() == Some(0.0) && c[2].as_f64() == Some(0.0)),
+        "gb_7 was never stopped"
     );
     // the robots moved from where they started (poses in, commands out)
     let start: Vec<Vec<f64>> = serde_json::from_value(n["initial_poses"].clone()).unwrap();
@@ -801,6 +836,7 @@ fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
     // `swarmseg-bridge --run ID --robots 4,9` while the run goes: no [bridge] in the scenario
     let Some(py) = python() else { return };
     let _one = serial();
+    let rid = run_id("bridge-attach");
     let dir = unique_dir("attach");
     let (sc, _) = scenario(&dir, 8, 1_000_000, &[4, 9]);
     let text = std::fs::read_to_string(&sc).unwrap();
@@ -847,7 +883,7 @@ fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
             "--no-viz",
             "-q",
             "--run-id",
-            "bridge-attach",
+            rid.as_str(),
         ])
         .arg("--out")
         .arg(&out)
@@ -866,20 +902,13 @@ fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
     }
     let cfg = bridge_config(&dir, &endpoint, "");
     let mut b = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"));
-    b.args([
-        "--run",
-        "bridge-attach",
-        "--robots",
-        "4,9",
-        "--name",
-        "late",
-    ])
-    .arg("--config")
-    .arg(&cfg)
-    .env("SWARMSEG_RUNTIME_DIR", &runtime)
-    .stdin(Stdio::null())
-    .stdout(Stdio::piped())
-    .stderr(std::fs::File::create(dir.join("bridge.err")).unwrap());
+    b.args(["--run", rid.as_str(), "--robots", "4,9", "--name", "late"])
+        .arg("--config")
+        .arg(&cfg)
+        .env("SWARMSEG_RUNTIME_DIR", &runtime)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("bridge.err")).unwrap());
     let br = procs.spawn("swarmseg-bridge", b);
     wait_line(procs.child(br), "READY 4,9", 30);
     std::thread::sleep(Duration::from_secs(3));
@@ -937,6 +966,7 @@ fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
     // world must not wait for it every tick; its robots fail and the others finish the run
     let Some(py) = python() else { return };
     let _one = serial();
+    let rid = run_id("bridge-dead");
     let dir = unique_dir("dead-bridge");
     let bridged = [3u32, 10];
     let (sc, poses) = scenario(&dir, 17, 400, &bridged);
@@ -981,7 +1011,7 @@ fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
             "--no-viz",
             "-q",
             "--run-id",
-            "bridge-dead",
+            rid.as_str(),
         ])
         .arg("--bridge")
         .arg(&cfg)
@@ -1000,7 +1030,7 @@ fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    let bridge = pid_with_args(&["swarmseg-bridge", "--run", "bridge-dead"]).expect("the bridge");
+    let bridge = pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()]).expect("the bridge");
     // SAFETY: the bridge our own launcher child started (found by its unique run id).
     unsafe {
         libc::kill(bridge as i32, libc::SIGKILL);

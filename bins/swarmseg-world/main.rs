@@ -63,8 +63,12 @@ struct Bridged {
     out_of_order: u64,
     /// Ticks at which the latest report was older than `bridge.stale_after`.
     stale_ticks: u64,
-    /// Ticks since the robot's controller last answered on time.
-    action_age: u32,
+    /// The pid of the bridge that owns the robot.
+    owner: u32,
+    /// When the robot's controller last delivered an action (any tick).
+    last_action: Option<Instant>,
+    /// Consecutive lockstep ticks that ended without this robot's report.
+    late_streak: u32,
 }
 
 /// The world's view of its bridges.
@@ -76,8 +80,12 @@ struct Bridges {
     stale_after: f64,
     /// Lockstep ticks that ended without a fresh report of every bridged robot.
     late_reports: u64,
-    /// Bridges whose process died: (name, pid, tick).
+    /// Bridges whose process died or stalled: (name, pid, tick).
     lost: Vec<(String, u32, u64)>,
+    /// Reports from a bridge that does not own the robot.
+    foreign_reports: u64,
+    /// Bridged robots failed because lockstep waited for them 3 ticks running: (robot, tick).
+    stalled: Vec<(u32, u64)>,
     last_check: Option<Instant>,
 }
 
@@ -87,7 +95,11 @@ impl Bridges {
     }
 
     fn claim(&mut self, c: BridgeClaim, k: u64) {
-        if c.robots.iter().any(|&r| self.robots[r as usize].is_some()) {
+        let owner = |r: u32| self.robots[r as usize].as_ref().map(|b| b.owner);
+        if c.robots.iter().all(|&r| owner(r) == Some(c.pid)) {
+            return; // a bridge repeats its claim until it sees it accepted
+        }
+        if c.robots.iter().any(|&r| owner(r).is_some()) {
             tracing::warn!(
                 "bridge {} (pid {}) claims robots already bridged: refused",
                 c.name,
@@ -101,7 +113,11 @@ impl Bridges {
             c.name, c.pid, c.robots
         );
         for &r in &c.robots {
-            self.robots[r as usize] = Some(Bridged::default());
+            self.robots[r as usize] = Some(Bridged {
+                owner: c.pid,
+                last_action: Some(Instant::now()),
+                ..Bridged::default()
+            });
         }
         self.claims.push(c);
     }
@@ -110,6 +126,10 @@ impl Bridges {
         let Some(b) = self.robots.get_mut(robot as usize).and_then(Option::as_mut) else {
             return; // a report for a robot nobody claimed: ignored
         };
+        if r.bridge_pid != b.owner {
+            self.foreign_reports += 1; // not this robot's bridge
+            return;
+        }
         if b.last.as_ref().is_some_and(|(_, l)| r.seq <= l.seq) {
             b.out_of_order += 1;
             return;
@@ -406,6 +426,9 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     if tick == k {
                         got[i] = true;
                     }
+                    if let Some(b) = bridges.robots[i].as_mut() {
+                        b.last_action = Some(Instant::now());
+                    }
                     if active[i] {
                         apply(&mut actions[i], action);
                     }
@@ -429,12 +452,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         if bridges.any() {
             let mut entries = Vec::new();
             for i in 0..n {
-                if let Some(b) = bridges.robots[i].as_mut() {
-                    b.action_age = if got[i] {
-                        0
-                    } else {
-                        b.action_age.saturating_add(1)
-                    };
+                if let Some(b) = bridges.robots[i].as_ref() {
                     if engine.alive()[i] {
                         let st = engine.states()[i];
                         entries.push(BridgeEntry {
@@ -442,7 +460,10 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                             accel: engine.actions_mut()[i].accel.into(),
                             position: st.position.into(),
                             velocity: st.velocity.into(),
-                            action_age: b.action_age,
+                            owner: b.owner,
+                            action_age_s: b
+                                .last_action
+                                .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64()),
                         });
                     }
                 }
@@ -471,6 +492,9 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     b.as_ref().is_some_and(|b| b.latest_tick < k) && engine.alive()[i]
                 });
                 if !waiting {
+                    for b in bridges.robots.iter_mut().flatten() {
+                        b.late_streak = 0;
+                    }
                     break;
                 }
                 let now = Instant::now();
@@ -478,6 +502,25 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     bridges.late_reports += 1;
                     for r in bridges.reap(k, true) {
                         engine.fail(r as usize, BodyFate::Stop);
+                    }
+                    // alive but silent three ticks running (a stopped bridge, a robot whose
+                    // poses stopped): stop waiting for it, it fails like a dead one
+                    for i in 0..n {
+                        let stalled = match bridges.robots[i].as_mut() {
+                            Some(b) if b.latest_tick < k && engine.alive()[i] => {
+                                b.late_streak += 1;
+                                b.late_streak >= 3
+                            }
+                            _ => false,
+                        };
+                        if stalled {
+                            eprintln!(
+                                "swarmseg-world: no report of bridged robot {i} for 3 ticks: it fails"
+                            );
+                            bridges.stalled.push((i as u32, k));
+                            bridges.robots[i] = None;
+                            engine.fail(i, BodyFate::Stop);
+                        }
                     }
                     break;
                 }
@@ -543,7 +586,11 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         serde_json::to_value(&late)?,
     );
     rt.insert("rejected_payloads".into(), link.rejected.into());
-    if bridges.any() || !bridges.claims.is_empty() || !bridges.lost.is_empty() {
+    if bridges.any()
+        || !bridges.claims.is_empty()
+        || !bridges.lost.is_empty()
+        || !bridges.stalled.is_empty()
+    {
         let ids: Vec<usize> = (0..n).filter(|&i| bridges.robots[i].is_some()).collect();
         let per = |f: &dyn Fn(&Bridged) -> u64| -> Vec<u64> {
             ids.iter()
@@ -588,6 +635,14 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
             .map(|(name, pid, tick)| serde_json::json!({"name": name, "pid": pid, "tick": tick}))
             .collect();
         rt.insert("bridges_lost".into(), lost.into());
+        rt.insert(
+            "bridge_stalled_robots".into(),
+            serde_json::to_value(&bridges.stalled)?,
+        );
+        rt.insert(
+            "bridge_foreign_reports".into(),
+            bridges.foreign_reports.into(),
+        );
     }
     rt.insert("robot_pids".into(), serde_json::to_value(&pids)?);
     rec.finish(&summary)?;

@@ -165,6 +165,13 @@ pub struct SafetyFile {
     /// Zero velocity when the world or the robot's controller is silent this long (ms).
     #[serde(default = "default_watchdog")]
     pub watchdog_ms: f64,
+    /// Zero velocity when no accepted pose of the robot arrived for this long (ms): the bridge
+    /// never steers on a pose it no longer gets (mocap dropout, a driver restart).
+    #[serde(default = "default_pose_timeout")]
+    pub pose_timeout_ms: f64,
+    /// Give up (exit 1) when the world has not accepted the claim within this many seconds.
+    #[serde(default = "default_claim_wait")]
+    pub claim_wait_s: f64,
     /// Drop pose reports whose attachment timestamp is older than this (ms; 0 = no check).
     #[serde(default = "default_max_age")]
     pub max_pose_age_ms: f64,
@@ -208,6 +215,12 @@ fn default_barrier_speed() -> f64 {
     0.2
 }
 
+fn default_pose_timeout() -> f64 {
+    500.0
+}
+fn default_claim_wait() -> f64 {
+    30.0
+}
 fn default_watchdog() -> f64 {
     250.0
 }
@@ -228,6 +241,8 @@ impl Default for SafetyFile {
     fn default() -> Self {
         Self {
             watchdog_ms: default_watchdog(),
+            pose_timeout_ms: default_pose_timeout(),
+            claim_wait_s: default_claim_wait(),
             max_pose_age_ms: default_max_age(),
             arena_min: None,
             arena_max: None,
@@ -349,6 +364,8 @@ impl BridgeConfig {
             ("defaults.axle_length", d.axle_length),
             ("defaults.max_wheel_speed", d.max_wheel_speed),
             ("safety.watchdog_ms", self.safety.watchdog_ms),
+            ("safety.pose_timeout_ms", self.safety.pose_timeout_ms),
+            ("safety.claim_wait_s", self.safety.claim_wait_s),
             ("safety.stop_period_ms", self.safety.stop_period_ms),
             ("safety.world_gone_exit_s", self.safety.world_gone_exit_s),
             ("safety.barrier_gain", self.safety.barrier_gain),
@@ -361,6 +378,13 @@ impl BridgeConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(bad(f, v.to_string(), "must be > 0"));
             }
+        }
+        if self.safety.stop_repeats == 0 {
+            return Err(bad(
+                "safety.stop_repeats",
+                "0".into(),
+                "must be at least 1 (the final stop on shutdown)",
+            ));
         }
         if !(self.safety.max_pose_age_ms.is_finite() && self.safety.max_pose_age_ms >= 0.0) {
             return Err(bad(

@@ -86,6 +86,13 @@ struct Robot {
     report_seq: u64,
     last_zero: Option<Instant>,
     moving: bool,
+    /// When the last accepted pose arrived, and whether it was fresh at the last command.
+    last_pose: Option<Instant>,
+    pose_was_fresh: bool,
+    /// The GID of the publisher whose poses this robot follows.
+    source: Option<[u8; 16]>,
+    /// The world said this robot's controller is silent (this round).
+    controller_silent: bool,
 }
 
 #[derive(Debug, Default, serde::Serialize)]
@@ -100,6 +107,11 @@ struct Stats {
     barrier_solves: u64,
     barrier_corrected: u64,
     barrier_failures: u64,
+    pose_timeouts: u64,
+    silent_controller_stops: u64,
+    non_finite_commands: u64,
+    foreign_poses: u64,
+    pose_source_switches: u64,
     watchdog_trips: u64,
     estop_trips: u64,
     poses_received: u64,
@@ -182,6 +194,10 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
             report_seq: 0,
             last_zero: None,
             moving: false,
+            last_pose: None,
+            pose_was_fresh: false,
+            source: None,
+            controller_silent: false,
         });
     }
     let estop_key = format!("swarmseg/{}/estop", cfg.zenoh.node_name);
@@ -233,165 +249,160 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut dt = 0.02;
     let mut last_alive_check = Instant::now();
     let mut world_gone: Option<Instant> = None;
-    let exit;
-    loop {
-        // 1. the world's commands
-        from_world.clear();
-        link.poll(Duration::from_millis(2), &mut from_world)?;
-        let mut stop = false;
-        let mut sent_ns = None;
-        for m in from_world.drain(..) {
-            match m {
-                FromWorld::Stop { .. } => stop = true,
-                FromWorld::Command { tick, command } => {
-                    stats.commands_from_world += 1;
-                    last_tick = tick;
-                    dt = command.dt;
-                    sent_ns = Some(command.sent_unix_ns);
-                    for e in command.robots {
-                        if let Some(r) = robots.iter_mut().find(|r| r.spec.id == e.robot) {
-                            // a controller that stopped answering is as silent as the world
-                            if f64::from(e.action_age) * command.dt <= watchdog_s {
-                                r.watchdog.feed(secs());
+    let me = std::process::id();
+    let pose_timeout = Duration::from_secs_f64(cfg.safety.pose_timeout_ms * 1e-3);
+    let mut accepted = false;
+    let mut last_claim = Instant::now();
+    // the loop; every way out of it (an error too) goes through the final stop below
+    let outcome = (|| -> anyhow::Result<&'static str> {
+        loop {
+            // 1. the world's commands (only the entries this bridge owns)
+            from_world.clear();
+            link.poll(Duration::from_millis(2), &mut from_world)?;
+            let mut stop = false;
+            let mut sent_ns = None;
+            for m in from_world.drain(..) {
+                match m {
+                    FromWorld::Stop { .. } => stop = true,
+                    FromWorld::Command { tick, command } => {
+                        stats.commands_from_world += 1;
+                        last_tick = tick;
+                        dt = command.dt;
+                        sent_ns = Some(command.sent_unix_ns);
+                        for e in command.robots {
+                            if e.owner != me {
+                                continue; // another bridge's robot
                             }
-                            r.pending = Some(e);
+                            accepted = true;
+                            if let Some(r) = robots.iter_mut().find(|r| r.spec.id == e.robot) {
+                                // a controller that stopped answering is as silent as the world
+                                if e.action_age_s <= watchdog_s {
+                                    r.watchdog.feed(secs());
+                                } else {
+                                    r.controller_silent = true;
+                                }
+                                r.pending = Some(e);
+                            }
                         }
                     }
                 }
             }
-        }
-        // 2. operator commands
-        if ESTOP.swap(false, Ordering::SeqCst) {
-            estop.trip();
-        }
-        if ARM.swap(false, Ordering::SeqCst) {
-            estop.arm();
-        }
-        while let Ok(Some(s)) = estop_sub.try_recv() {
-            match &*String::from_utf8_lossy(&s.payload().to_bytes()) {
-                "stop" => estop.trip(),
-                "arm" => estop.arm(),
-                _ => stats.malformed_payloads += 1,
-            }
-        }
-        // 3. the robots' poses → the world
-        let now_wall = now_ns();
-        for r in robots.iter_mut() {
-            while let Ok(Some(s)) = r.poses.try_recv() {
-                stats.poses_received += 1;
-                let (payload, att) = node::split_sample(&s);
-                if att.is_none() {
-                    stats.missing_attachments += 1;
+            if !accepted {
+                if t0.elapsed().as_secs_f64() > cfg.safety.claim_wait_s {
+                    anyhow::bail!(
+                        "the world did not accept the claim of robots {ids:?} within \
+                         safety.claim_wait_s = {} s (another bridge owns one of them?)",
+                        cfg.safety.claim_wait_s
+                    );
                 }
-                let m = match ros2::decode_measured(r.spec.feedback, &payload) {
-                    Ok(m) => m,
+                if last_claim.elapsed() > Duration::from_millis(500) {
+                    link.reclaim()?;
+                    last_claim = Instant::now();
+                }
+            }
+            // 2. operator commands
+            if ESTOP.swap(false, Ordering::SeqCst) {
+                estop.trip();
+            }
+            if ARM.swap(false, Ordering::SeqCst) {
+                estop.arm();
+            }
+            while let Ok(Some(s)) = estop_sub.try_recv() {
+                match &*String::from_utf8_lossy(&s.payload().to_bytes()) {
+                    "stop" => estop.trip(),
+                    "arm" => estop.arm(),
+                    _ => stats.malformed_payloads += 1,
+                }
+            }
+            // 3. commands → the point velocities they ask for (u·dt on the measured velocity)
+            // → optionally the barrier certificate over all bridged robots → (v, ω) → safety
+            for (k, r) in robots.iter().enumerate() {
+                wanted[k] = r
+                    .pending
+                    .as_ref()
+                    .and_then(|e| r.tracked.desired(&Vec3::from(e.accel), dt, d));
+            }
+            if let Some(bf) = barrier.as_mut()
+                && wanted.iter().any(Option::is_some)
+            {
+                let idx: Vec<usize> = (0..robots.len())
+                    .filter(|&k| robots[k].tracked.state.is_some())
+                    .collect();
+                let points: Vec<[f64; 2]> = idx
+                    .iter()
+                    .map(|&k| {
+                        let (p, _) = robots[k].tracked.point(d).expect("has a state");
+                        [p.x, p.y]
+                    })
+                    .collect();
+                // robots without a new command keep their current point velocity as nominal
+                let nominal: Vec<[f64; 2]> = idx
+                    .iter()
+                    .map(|&k| {
+                        let w = wanted[k]
+                            .unwrap_or_else(|| robots[k].tracked.point(d).expect("state").1);
+                        [w.x, w.y]
+                    })
+                    .collect();
+                stats.barrier_solves += 1;
+                match bf.filter(&points, &nominal) {
+                    Ok(safe) => {
+                        for (j, &k) in idx.iter().enumerate() {
+                            if let Some(w) = wanted[k].as_mut() {
+                                if (safe[j][0] - w.x).hypot(safe[j][1] - w.y) > 1e-9 {
+                                    stats.barrier_corrected += 1;
+                                }
+                                *w = Vec3::new(safe[j][0], safe[j][1], 0.0);
+                            }
+                        }
+                    }
                     Err(e) => {
-                        stats.malformed_payloads += 1;
-                        tracing::debug!("{}: malformed pose: {e}", r.spec.name);
-                        continue;
-                    }
-                };
-                match r.filter.check(
-                    att.map(|a| a.seq),
-                    att.map(|a| a.stamp_ns),
-                    m.stamp_ns,
-                    now_wall,
-                ) {
-                    PoseVerdict::Accept => {}
-                    _ => continue,
-                }
-                r.tracked.update(m);
-                let (p, v) = r.tracked.point(d).expect("just updated");
-                r.report_seq += 1;
-                link.report(
-                    r.spec.id,
-                    last_tick,
-                    &BridgeReport {
-                        seq: r.report_seq,
-                        stamp_ns: m.stamp_ns,
-                        position: p.into(),
-                        velocity: v.into(),
-                        heading: m.theta,
-                    },
-                )?;
-                stats.reports_to_world += 1;
-            }
-        }
-        // 4. commands → the point velocities they ask for (u·dt on the measured velocity) →
-        // optionally the barrier certificate over all bridged robots → (v, ω) → safety layer
-        for (k, r) in robots.iter().enumerate() {
-            wanted[k] = r
-                .pending
-                .as_ref()
-                .and_then(|e| r.tracked.desired(&Vec3::from(e.accel), dt, d));
-        }
-        if let Some(bf) = barrier.as_mut()
-            && wanted.iter().any(Option::is_some)
-        {
-            let idx: Vec<usize> = (0..robots.len())
-                .filter(|&k| robots[k].tracked.state.is_some())
-                .collect();
-            let points: Vec<[f64; 2]> = idx
-                .iter()
-                .map(|&k| {
-                    let (p, _) = robots[k].tracked.point(d).expect("has a state");
-                    [p.x, p.y]
-                })
-                .collect();
-            // robots without a new command keep their current point velocity as the nominal
-            let nominal: Vec<[f64; 2]> = idx
-                .iter()
-                .map(|&k| {
-                    let w =
-                        wanted[k].unwrap_or_else(|| robots[k].tracked.point(d).expect("state").1);
-                    [w.x, w.y]
-                })
-                .collect();
-            stats.barrier_solves += 1;
-            match bf.filter(&points, &nominal) {
-                Ok(safe) => {
-                    for (j, &k) in idx.iter().enumerate() {
-                        if let Some(w) = wanted[k].as_mut() {
-                            if (safe[j][0] - w.x).hypot(safe[j][1] - w.y) > 1e-9 {
-                                stats.barrier_corrected += 1;
-                            }
-                            *w = Vec3::new(safe[j][0], safe[j][1], 0.0);
+                        // no certificate: nobody moves this round
+                        stats.barrier_failures += 1;
+                        tracing::warn!("barrier certificate failed ({e}): stopping the robots");
+                        for w in wanted.iter_mut().flatten() {
+                            *w = Vec3::zeros();
                         }
                     }
                 }
-                Err(e) => {
-                    // no certificate: nobody moves this round
-                    stats.barrier_failures += 1;
-                    tracing::warn!("barrier certificate failed ({e}): stopping the robots");
-                    for w in wanted.iter_mut().flatten() {
-                        *w = Vec3::zeros();
-                    }
-                }
             }
-        }
-        let now = secs();
-        for (k, r) in robots.iter_mut().enumerate() {
-            let allowed = !estop.latched() && r.watchdog.ok(now);
-            if r.pending.take().is_some() {
-                let (mut v, mut w, scale) = match wanted[k] {
-                    Some(want) => r.tracked.command_for(&want, d, &limits),
-                    None => (0.0, 0.0, 1.0), // no pose yet: nothing to steer
-                };
-                if scale < 1.0 {
-                    stats.saturated_commands += 1;
+            let now = secs();
+            for (k, r) in robots.iter_mut().enumerate() {
+                // never steer on a pose that stopped coming
+                let pose_fresh = r.last_pose.is_some_and(|t| t.elapsed() <= pose_timeout);
+                if !pose_fresh && r.pose_was_fresh {
+                    stats.pose_timeouts += 1;
                 }
-                if let (Some(ar), Some(s)) = (arena, r.tracked.state) {
-                    let (p, _) = s.projection(d);
-                    // the point's velocity under (v, ω), eq. (A.8)
-                    let (st, ct) = s.theta.sin_cos();
-                    let pv = [v * ct - d * w * st, v * st + d * w * ct];
-                    if !ar.allows([p.x, p.y], pv) {
-                        v = 0.0;
-                        w = 0.0;
-                        stats.arena_stops += 1;
+                r.pose_was_fresh = pose_fresh;
+                let silent = std::mem::take(&mut r.controller_silent);
+                if silent {
+                    stats.silent_controller_stops += 1;
+                }
+                let allowed = !estop.latched() && r.watchdog.ok(now) && pose_fresh && !silent;
+                if r.pending.take().is_some() && allowed {
+                    let (mut v, mut w, scale) = match wanted[k] {
+                        Some(want) => r.tracked.command_for(&want, d, &limits),
+                        None => (0.0, 0.0, 1.0), // no pose yet: nothing to steer
+                    };
+                    if scale < 1.0 {
+                        stats.saturated_commands += 1;
                     }
-                }
-                if allowed {
+                    if let (Some(ar), Some(s)) = (arena, r.tracked.state) {
+                        let (p, _) = s.projection(d);
+                        // the point's velocity under (v, ω), eq. (A.8)
+                        let (st, ct) = s.theta.sin_cos();
+                        let pv = [v * ct - d * w * st, v * st + d * w * ct];
+                        if !ar.allows([p.x, p.y], pv) {
+                            v = 0.0;
+                            w = 0.0;
+                            stats.arena_stops += 1;
+                        }
+                    }
+                    if !(v.is_finite() && w.is_finite()) {
+                        v = 0.0; // belt and braces: nothing non-finite reaches a motor
+                        w = 0.0;
+                        stats.non_finite_commands += 1;
+                    }
                     let stamp = sent_ns.unwrap_or_else(now_ns);
                     r.publisher.put(ros2::encode_command(
                         r.spec.command,
@@ -407,35 +418,107 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     }
                     continue;
                 }
+                if !allowed && (r.moving || r.last_zero.is_none_or(|t| t.elapsed() >= stop_period))
+                {
+                    r.publisher.put(ros2::encode_command(
+                        r.spec.command,
+                        0.0,
+                        0.0,
+                        now_ns(),
+                        "",
+                    ))?;
+                    stats.zero_commands += 1;
+                    r.last_zero = Some(Instant::now());
+                    r.moving = false;
+                }
             }
-            if !allowed && (r.moving || r.last_zero.is_none_or(|t| t.elapsed() >= stop_period)) {
-                r.publisher
-                    .put(ros2::encode_command(r.spec.command, 0.0, 0.0, now_ns(), ""))?;
-                stats.zero_commands += 1;
-                r.last_zero = Some(Instant::now());
-                r.moving = false;
+            // 4. the robots' poses → the world (after the commands, so that in lockstep a
+            // report tagged k was received after command k went out)
+            let now_wall = now_ns();
+            for r in robots.iter_mut() {
+                while let Ok(Some(s)) = r.poses.try_recv() {
+                    stats.poses_received += 1;
+                    let (payload, att) = node::split_sample(&s);
+                    if att.is_none() {
+                        stats.missing_attachments += 1;
+                    }
+                    let m = match ros2::decode_measured(r.spec.feedback, &payload) {
+                        Ok(m) => m,
+                        Err(e) => {
+                            stats.malformed_payloads += 1;
+                            tracing::debug!("{}: malformed pose: {e}", r.spec.name);
+                            continue;
+                        }
+                    };
+                    // one publisher per robot: lock onto the first, switch only when it has
+                    // been silent for the pose timeout (a restarted driver has a new GID)
+                    if let Some(a) = att {
+                        match r.source {
+                            Some(g) if g == a.gid => {}
+                            Some(_) if r.last_pose.is_some_and(|t| t.elapsed() <= pose_timeout) => {
+                                stats.foreign_poses += 1;
+                                continue;
+                            }
+                            prev => {
+                                if prev.is_some() {
+                                    stats.pose_source_switches += 1;
+                                    r.filter.restart();
+                                }
+                                r.source = Some(a.gid);
+                            }
+                        }
+                    }
+                    match r.filter.check(
+                        att.map(|a| a.seq),
+                        att.map(|a| a.stamp_ns),
+                        m.stamp_ns,
+                        now_wall,
+                    ) {
+                        PoseVerdict::Accept => {}
+                        _ => continue,
+                    }
+                    r.tracked.update(m);
+                    r.last_pose = Some(Instant::now());
+                    let (p, v) = r.tracked.point(d).expect("just updated");
+                    r.report_seq += 1;
+                    link.report(
+                        r.spec.id,
+                        last_tick,
+                        &BridgeReport {
+                            bridge_pid: me,
+                            seq: r.report_seq,
+                            stamp_ns: m.stamp_ns,
+                            position: p.into(),
+                            velocity: v.into(),
+                            heading: m.theta,
+                        },
+                    )?;
+                    stats.reports_to_world += 1;
+                }
+            }
+            // 5. the world's health
+            if last_alive_check.elapsed() > Duration::from_millis(50) {
+                last_alive_check = Instant::now();
+                if !link.world_alive() {
+                    world_gone.get_or_insert_with(Instant::now);
+                }
+            }
+            if stop {
+                return Ok("world said stop");
+            }
+            if QUIT.load(Ordering::SeqCst) {
+                return Ok("signal");
+            }
+            if world_gone.is_some_and(|t| t.elapsed().as_secs_f64() > cfg.safety.world_gone_exit_s)
+            {
+                return Ok("world gone");
             }
         }
-        // 5. the world's health
-        if last_alive_check.elapsed() > Duration::from_millis(50) {
-            last_alive_check = Instant::now();
-            if !link.world_alive() {
-                world_gone.get_or_insert_with(Instant::now);
-            }
-        }
-        if stop {
-            exit = "world said stop";
-            break;
-        }
-        if QUIT.load(Ordering::SeqCst) {
-            exit = "signal";
-            break;
-        }
-        if world_gone.is_some_and(|t| t.elapsed().as_secs_f64() > cfg.safety.world_gone_exit_s) {
-            exit = "world gone";
-            break;
-        }
-    }
+    })();
+    let exit = match &outcome {
+        Ok(e) => *e,
+        Err(_) => "error",
+    };
     // final stop: every robot, several times (a lossy link may drop one)
     for k in 0..cfg.safety.stop_repeats {
         for r in robots.iter_mut() {
@@ -463,6 +546,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     // give the last zero commands time to leave before the session closes
     std::thread::sleep(Duration::from_millis(50));
     ros.close()?;
+    outcome?;
     Ok(if exit == "world gone" {
         ExitCode::from(3)
     } else {

@@ -69,6 +69,12 @@ impl PoseFilter {
         }
     }
 
+    /// Forget the stream's position (a new publisher starts its own sequence); keep the counts.
+    pub fn restart(&mut self) {
+        self.last_seq = None;
+        self.last_stamp = None;
+    }
+
     /// `seq`, `sent_ns` from the sample's attachment (None: it had none), `stamp_ns` from the
     /// message header, `now_ns` by the bridge's wall clock.
     pub fn check(

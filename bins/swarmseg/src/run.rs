@@ -181,7 +181,17 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     let n = scenario.groups.len();
     let run_id = a.run_id.clone().unwrap_or_else(new_run_id);
     if RunInfo::load(&run_id).is_ok_and(|i| i.is_live()) {
-        anyhow::bail!("--run-id {run_id}: a run with this id is still running");
+        return Err(swarmseg_world::WorldError::invalid(
+            "--run-id",
+            &run_id,
+            "is taken: a run with this id is still running",
+        )
+        .into());
+    }
+    if a.run_id.is_some() {
+        // a chosen id may have been used by a run that was killed: its shared memory would
+        // make this one's services fail to open; no live process has it (checked above)
+        let _ = swarmseg_ipc::services::clean_prefix(&RunInfo::prefix_for(&run_id), true);
     }
     if !a.common.quiet {
         eprintln!("run id: {run_id}");

@@ -37,6 +37,7 @@ pub struct BridgeLink {
     tag: u64,
     seq: u64,
     buf: Vec<u8>,
+    claim: Vec<u8>,
     /// Samples from the world that did not decode (or came from another run).
     pub rejected: u64,
 }
@@ -102,6 +103,7 @@ impl BridgeLink {
             _node: node,
             seq: 0,
             buf: Vec::new(),
+            claim: Vec::new(),
             rejected: 0,
         };
         wire::encode(
@@ -113,9 +115,17 @@ impl BridgeLink {
             },
             &mut link.buf,
         );
-        let first = robots.first().copied().unwrap_or(0);
-        link.publish(first, u64::MAX, Kind::BridgeClaim, EVENT_HELLO)?;
+        link.claim = link.buf.clone();
+        link.reclaim()?;
         Ok(link)
+    }
+
+    /// Send the claim (again): a world that was not listening yet, or whose queue overflowed,
+    /// gets it now. The world ignores a repeated claim of robots the bridge already owns.
+    pub fn reclaim(&mut self) -> Result<(), IpcError> {
+        self.buf.clone_from(&self.claim);
+        let first = self.robots.first().copied().unwrap_or(0);
+        self.publish(first, u64::MAX, Kind::BridgeClaim, EVENT_HELLO)
     }
 
     fn publish(&mut self, robot: u32, tick: u64, kind: Kind, event: usize) -> Result<(), IpcError> {

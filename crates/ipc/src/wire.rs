@@ -131,6 +131,8 @@ pub struct BridgeClaim {
 /// names the robot.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BridgeReport {
+    /// The reporting bridge's pid: the world takes reports only from the robot's owner.
+    pub bridge_pid: u32,
     /// The bridge's sequence number for this robot (strictly increasing).
     pub seq: u64,
     /// When the measurement was taken, by the robot's clock, nanoseconds.
@@ -156,14 +158,18 @@ pub struct BridgeCommand {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct BridgeEntry {
     pub robot: u32,
+    /// The pid of the bridge that owns this robot: any other bridge ignores the entry (and a
+    /// bridge that never sees its pid knows its claim was refused).
+    pub owner: u32,
     /// The controller's double-integrator command u (eq. A.13: the acceleration of the point).
     pub accel: [f64; 3],
     /// The state the controller was given at this tick.
     pub position: [f64; 3],
     pub velocity: [f64; 3],
-    /// Ticks since this robot's controller last answered on time (0 = fresh). A silent
-    /// controller trips the bridge's watchdog like a silent world.
-    pub action_age: u32,
+    /// Wall-clock seconds since this robot's controller last delivered an action (frozen or
+    /// silent controllers age). Past the bridge's watchdog the robot is stopped, as for a
+    /// silent world.
+    pub action_age_s: f64,
 }
 
 pub fn encode<T: Serialize>(v: &T, buf: &mut Vec<u8>) {

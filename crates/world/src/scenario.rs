@@ -716,6 +716,21 @@ impl ScenarioFile {
             (BodyKind::DoubleIntegrator, None) => None,
             (BodyKind::Unicycle, u) => {
                 let u = u.unwrap_or_default();
+                if let Some(v) = self.physics.max_speed {
+                    return Err(WorldError::invalid(
+                        "physics.max_speed",
+                        v,
+                        "is not used by a unicycle body: its speed limit is the wheels' \
+                         (physics.unicycle.max_wheel_speed · wheel_radius)",
+                    ));
+                }
+                if self.physics.substeps != 1 {
+                    return Err(WorldError::invalid(
+                        "physics.substeps",
+                        self.physics.substeps,
+                        "must be 1 with a unicycle body (its pose is integrated exactly along arcs)",
+                    ));
+                }
                 if dims != 2 {
                     return Err(WorldError::invalid(
                         "physics.body",
@@ -1018,5 +1033,47 @@ mod tests {
         let b = f.validate().unwrap();
         assert_ne!(a.initial[0].position, b.initial[0].position);
         assert_eq!(a.initial, base().validate().unwrap().initial);
+    }
+
+    #[test]
+    fn bridge_and_unicycle_tables_are_checked_field_by_field() {
+        let err = |extra: &str| {
+            let text = format!("{}\n{extra}", base().to_toml());
+            ScenarioFile::parse(&text, Path::new("x.toml"))
+                .and_then(|f| f.validate())
+                .unwrap_err()
+                .to_string()
+        };
+        let n = base().validate().unwrap().groups.len();
+        let e = err(&format!("[bridge]\nrobots = [1, {n}]\n"));
+        assert!(e.contains(&format!("bridge.robots[1] = {n}")), "{e}");
+        let e = err("[bridge]\nrobots = [2, 2]\n");
+        assert!(e.contains("must not repeat"), "{e}");
+        let e = err("[bridge]\nrobots = [0]\nstale_after = 0\n");
+        assert!(e.contains("bridge.stale_after"), "{e}");
+        let mut f = base();
+        f.physics.body = BodyKind::Unicycle;
+        f.physics.unicycle = Some(UnicycleFile {
+            projection_distance: 0.0,
+            ..UnicycleFile::default()
+        });
+        let e = f.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("physics.unicycle.projection_distance = 0"),
+            "{e}"
+        );
+        let mut f = base();
+        f.physics.body = BodyKind::Unicycle;
+        f.physics.max_speed = Some(0.2);
+        let e = f.validate().unwrap_err().to_string();
+        assert!(e.contains("physics.max_speed"), "{e}");
+        let mut f = base();
+        f.physics.unicycle = Some(UnicycleFile::default());
+        let e = f.validate().unwrap_err().to_string();
+        assert!(e.contains("physics.unicycle"), "{e}");
+        let mut f = base();
+        f.physics.body = BodyKind::Unicycle;
+        let sc = f.validate().unwrap();
+        assert_eq!(sc.unicycle.unwrap().limits.max_wheel_speed, 12.5);
     }
 }
