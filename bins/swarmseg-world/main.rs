@@ -452,20 +452,20 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         if bridges.any() {
             let mut entries = Vec::new();
             for i in 0..n {
-                if let Some(b) = bridges.robots[i].as_ref() {
-                    if engine.alive()[i] {
-                        let st = engine.states()[i];
-                        entries.push(BridgeEntry {
-                            robot: i as u32,
-                            accel: engine.actions_mut()[i].accel.into(),
-                            position: st.position.into(),
-                            velocity: st.velocity.into(),
-                            owner: b.owner,
-                            action_age_s: b
-                                .last_action
-                                .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64()),
-                        });
-                    }
+                if let Some(b) = bridges.robots[i].as_ref()
+                    && engine.alive()[i]
+                {
+                    let st = engine.states()[i];
+                    entries.push(BridgeEntry {
+                        robot: i as u32,
+                        accel: engine.actions_mut()[i].accel.into(),
+                        position: st.position.into(),
+                        velocity: st.velocity.into(),
+                        owner: b.owner,
+                        action_age_s: b
+                            .last_action
+                            .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64()),
+                    });
                 }
             }
             let sent_unix_ns = std::time::SystemTime::now()
