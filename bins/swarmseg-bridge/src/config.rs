@@ -510,4 +510,21 @@ mod tests {
         assert!(e.contains("defaults.command"), "{e}");
         assert!(BridgeConfig::parse("[zenoh]\nbogus = 1\n", "b.toml").is_err());
     }
+
+    #[test]
+    fn the_example_file_is_valid_and_states_the_defaults() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../examples/bridge-ros2.toml"
+        );
+        let c = BridgeConfig::load(Path::new(path)).unwrap();
+        let d = BridgeConfig::parse("", "empty").unwrap();
+        // the example's comment says "these are the defaults unless marked": keep it true
+        assert_eq!(c.zenoh, d.zenoh);
+        assert_eq!(c.defaults, d.defaults);
+        let mut s = c.safety.clone();
+        s.arena_min = None; // marked "not a default"
+        s.arena_max = None;
+        assert_eq!(s, d.safety);
+    }
 }
