@@ -665,8 +665,25 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
             .iter()
             .find(|c| c.0 > estop_ns && !moving(c))
             .unwrap_or_else(|| panic!("{name}: no zero command after the e-stop"));
+        // the bridge stops it at once (its own log); the robot has it a little later (the
+        // Python peer's callbacks wait for its simulation step on a loaded machine)
+        let id: u64 = name.trim_start_matches("gb_").parse().unwrap();
+        let sent = b["stops"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s[0] == id && s[1].as_i64().unwrap() > estop_ns && s[2] == "estop")
+            .unwrap_or_else(|| panic!("{name}: the bridge logged no e-stop: {b}"));
+        let sent_ms = (sent[1].as_i64().unwrap() - estop_ns) as f64 * 1e-6;
+        assert!(
+            sent_ms < 50.0,
+            "{name}: the bridge's e-stop took {sent_ms:.0} ms"
+        );
         let stop_ms = (stop.0 - estop_ns) as f64 * 1e-6;
-        assert!(stop_ms < 100.0, "{name}: e-stop took {stop_ms:.0} ms");
+        assert!(
+            stop_ms < 500.0,
+            "{name}: the robot got the e-stop after {stop_ms:.0} ms"
+        );
         assert!(
             !log.iter()
                 .any(|c| c.0 > stop.0 && c.0 < arm_ns && moving(&c)),
@@ -682,10 +699,27 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
             .find(|c| c.0 > killed_ns && c.1 == 0.0 && c.2 == 0.0)
             .unwrap_or_else(|| panic!("{name}: no zero command after the world died"));
         let after_ms = (first_zero.0 - killed_ns) as f64 * 1e-6;
-        eprintln!("{name}: zero command {after_ms:.1} ms after the world was killed");
-        // the bridge's watchdog is 250 ms from the last command (sent before the kill)
+        // when the bridge sent it (its own clock, the same machine's): the watchdog's promise
+        let id: u64 = name.trim_start_matches("gb_").parse().unwrap();
+        let sent = b["stops"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s[0] == id && s[1].as_i64().unwrap() > killed_ns && s[2] == "watchdog")
+            .unwrap_or_else(|| panic!("{name}: the bridge logged no watchdog stop: {b}"));
+        let sent_ms = (sent[1].as_i64().unwrap() - killed_ns) as f64 * 1e-6;
+        eprintln!("{name}: the bridge stopped it {sent_ms:.1} ms after the world was killed");
+        // 250 ms from the last command, which went out before the kill (the bridge loop polls
+        // every 2 ms; 50 ms for a loaded machine's scheduling)
         assert!(
-            after_ms <= 250.0 + 100.0,
+            sent_ms <= 250.0 + 50.0,
+            "{name}: the bridge stopped it {sent_ms:.0} ms after the kill"
+        );
+        eprintln!("{name}: zero command {after_ms:.1} ms after the world was killed");
+        // and the robot has it soon after (the Python peer's callback latency on a loaded machine
+        // adds to the bridge's)
+        assert!(
+            after_ms <= 250.0 + 400.0,
             "{name}: stopped {after_ms:.0} ms after the kill"
         );
         assert!(

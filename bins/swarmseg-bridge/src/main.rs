@@ -121,6 +121,8 @@ struct Stats {
     stale_poses: u64,
     out_of_order_poses: u64,
     rejected_from_world: u64,
+    /// Moving robots stopped by the safety layer: (robot, unix ns of the zero command, why).
+    stops: Vec<(u32, i64, &'static str)>,
     /// World publish → cmd_vel put done, ms.
     latency_ms_p50: f64,
     latency_ms_p99: f64,
@@ -420,6 +422,19 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 }
                 if !allowed && (r.moving || r.last_zero.is_none_or(|t| t.elapsed() >= stop_period))
                 {
+                    if r.moving && stats.stops.len() < 1000 {
+                        // why a moving robot was stopped, and when (the tests read this)
+                        let why = if estop.latched() {
+                            "estop"
+                        } else if silent {
+                            "controller"
+                        } else if !pose_fresh {
+                            "pose"
+                        } else {
+                            "watchdog"
+                        };
+                        stats.stops.push((r.spec.id, now_ns(), why));
+                    }
                     r.publisher.put(ros2::encode_command(
                         r.spec.command,
                         0.0,
