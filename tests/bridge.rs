@@ -497,6 +497,7 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
         "the pose from the past was taken: {b}"
     );
     assert_eq!(b["commands_from_world"], 1200);
+    assert_eq!(b["barrier_failures"], 0, "{b}");
     assert!(b["latency_ms_p50"].as_f64().unwrap() > 0.0);
 
     let n = json(&peers.node_report);

@@ -468,6 +468,21 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     });
                 }
             }
+            // the swarm around the bridged robots, for the bridge's barrier certificate
+            let rc2 = engine.scenario().comm_radius * engine.scenario().comm_radius;
+            let st = engine.states();
+            let neighbours: Vec<[f64; 4]> = (0..n)
+                .filter(|&j| engine.alive()[j] && bridges.robots[j].is_none())
+                .filter(|&j| {
+                    entries.iter().any(|e| {
+                        (st[j].position - st[e.robot as usize].position).norm_squared() <= rc2
+                    })
+                })
+                .map(|j| {
+                    let (p, v) = (st[j].position, st[j].velocity);
+                    [p.x, p.y, v.x, v.y]
+                })
+                .collect();
             let sent_unix_ns = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map(|d| d.as_nanos() as i64)
@@ -479,6 +494,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     dt,
                     sent_unix_ns,
                     robots: entries,
+                    neighbours,
                 },
             )?;
         }

@@ -214,6 +214,9 @@ pub struct BarrierFilter {
     qp_robots: Vec<usize>,
     /// Per QP robot: does it have its speed cone.
     limited: Vec<bool>,
+    /// Points the filter does not steer (simulated robots near the bridged ones): position
+    /// and velocity. Each robot keeps clear of them on its own.
+    obstacles: Vec<([f64; 2], [f64; 2])>,
 }
 
 impl std::fmt::Debug for BarrierFilter {
@@ -242,6 +245,7 @@ impl BarrierFilter {
             qp_index: Vec::new(),
             qp_robots: Vec::new(),
             limited: Vec::new(),
+            obstacles: Vec::new(),
         }
     }
 
@@ -259,6 +263,18 @@ impl BarrierFilter {
 
     /// The safe velocities closest to `nominal` for robots at `points` (same order, same
     /// length). See the module docs for the QP.
+    /// Moving points to keep clear of in the next [`BarrierFilter::filter`] calls (position,
+    /// velocity): for robot i and obstacle o, −2(pᵢ−p_o)ᵀ(uᵢ − v_o) ≤ γ α(h), the whole
+    /// avoidance on robot i (the obstacle does not cooperate).
+    pub fn set_obstacles(&mut self, obstacles: &[([f64; 2], [f64; 2])]) {
+        self.obstacles.clear();
+        self.obstacles.extend(
+            obstacles
+                .iter()
+                .filter(|(p, v)| p.iter().chain(v).all(|x| x.is_finite())),
+        );
+    }
+
     pub fn filter(
         &mut self,
         points: &[[f64; 2]],
@@ -399,6 +415,27 @@ impl BarrierFilter {
                     j: Some(j),
                     a: [-2.0 * e[0], -2.0 * e[1]],
                     b,
+                });
+            }
+        }
+        for i in 0..m {
+            for &(po, vo) in &self.obstacles {
+                let e = [points[i][0] - po[0], points[i][1] - po[1]];
+                let d2 = e[0] * e[0] + e[1] * e[1];
+                let d = d2.sqrt();
+                if d < COINCIDENT {
+                    continue; // no direction to escape in; the pair rows decide
+                }
+                // −2eᵀuᵢ ≤ γα(h) − 2eᵀv_o; |2eᵀuᵢ| ≤ 2 d s, so far obstacles drop out
+                let b = gain * class_k.eval(d2 - ds * ds) - 2.0 * (e[0] * vo[0] + e[1] * vo[1]);
+                if b >= 2.0 * d * s {
+                    continue;
+                }
+                self.rows.push(Row {
+                    i,
+                    j: None,
+                    a: [-2.0 * e[0], -2.0 * e[1]],
+                    b: b.max(-2.0 * d * cap),
                 });
             }
         }
@@ -575,6 +612,31 @@ mod tests {
         let bound =
             (p.gain * p.class_k.eval(h)).max(-2.0 * d2.sqrt() * RECOVERY_FRACTION * p.max_speed);
         -2.0 * (e[0] * (ui[0] - uj[0]) + e[1] * (ui[1] - uj[1])) - bound
+    }
+
+    #[test]
+    fn barrier_keeps_clear_of_obstacles_that_do_not_cooperate() {
+        let params = BarrierParams::default();
+        let mut f = BarrierFilter::new(params);
+        // a robot driving at a resting obstacle 0.24 m ahead brakes alone, and the pair
+        // condition holds with the whole avoidance on it
+        f.set_obstacles(&[([0.24, 0.0], [0.0, 0.0])]);
+        let u = f.filter(&[[0.0, 0.0]], &[[0.2, 0.0]]).unwrap();
+        assert!(pair_violation(&params, [0.0, 0.0], [0.24, 0.0], u[0], [0.0, 0.0]) <= 1e-7);
+        assert!(u[0][0] < 0.2 - 1e-3, "not slowed: {u:?}");
+        // an obstacle coming at it makes it back off; one leaving lets it follow at speed
+        f.set_obstacles(&[([0.24, 0.0], [-0.1, 0.0])]);
+        let toward = f.filter(&[[0.0, 0.0]], &[[0.2, 0.0]]).unwrap();
+        assert!(toward[0][0] < u[0][0] - 1e-3, "{toward:?} vs {u:?}");
+        f.set_obstacles(&[([0.24, 0.0], [0.2, 0.0])]);
+        let away = f.filter(&[[0.0, 0.0]], &[[0.2, 0.0]]).unwrap();
+        assert!((away[0][0] - 0.2).abs() < 1e-6, "{away:?}");
+        // far obstacles cost nothing
+        f.set_obstacles(&[([5.0, 5.0], [0.0, 0.0])]);
+        assert_eq!(
+            f.filter(&[[0.0, 0.0]], &[[0.2, 0.0]]).unwrap(),
+            vec![[0.2, 0.0]]
+        );
     }
 
     #[test]

@@ -200,6 +200,11 @@ pub struct SafetyFile {
     /// projection distance keeps the bodies apart whatever their headings (0.11 + 0.1 + margin).
     #[serde(default = "default_barrier_distance")]
     pub barrier_safety_distance: f64,
+    /// Also keep clear of the simulated robots within R_com of a bridged one (the world sends
+    /// their points). Off by default: they do not yield, and in our tests the bridged robots
+    /// were then pushed off their rings (no segregation within 1,200 ticks).
+    #[serde(default)]
+    pub barrier_neighbours: bool,
     /// Speed limit of the filtered point velocities, m/s.
     #[serde(default = "default_barrier_speed")]
     pub barrier_max_speed: f64,
@@ -250,6 +255,7 @@ impl Default for SafetyFile {
             stop_period_ms: default_stop_period(),
             world_gone_exit_s: default_linger(),
             barrier: false,
+            barrier_neighbours: false,
             barrier_gain: default_barrier_gain(),
             barrier_safety_distance: default_barrier_distance(),
             barrier_max_speed: default_barrier_speed(),

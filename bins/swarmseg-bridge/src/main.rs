@@ -107,6 +107,8 @@ struct Stats {
     barrier_solves: u64,
     barrier_corrected: u64,
     barrier_failures: u64,
+    /// Most simulated neighbours the barrier kept the bridged robots clear of at once.
+    barrier_neighbours_max: u64,
     pose_timeouts: u64,
     silent_controller_stops: u64,
     non_finite_commands: u64,
@@ -271,6 +273,18 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                         last_tick = tick;
                         dt = command.dt;
                         sent_ns = Some(command.sent_unix_ns);
+                        if let Some(bf) = barrier.as_mut()
+                            && cfg.safety.barrier_neighbours
+                        {
+                            let obs: Vec<([f64; 2], [f64; 2])> = command
+                                .neighbours
+                                .iter()
+                                .map(|o| ([o[0], o[1]], [o[2], o[3]]))
+                                .collect();
+                            stats.barrier_neighbours_max =
+                                stats.barrier_neighbours_max.max(obs.len() as u64);
+                            bf.set_obstacles(&obs);
+                        }
                         for e in command.robots {
                             if e.owner != me {
                                 continue; // another bridge's robot

@@ -153,6 +153,9 @@ pub struct BridgeCommand {
     /// start of the action → `cmd_vel` latency the bridge measures.
     pub sent_unix_ns: i64,
     pub robots: Vec<BridgeEntry>,
+    /// The other (simulated, or another bridge's) alive robots within R_com of a bridged
+    /// robot: [x, y, vx, vy] of their controlled points, for the bridge's barrier certificate.
+    pub neighbours: Vec<[f64; 4]>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
