@@ -329,6 +329,47 @@ fn pid_with_args(args: &[&str]) -> Option<u32> {
     None
 }
 
+/// `swarmseg run SC ARGS --no-viz -q --run-id RID [--bridge CFG] --out OUT`, with its own run
+/// registry and its output in `dir/run.out`, `dir/run.err`.
+fn run_cmd(
+    dir: &Path,
+    sc: &Path,
+    args: &[&str],
+    rid: &str,
+    bridge: Option<&PathBuf>,
+    out: &Path,
+    runtime: &Path,
+) -> Command {
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(sc)
+        .args(args)
+        .args(["--no-viz", "-q", "--run-id", rid]);
+    if let Some(b) = bridge {
+        c.arg("--bridge").arg(b);
+    }
+    c.arg("--out")
+        .arg(out)
+        .env("SWARMSEG_RUNTIME_DIR", runtime)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    c
+}
+
+/// Wait (at most 120 s) until the run in `out` has written `bytes` of metrics: it is moving.
+fn wait_metrics(out: &Path, bytes: u64) {
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < bytes {
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the run in {} made no progress",
+            out.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 fn json(p: &Path) -> serde_json::Value {
     let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     serde_json::from_str(&t).unwrap()
@@ -353,37 +394,22 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
     let cfg = bridge_config(&dir, &peers.endpoint, "barrier = true\n");
     let out = dir.join("run");
     let runtime = dir.join("runtime");
-    let mut c = Command::new(swarmseg_bin());
-    c.arg("run")
-        .arg(&sc)
-        .args([
-            "--mode",
-            "lockstep",
-            "--no-viz",
-            "-q",
-            "--run-id",
-            rid.as_str(),
-        ])
-        .arg("--bridge")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .env("SWARMSEG_RUNTIME_DIR", &runtime)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
-        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
-    let run = peers.procs.spawn("swarmseg run", c);
+    let run = peers.procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "lockstep"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &runtime,
+        ),
+    );
 
     // once the swarm moves, inject what a broken or hostile peer might publish on a bridged
     // robot's pose topic: 4 undecodable payloads and 1 well-formed pose from the past
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 2000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "the run made no progress"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_metrics(&out, 2000);
     // the ROS 2 graph, as zenoh-ros2-sdk's discovery (`ros2 topic info -v`) reads it
     let graph = Command::new(&py)
         .arg(repo().join("tests/bridge/ros_graph.py"))
@@ -565,37 +591,20 @@ fn the_watchdog_stops_the_robots_when_the_world_is_killed() {
     let cfg = bridge_config(&dir, &peers.endpoint, "world_gone_exit_s = 1.0\n");
     let out = dir.join("run");
     let runtime = dir.join("runtime");
-    let mut c = Command::new(swarmseg_bin());
-    c.arg("run")
-        .arg(&sc)
-        .args([
-            "--mode",
-            "realtime",
-            "--rate",
-            "30.3",
-            "--no-viz",
-            "-q",
-            "--run-id",
-            rid.as_str(),
-        ])
-        .arg("--bridge")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .env("SWARMSEG_RUNTIME_DIR", &runtime)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
-        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
-    let run = peers.procs.spawn("swarmseg run", c);
+    let run = peers.procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &runtime,
+        ),
+    );
     // the robots are moving (about 3 s of real time), then the world dies without a word
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 4000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "the run made no progress"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_metrics(&out, 4000);
     // the e-stop: SIGUSR1 latches every robot to zero until `arm` on the bridge's Zenoh key
     let bridge_pid = pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()])
         .expect("the bridge process of this run");
@@ -782,28 +791,18 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
     );
     std::fs::write(&cfg, text).unwrap();
     let out = dir.join("run");
-    let mut c = Command::new(swarmseg_bin());
-    c.arg("run")
-        .arg(&sc)
-        .args([
-            "--mode",
-            "realtime",
-            "--rate",
-            "30.3",
-            "--no-viz",
-            "-q",
-            "--run-id",
-            rid.as_str(),
-        ])
-        .arg("--bridge")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
-        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
-    let run = procs.spawn("swarmseg run", c);
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &dir.join("runtime"),
+        ),
+    );
     let st = procs.wait(run, 120.0);
     assert!(
         st.success(),
@@ -907,34 +906,19 @@ fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
     wait_line(procs.child(em), "READY", 30);
     let out = dir.join("run");
     let runtime = dir.join("runtime");
-    let mut c = Command::new(swarmseg_bin());
-    c.arg("run")
-        .arg(&sc)
-        .args([
-            "--mode",
-            "realtime",
-            "--rate",
-            "30.3",
-            "--no-viz",
-            "-q",
-            "--run-id",
-            rid.as_str(),
-        ])
-        .arg("--out")
-        .arg(&out)
-        .env("SWARMSEG_RUNTIME_DIR", &runtime)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
-        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
-    let run = procs.spawn("swarmseg run", c);
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 3000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "the run made no progress"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            None,
+            &out,
+            &runtime,
+        ),
+    );
+    wait_metrics(&out, 3000);
     let cfg = bridge_config(&dir, &endpoint, "");
     let mut b = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"));
     b.args(["--run", rid.as_str(), "--robots", "4,9", "--name", "late"])
@@ -1037,34 +1021,19 @@ fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
     let cfg = bridge_config(&dir, &endpoint, "");
     let out = dir.join("run");
     let runtime = dir.join("runtime");
-    let mut c = Command::new(swarmseg_bin());
-    c.arg("run")
-        .arg(&sc)
-        .args([
-            "--mode",
-            "lockstep",
-            "--no-viz",
-            "-q",
-            "--run-id",
-            rid.as_str(),
-        ])
-        .arg("--bridge")
-        .arg(&cfg)
-        .arg("--out")
-        .arg(&out)
-        .env("SWARMSEG_RUNTIME_DIR", &runtime)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
-        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
-    let run = procs.spawn("swarmseg run", c);
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 6000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(120),
-            "the run made no progress"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "lockstep"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &runtime,
+        ),
+    );
+    wait_metrics(&out, 6000);
     let bridge = pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()]).expect("the bridge");
     // SAFETY: the bridge our own launcher child started (found by its unique run id).
     unsafe {
