@@ -169,6 +169,25 @@ impl Bridges {
         out
     }
 
+    /// Take what bridges sent (claims take effect at tick `k`); robots' samples are not
+    /// expected here and are dropped.
+    fn drain(&mut self, link: &mut WorldLink, k: u64) -> Result<(), swarmseg_ipc::IpcError> {
+        let mut claims = Vec::new();
+        link.receive(|inc| match inc {
+            Incoming::BridgeClaim(c) => claims.push(c),
+            Incoming::BridgeReport {
+                robot,
+                tick,
+                report,
+            } => self.report(robot, tick, report),
+            _ => {}
+        })?;
+        for c in claims {
+            self.claim(c, k);
+        }
+        Ok(())
+    }
+
     fn covers(&self, ids: &[u32]) -> bool {
         ids.iter().all(|&r| self.robots[r as usize].is_some())
     }
@@ -256,23 +275,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                 info.run_id
             );
             link.wait(Duration::from_millis(50))?;
-            let mut claims = Vec::new();
-            let mut reports = Vec::new();
-            link.receive(|inc| match inc {
-                Incoming::BridgeClaim(c) => claims.push(c),
-                Incoming::BridgeReport {
-                    robot,
-                    tick,
-                    report,
-                } => reports.push((robot, tick, report)),
-                _ => {}
-            })?;
-            for c in claims {
-                bridges.claim(c, 0);
-            }
-            for (r, t, rep) in reports {
-                bridges.report(r, t, rep);
-            }
+            bridges.drain(&mut link, 0)?;
         }
     }
     let mut rec = Recorder::create(
@@ -541,19 +544,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
                     break;
                 }
                 link.wait(deadline - now)?;
-                let mut claims = Vec::new();
-                link.receive(|inc| match inc {
-                    Incoming::BridgeClaim(c) => claims.push(c),
-                    Incoming::BridgeReport {
-                        robot,
-                        tick,
-                        report,
-                    } => bridges.report(robot, tick, report),
-                    _ => {}
-                })?;
-                for c in claims {
-                    bridges.claim(c, k + 1);
-                }
+                bridges.drain(&mut link, k + 1)?;
             }
         }
         if last_report.elapsed() > Duration::from_millis(100) {

@@ -117,13 +117,13 @@ fn default_projection() -> f64 {
     0.05
 }
 fn default_wheel_radius() -> f64 {
-    0.016
+    swarmseg_core::unicycle::UnicycleLimits::robotarium().wheel_radius
 }
 fn default_axle() -> f64 {
-    0.105
+    swarmseg_core::unicycle::UnicycleLimits::robotarium().axle_length
 }
 fn default_wheel_speed() -> f64 {
-    12.5
+    swarmseg_core::unicycle::UnicycleLimits::robotarium().max_wheel_speed
 }
 
 impl Default for RobotDefaults {
