@@ -243,6 +243,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
         "d": run.scenario.d,
         "comm": run.scenario.comm_radius,
         "ref": run.scenario.reference_point,
+        "bridged": run.bridged(),
         "bounds": bounds,
         "ticks": frames.iter().map(|f| f.tick).collect::<Vec<_>>(),
         "times": frames.iter().map(|f| micro(f.time)).collect::<Vec<_>>(),
