@@ -515,6 +515,19 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
         "lockstep waited in vain for the bridge"
     );
 
+    // the pictures mark the bridged robots (the replay's data names them)
+    let o = Command::new(swarmseg_bin())
+        .arg("report")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("\"bridged\":[2,5,8,11,14]"),
+        "report.html does not name the bridged robots"
+    );
+
     let b = json(&out.join("bridge-ros2.json"));
     assert_eq!(b["exit"], "world said stop");
     assert_eq!(b["malformed_payloads"], garbage.len() as u64, "{b}");
