@@ -210,14 +210,6 @@ fn main() -> ExitCode {
     }
 }
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
 fn run(a: Args) -> anyhow::Result<ExitCode> {
     let info = RunInfo::load(&a.run)?;
     let sc_path = info.run_dir.join("scenario.toml");
@@ -576,11 +568,11 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         rt.insert("rate_hz".into(), a.rate.into());
         rt.insert(
             "lateness_ms_p50".into(),
-            percentile(&mut lateness_ms, 0.5).into(),
+            swarmseg_core::metrics::percentile(&mut lateness_ms, 0.5).into(),
         );
         rt.insert(
             "lateness_ms_p99".into(),
-            percentile(&mut lateness_ms, 0.99).into(),
+            swarmseg_core::metrics::percentile(&mut lateness_ms, 0.99).into(),
         );
     }
     rt.insert("late_actions".into(), late_total.into());

@@ -156,14 +156,6 @@ fn main() -> ExitCode {
 #[error("{0}")]
 struct BadInput(String);
 
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
-}
-
 fn run(a: Args) -> anyhow::Result<ExitCode> {
     let cfg = BridgeConfig::load(&a.config).map_err(|e| BadInput(e.to_string()))?;
     let specs = cfg.resolve(a.robots.as_deref()).map_err(BadInput)?;
@@ -565,8 +557,8 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     stats.stale_poses = robots.iter().map(|r| r.filter.stale).sum();
     stats.out_of_order_poses = robots.iter().map(|r| r.filter.out_of_order).sum();
     stats.rejected_from_world = link.rejected;
-    stats.latency_ms_p50 = percentile(&mut latencies, 0.5);
-    stats.latency_ms_p99 = percentile(&mut latencies, 0.99);
+    stats.latency_ms_p50 = swarmseg_core::metrics::percentile(&mut latencies, 0.5);
+    stats.latency_ms_p99 = swarmseg_core::metrics::percentile(&mut latencies, 0.99);
     stats.latency_ms_max = latencies.last().copied().unwrap_or(0.0);
     stats.exit = exit.into();
     std::fs::write(&stats_path, serde_json::to_string_pretty(&stats)? + "\n")

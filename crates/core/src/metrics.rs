@@ -174,6 +174,16 @@ pub fn uniformity_error(
     }
 }
 
+/// The q-quantile (0 ≤ q ≤ 1) of `v` by nearest rank, sorting `v` in place; 0 when empty.
+/// Used for the latency and lateness figures of the runtime and the bridge.
+pub fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize]
+}
+
 /// Smallest distance between two alive robots, by brute force (O(N²)); `f64::INFINITY` with
 /// fewer than two robots. The engine uses its spatial grid instead where it can.
 pub fn min_distance(positions: &[Vec3], alive: &[bool]) -> f64 {
@@ -333,5 +343,14 @@ mod tests {
         assert!((min_distance(&p, &[true, true, false]) - 5.0).abs() < 1e-15);
         // robot 0 heard both others, robot 1 one, robot 2 none: mean(1, .5, 0) = .5
         assert!((information_fraction(&[2, 1, 0], &[true; 3]) - 0.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn percentile_by_nearest_rank() {
+        let mut v = vec![5.0, 1.0, 4.0, 2.0, 3.0];
+        assert_eq!(percentile(&mut v, 0.5), 3.0);
+        assert_eq!(percentile(&mut v, 0.99), 5.0);
+        assert_eq!(percentile(&mut v, 0.0), 1.0);
+        assert_eq!(percentile(&mut [], 0.5), 0.0);
     }
 }

@@ -488,12 +488,10 @@ impl Samples {
             return None;
         }
         let mut v: Vec<f64> = self.recent.iter().copied().collect();
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
         Some(Summary {
             count: self.count,
-            p50: at(0.5),
-            p99: at(0.99),
+            p50: swarmseg_core::metrics::percentile(&mut v, 0.5),
+            p99: swarmseg_core::metrics::percentile(&mut v, 0.99),
             max: self.max,
             mean: self.sum / self.count as f64,
         })
