@@ -322,7 +322,6 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         });
         // a dead bridge's robots fail (their bodies stop where they were last measured)
         for r in bridges.reap(k, false) {
-            engine.set_external(r as usize, true);
             engine.fail(r as usize, BodyFate::Stop);
         }
         // bridged bodies: the world takes their state from the bridge's latest report

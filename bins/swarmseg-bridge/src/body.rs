@@ -48,13 +48,10 @@ impl Tracked {
     /// `dt`: the point's velocity advanced by u·dt, eq. (A.8) inverted for (v, ω), then both
     /// wheels scaled together to the limits. Returns (v, ω, scale ≤ 1).
     pub fn command(&self, u: &Vec3, dt: f64, d: f64, limits: &UnicycleLimits) -> (f64, f64, f64) {
-        let Some(s) = self.state else {
-            return (0.0, 0.0, 1.0);
-        };
-        let (_, pv) = s.projection(d);
-        let want = unicycle::desired_point_velocity(&pv, u, dt);
-        let (v, w) = unicycle::velocity_command(s.theta, d, &want);
-        unicycle::saturate(v, w, limits)
+        match self.desired(u, dt, d) {
+            Some(want) => self.command_for(&want, d, limits),
+            None => (0.0, 0.0, 1.0),
+        }
     }
 }
 

@@ -163,17 +163,8 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     // the run and the ids first: a typo should not wait for a Zenoh session
     let info = swarmseg_ipc::registry::RunInfo::load(&a.run)
         .map_err(|e| BadInput(format!("--run {}: {e}", a.run)))?;
-    if let Some(&bad) = ids.iter().find(|&&r| r >= info.robots) {
-        return Err(BadInput(format!(
-            "--robots: robot {bad} does not exist (run {} has robots 0..{})",
-            a.run, info.robots
-        ))
-        .into());
-    }
-    let mut seen = std::collections::BTreeSet::new();
-    if let Some(&dup) = ids.iter().find(|&&r| !seen.insert(r)) {
-        return Err(BadInput(format!("--robots: robot {dup} is listed twice")).into());
-    }
+    swarmseg_ipc::bridge::check_claim(&info, &ids)
+        .map_err(|e| BadInput(format!("--robots: {e}")))?;
     install_signals();
     let mut ros = RosNode::open(&cfg.zenoh)?;
     let watchdog_s = cfg.safety.watchdog_ms * 1e-3;

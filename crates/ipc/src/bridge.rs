@@ -25,6 +25,24 @@ pub enum FromWorld {
     Stop { tick: u64 },
 }
 
+/// Can a bridge claim `robots` in this run? (They exist and are distinct.) A readable reason
+/// if not.
+pub fn check_claim(info: &RunInfo, robots: &[u32]) -> Result<(), String> {
+    let mut seen = std::collections::BTreeSet::new();
+    for &r in robots {
+        if r >= info.robots {
+            return Err(format!(
+                "robot {r} does not exist (run {} has robots 0..{})",
+                info.run_id, info.robots
+            ));
+        }
+        if !seen.insert(r) {
+            return Err(format!("robot {r} is listed twice"));
+        }
+    }
+    Ok(())
+}
+
 pub struct BridgeLink {
     pub info: RunInfo,
     pub robots: Vec<u32>,
@@ -46,18 +64,7 @@ impl BridgeLink {
     /// Attach to run `run_id` and claim `robots` (ids must exist and be distinct).
     pub fn connect(run_id: &str, robots: &[u32], name: &str) -> Result<Self, IpcError> {
         let info = RunInfo::load(run_id)?;
-        let mut seen = std::collections::BTreeSet::new();
-        for &r in robots {
-            if r >= info.robots {
-                return Err(IpcError::Malformed(format!(
-                    "robots = {r}: the run has {} robots (ids 0..{})",
-                    info.robots, info.robots
-                )));
-            }
-            if !seen.insert(r) {
-                return Err(IpcError::Malformed(format!("robots = {r}: listed twice")));
-            }
-        }
+        check_claim(&info, robots).map_err(IpcError::Malformed)?;
         let n = info.robots as usize;
         let cfg = services::config(&info.prefix)?;
         let node = ice!(

@@ -434,6 +434,7 @@ impl<M: Clone> Engine<M> {
         // 5. act
         let integ = self.scenario.integrator;
         let uni = self.scenario.unicycle;
+        let mut diverged = false;
         for i in 0..self.states.len() {
             if self.alive[i] && !self.external[i] {
                 match uni {
@@ -457,12 +458,13 @@ impl<M: Clone> Engine<M> {
                     }
                 }
                 self.positions[i] = self.states[i].position;
+                // one sum per body: any NaN or infinity makes it non-finite (bridged bodies
+                // come from reports the link already checked)
+                let st = &self.states[i];
+                diverged |= !(st.position.sum() + st.velocity.sum()).is_finite();
             }
         }
-        let finite = |v: &Vec3| v.iter().all(|x| x.is_finite());
-        if (0..self.states.len()).any(|i| {
-            self.alive[i] && !(finite(&self.states[i].position) && finite(&self.states[i].velocity))
-        }) {
+        if diverged {
             // a run whose numbers blew up proves nothing: stop it and say so
             self.progress.diverged_tick = Some(k);
             self.progress.settled_tick = None;
