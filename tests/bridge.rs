@@ -176,6 +176,32 @@ fn wait_line(child: &mut Child, prefix: &str, secs: u64) -> String {
         .unwrap_or_else(|_| panic!("no {prefix:?} line within {secs} s"))
 }
 
+/// A Zenoh router (eclipse-zenoh) on a free loopback port, multicast off: its endpoint.
+fn start_router(procs: &mut Procs, py: &Path, stderr: Stdio) -> String {
+    let mut r = Command::new(py);
+    r.arg(repo().join("tests/bridge/zenoh_router.py"))
+        .args(["--listen", "tcp/127.0.0.1:0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(stderr);
+    let k = procs.spawn("router", r);
+    let ready = wait_line(procs.child(k), "READY", 30);
+    ready
+        .split_whitespace()
+        .nth(1)
+        .expect("READY <endpoint>")
+        .to_string()
+}
+
+/// `--poses=x,y,θ;...` for the Robotarium node and the emulator.
+fn poses_arg(poses: &[[f64; 3]]) -> String {
+    let each: Vec<String> = poses
+        .iter()
+        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
+        .collect();
+    format!("--poses={}", each.join(";"))
+}
+
 struct Peers {
     procs: Procs,
     endpoint: String,
@@ -192,28 +218,18 @@ fn start_peers(
     extra: &[&str],
 ) -> Peers {
     let mut procs = Procs::default();
-    let mut r = Command::new(py);
-    r.arg(repo().join("tests/bridge/zenoh_router.py"))
-        .args(["--listen", "tcp/127.0.0.1:0"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(dir.join("router.err")).unwrap());
-    let k = procs.spawn("router", r);
-    let ready = wait_line(procs.child(k), "READY", 30);
-    let endpoint = ready
-        .split_whitespace()
-        .nth(1)
-        .expect("READY <endpoint>")
-        .to_string();
+    let endpoint = start_router(
+        &mut procs,
+        py,
+        std::fs::File::create(dir.join("router.err"))
+            .unwrap()
+            .into(),
+    );
     let node_report = dir.join("node.json");
-    let pose_arg: Vec<String> = poses
-        .iter()
-        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
-        .collect();
     let mut n = Command::new(py);
     n.arg(repo().join("tests/bridge/robotarium_node.py"))
         .args(["--router", &endpoint, "--names", &names.join(",")])
-        .arg(format!("--poses={}", pose_arg.join(";")))
+        .arg(poses_arg(poses))
         .args(["--report".as_ref(), node_report.as_os_str()])
         .args(extra)
         .stdin(Stdio::null())
@@ -768,24 +784,12 @@ fn stamped_commands_and_motion_capture_poses_through_the_hw_emulator() {
     text.push_str("[[faults.robot]]\ntick = 60\nrobot = 7\nkind = \"freeze\"\nticks = 60\n");
     std::fs::write(&sc, text).unwrap();
     let mut procs = Procs::default();
-    let mut r = Command::new(&py);
-    r.arg(repo().join("tests/bridge/zenoh_router.py"))
-        .args(["--listen", "tcp/127.0.0.1:0"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null());
-    let k = procs.spawn("router", r);
-    let ready = wait_line(procs.child(k), "READY", 30);
-    let endpoint = ready.split_whitespace().nth(1).unwrap().to_string();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
     let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
-    let pose_arg: Vec<String> = poses
-        .iter()
-        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
-        .collect();
     let report = dir.join("emulator.json");
     let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
     e.args(["--connect", &endpoint, "--names", &names.join(",")])
-        .arg(format!("--poses={}", pose_arg.join(";")))
+        .arg(poses_arg(&poses))
         .args(["--feedback", "pose_stamped", "--command", "twist_stamped"])
         .args(["--pose-topic", "mocap/{name}/pose", "--rate", "30.3"])
         .args(["--latency-ms", "20", "--pose-noise", "0.002", "--seed", "9"])
@@ -890,15 +894,7 @@ fn a_bridge_attached_to_a_running_swarm_takes_over_its_robots() {
     let text = &text[..text.find("[bridge]").unwrap()];
     std::fs::write(&sc, text).unwrap();
     let mut procs = Procs::default();
-    let mut r = Command::new(&py);
-    r.arg(repo().join("tests/bridge/zenoh_router.py"))
-        .args(["--listen", "tcp/127.0.0.1:0"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null());
-    let k = procs.spawn("router", r);
-    let ready = wait_line(procs.child(k), "READY", 30);
-    let endpoint = ready.split_whitespace().nth(1).unwrap().to_string();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
     let report = dir.join("emulator.json");
     let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
     e.args([
@@ -1003,19 +999,7 @@ fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
     let bridged = [3u32, 10];
     let (sc, poses) = scenario(&dir, 17, 400, &bridged);
     let mut procs = Procs::default();
-    let mut r = Command::new(&py);
-    r.arg(repo().join("tests/bridge/zenoh_router.py"))
-        .args(["--listen", "tcp/127.0.0.1:0"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null());
-    let k = procs.spawn("router", r);
-    let ready = wait_line(procs.child(k), "READY", 30);
-    let endpoint = ready.split_whitespace().nth(1).unwrap().to_string();
-    let pose_arg: Vec<String> = poses
-        .iter()
-        .map(|p| format!("{},{},{}", p[0], p[1], p[2]))
-        .collect();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
     let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
     e.args([
         "--connect",
@@ -1025,7 +1009,7 @@ fn a_dead_bridge_fails_its_robots_and_the_run_goes_on() {
         "--rate",
         "50",
     ])
-    .arg(format!("--poses={}", pose_arg.join(";")))
+    .arg(poses_arg(&poses))
     .stdin(Stdio::null())
     .stdout(Stdio::piped())
     .stderr(Stdio::null());
