@@ -12,15 +12,13 @@
 //! path). Without it the test prints why and passes, unless `SWARMSEG_REQUIRE_BROWSER` is set
 //! (CI sets it), in which case it fails.
 
+mod common;
 use std::io::Write as _;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use swarmseg_viz::palette::group_rgb;
-use swarmseg_world::recorder::{Recorder, Summary, claim_run_dir};
-use swarmseg_world::scenario::ScenarioFile;
-use swarmseg_world::sim::Sim;
 
 /// d of the default scenario.
 const D: f64 = 2.4;
@@ -45,21 +43,6 @@ fn unique_dir(tag: &str) -> PathBuf {
         .join(format!("browser-{tag}-{}-{k}-{nanos}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
-}
-
-fn small_run(dir: &Path) {
-    let mut file = ScenarioFile::default_scenario();
-    file.steps = 1500;
-    let scenario = file.validate().expect("the default scenario validates");
-    claim_run_dir(dir, false).expect("claim run dir");
-    let mut rec = Recorder::create(dir, &scenario.file.to_toml(), scenario.controller.columns())
-        .expect("recorder");
-    let mut sim = Sim::radial(scenario);
-    while !sim.engine.is_done() {
-        sim.step(Some(&mut rec)).expect("step");
-    }
-    rec.finish(&Summary::from_engine(&sim.engine, "sim", 0.0, false))
-        .expect("finish");
 }
 
 /// The Chromium binary, or None (after saying why) when the test is to be skipped.
@@ -281,7 +264,7 @@ fn centroid(p: &[(i64, i64)]) -> (f64, f64) {
 fn report_replays_in_chromium_and_the_scrub_bar_moves_the_frame() {
     let Some(bin) = chromium() else { return };
     let dir = unique_dir("report");
-    small_run(&dir);
+    common::small_run(&dir);
     let report = swarmseg_viz::write_report(&dir).expect("write_report");
     let work = dir.join("chromium");
     std::fs::create_dir_all(&work).expect("work dir");

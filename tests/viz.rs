@@ -5,11 +5,9 @@
 //! drawn in its group's colour where it is, each group lies on its circle (k+1)·d about the
 //! reference point, the plot is to scale, and the legend is there.
 
+mod common;
 use std::path::{Path, PathBuf};
 use swarmseg_viz::palette::group_rgb;
-use swarmseg_world::recorder::{Recorder, Summary, claim_run_dir};
-use swarmseg_world::scenario::ScenarioFile;
-use swarmseg_world::sim::Sim;
 
 /// d of the default scenario (thesis Sec. 5.2.2.1: 0.5·c − ε, c = 5, ε = 0.1).
 const D: f64 = 2.4;
@@ -24,28 +22,6 @@ fn unique_dir(tag: &str) -> PathBuf {
         .join(format!("viz-{tag}-{}-{k}-{nanos}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
-}
-
-/// Final robot (group, x, y) of a fresh 1,500-tick default run written to `dir`.
-fn small_run(dir: &Path) -> Vec<(u16, f64, f64)> {
-    let mut file = ScenarioFile::default_scenario();
-    file.steps = 1500;
-    let scenario = file.validate().expect("the default scenario validates");
-    claim_run_dir(dir, false).expect("claim run dir");
-    let mut rec = Recorder::create(dir, &scenario.file.to_toml(), scenario.controller.columns())
-        .expect("recorder");
-    let mut sim = Sim::radial(scenario);
-    while !sim.engine.is_done() {
-        sim.step(Some(&mut rec)).expect("step");
-    }
-    rec.finish(&Summary::from_engine(&sim.engine, "sim", 0.0, false))
-        .expect("finish");
-    sim.engine
-        .states()
-        .iter()
-        .zip(sim.engine.groups())
-        .map(|(s, g)| (*g, s.position.x, s.position.y))
-        .collect()
 }
 
 struct Image {
@@ -96,7 +72,7 @@ impl Image {
 #[test]
 fn snapshot_shows_each_group_on_its_circle_to_scale_with_a_legend() {
     let dir = unique_dir("snapshot");
-    let robots = small_run(&dir);
+    let robots = common::small_run(&dir);
     let files = swarmseg_viz::render_run(&dir).expect("render_run");
     for name in [
         "snapshot.png",
@@ -181,7 +157,7 @@ fn snapshot_shows_each_group_on_its_circle_to_scale_with_a_legend() {
 #[test]
 fn report_is_self_contained_and_holds_the_trajectory() {
     let dir = unique_dir("report");
-    let robots = small_run(&dir);
+    let robots = common::small_run(&dir);
     let p = swarmseg_viz::write_report(&dir).expect("write_report");
     assert_eq!(p, dir.join("report.html"));
     let html = std::fs::read_to_string(&p).expect("read report");
@@ -251,7 +227,7 @@ fn report_is_self_contained_and_holds_the_trajectory() {
 #[test]
 fn a_bad_trajectory_line_is_an_error_naming_file_and_line() {
     let dir = unique_dir("badcsv");
-    small_run(&dir);
+    common::small_run(&dir);
     let tp = dir.join("trajectory.csv");
     let text = std::fs::read_to_string(&tp).expect("read");
     let mut lines: Vec<String> = text.lines().map(str::to_string).collect();

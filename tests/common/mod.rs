@@ -146,3 +146,34 @@ pub fn wait_progress(dir: &Path, bytes: u64, secs: u64) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// Final robot (group, x, y) of a fresh 1,500-tick default run written to `dir`.
+pub fn small_run(dir: &Path) -> Vec<(u16, f64, f64)> {
+    let mut file = swarmseg_world::scenario::ScenarioFile::default_scenario();
+    file.steps = 1500;
+    let scenario = file.validate().expect("the default scenario validates");
+    swarmseg_world::recorder::claim_run_dir(dir, false).expect("claim run dir");
+    let mut rec = swarmseg_world::recorder::Recorder::create(
+        dir,
+        &scenario.file.to_toml(),
+        scenario.controller.columns(),
+    )
+    .expect("recorder");
+    let mut sim = swarmseg_world::sim::Sim::radial(scenario);
+    while !sim.engine.is_done() {
+        sim.step(Some(&mut rec)).expect("step");
+    }
+    rec.finish(&swarmseg_world::recorder::Summary::from_engine(
+        &sim.engine,
+        "sim",
+        0.0,
+        false,
+    ))
+    .expect("finish");
+    sim.engine
+        .states()
+        .iter()
+        .zip(sim.engine.groups())
+        .map(|(s, g)| (*g, s.position.x, s.position.y))
+        .collect()
+}
