@@ -1,3 +1,6 @@
+//! Where a radial run blows up: every K ticks (default 100), the largest |u| and |v| and the
+//! mean virtual point. `cargo run --release -p swarmseg-world --example diverge -- SCENARIO [K]`
+//! (docs/results.md, Fig. 5.19).
 use swarmseg_world::scenario::ScenarioFile;
 use swarmseg_world::sim::Sim;
 fn main() {
