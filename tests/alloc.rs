@@ -55,7 +55,8 @@ fn steady_state_ticks_allocate_nothing() {
     let mut f = swarmseg_world::scenario::ScenarioFile::default_scenario();
     f.groups.sizes = vec![10; 5];
     f.steps = 10_000;
-    let mut sim = swarmseg_world::sim::Sim::radial(f.validate().unwrap());
+    let mut sim =
+        swarmseg_world::sim::Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     let during = steady_allocations(|| {
         sim.step(None).unwrap();
     });
@@ -70,7 +71,9 @@ fn steady_state_curve_ticks_allocate_nothing() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/curve-a.toml");
     let mut f = swarmseg_world::scenario::ScenarioFile::load(&path).unwrap();
     f.steps = 10_000;
-    let mut sim = swarmseg_world::sim::Sim::curve(f.validate().unwrap());
+    let mut sim = swarmseg_world::sim::Sim::<swarmseg_control::curve::CurveController>::new(
+        f.validate().unwrap(),
+    );
     let during = steady_allocations(|| {
         sim.step(None).unwrap();
     });

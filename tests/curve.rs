@@ -11,7 +11,7 @@ fn example(name: &str) -> ScenarioFile {
 }
 
 fn run(f: &ScenarioFile) -> Sim<swarmseg_control::curve::CurveController> {
-    let mut sim = Sim::curve(f.validate().unwrap());
+    let mut sim = Sim::<swarmseg_control::curve::CurveController>::new(f.validate().unwrap());
     while !sim.engine.is_done() {
         sim.step(None).unwrap();
     }
@@ -84,7 +84,12 @@ fn bad_curve_settings_name_field_and_constraint() {
             .unwrap_err()
             .to_string()
     };
-    let e = err("curve = \"a\"", "curve = \"zigzag\"");
+    let e = ScenarioFile::parse(
+        &base.replace("curve = \"a\"", "curve = \"zigzag\""),
+        std::path::Path::new("x.toml"),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(
         e.contains("controller.curve") && e.contains("zigzag"),
         "{e}"

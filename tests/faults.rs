@@ -24,7 +24,7 @@ fn run(f: &ScenarioFile, tag: &str) -> Rows {
     claim_run_dir(&dir, false).unwrap();
     let sc = f.validate().unwrap();
     let mut rec = Recorder::create(&dir, &sc.file.to_toml(), sc.controller.columns()).unwrap();
-    let mut sim = Sim::radial(sc);
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(sc);
     while !sim.engine.is_done() {
         sim.step(Some(&mut rec)).unwrap();
     }
@@ -149,7 +149,7 @@ fn bernoulli_loss_drops_the_configured_fraction() {
     f.steps = 3000;
     f.faults = toml::from_str("[loss]\nmodel = \"bernoulli\"\np = 0.3\n").unwrap();
     let sc = f.validate().unwrap();
-    let mut sim = Sim::radial(sc);
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(sc);
     while !sim.engine.is_done() {
         sim.step(None).unwrap();
     }
@@ -163,7 +163,7 @@ fn a_fixed_delay_holds_every_copy_for_its_ticks() {
     let mut f = ScenarioFile::default_scenario();
     f.steps = 500;
     f.faults = toml::from_str("[delay]\nmodel = \"fixed\"\nticks = 4\n").unwrap();
-    let mut sim = Sim::radial(f.validate().unwrap());
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     let mut delivered_first = None;
     while !sim.engine.is_done() {
         let m = sim.step(None).unwrap();

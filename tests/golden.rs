@@ -20,7 +20,7 @@ const SEED: u64 = 11;
 const RECORD_EVERY: u64 = 7;
 
 /// (new name, old name): columns renamed since the expected file was written.
-const RENAMED: &[(&str, &str)] = &[];
+const RENAMED: &[(&str, &str)] = &[("segregation_error", "radial_error")];
 
 /// The columns the hashes cover (old names), as they were when the expected file was written.
 const METRICS_COLUMNS: &[&str] = &[
@@ -76,21 +76,31 @@ fn old_name(name: &str) -> &str {
 fn csv_hash(path: &Path, columns: Option<&[&str]>) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("a header").split(',').map(old_name).collect();
+    let header: Vec<&str> = lines
+        .next()
+        .expect("a header")
+        .split(',')
+        .map(old_name)
+        .collect();
     let pick: Vec<usize> = match columns {
         None => (0..header.len()).collect(),
-        Some(cols) => cols
-            .iter()
-            .map(|c| {
-                header
-                    .iter()
-                    .position(|h| h == c)
-                    .unwrap_or_else(|| panic!("{}: no column {c} in {header:?}", path.display()))
-            })
-            .collect(),
+        Some(cols) => {
+            cols.iter()
+                .map(|c| {
+                    header.iter().position(|h| h == c).unwrap_or_else(|| {
+                        panic!("{}: no column {c} in {header:?}", path.display())
+                    })
+                })
+                .collect()
+        }
     };
     let mut h = Sha256::new();
-    let row = |fields: &[&str]| pick.iter().map(|&k| fields[k]).collect::<Vec<_>>().join(",");
+    let row = |fields: &[&str]| {
+        pick.iter()
+            .map(|&k| fields[k])
+            .collect::<Vec<_>>()
+            .join(",")
+    };
     h.update(row(&header).as_bytes());
     h.update(b"\n");
     for line in lines {
@@ -126,7 +136,12 @@ fn scenarios() -> Vec<PathBuf> {
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|e| e == "toml"))
         // a bridge configuration, not a scenario
-        .filter(|p| !p.file_name().unwrap().to_string_lossy().starts_with("bridge-"))
+        .filter(|p| {
+            !p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("bridge-")
+        })
         .collect();
     out.sort();
     out
@@ -147,7 +162,11 @@ fn run_one(scenario: &Path, out: &Path) -> String {
         .arg("--out")
         .arg(out);
     let (status, _, err) = common::run_ok(c, 600);
-    assert!(status.success(), "{}: swarmseg sim failed: {err}", scenario.display());
+    assert!(
+        status.success(),
+        "{}: swarmseg sim failed: {err}",
+        scenario.display()
+    );
     format!(
         "{}\t{}\t{}\t{}",
         scenario.file_name().unwrap().to_string_lossy(),
@@ -183,7 +202,9 @@ fn every_example_gives_the_recorded_bits() {
         match want.get(name) {
             Some(w) if *w == l => {}
             Some(w) => wrong.push(format!("changed:\n  want {w}\n  got  {l}")),
-            None => wrong.push(format!("new scenario (add it with SWARMSEG_GOLDEN_WRITE=1): {l}")),
+            None => wrong.push(format!(
+                "new scenario (add it with SWARMSEG_GOLDEN_WRITE=1): {l}"
+            )),
         }
     }
     assert!(wrong.is_empty(), "{}", wrong.join("\n"));

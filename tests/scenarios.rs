@@ -12,7 +12,7 @@ fn example(name: &str) -> ScenarioFile {
 }
 
 fn run_to_end(f: &ScenarioFile) -> Sim<swarmseg_control::radial::Radial> {
-    let mut sim = Sim::radial(f.validate().unwrap());
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     while !sim.engine.is_done() {
         sim.step(None).unwrap();
     }
@@ -87,8 +87,8 @@ fn a_run_that_blows_up_is_reported_diverged_not_segregated() {
     // the thesis's γ = 8 at the Robotarium's dt = 0.033 s: the stepped consensus (4.34) is
     // unstable with this many neighbours in range (docs/results.md, Fig. 5.19)
     let mut f = example("radial-robotarium.toml");
-    if let swarmseg_world::scenario::ControllerFile::Radial { gamma, .. } = &mut f.controller {
-        *gamma = 8.0;
+    if let swarmseg_world::scenario::ControllerFile::Radial(r) = &mut f.controller {
+        r.gamma = 8.0;
     }
     let sim = run_to_end(&f);
     let p = sim.engine.progress();
@@ -108,7 +108,7 @@ fn a_run_that_blows_up_is_reported_diverged_not_segregated() {
 #[test]
 fn unicycle_bodies_segregate_and_respect_the_wheel_limit() {
     let f = example("radial-robotarium-unicycle.toml");
-    let mut sim = Sim::radial(f.validate().unwrap());
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     let lim = swarmseg_core::unicycle::UnicycleLimits::robotarium();
     let mut worst: f64 = 0.0;
     while !sim.engine.is_done() {

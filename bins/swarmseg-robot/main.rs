@@ -4,11 +4,12 @@
 
 use clap::Parser;
 use std::process::ExitCode;
+use swarmseg_control::{ControllerKind, KindVisitor};
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_ipc::robot::{RobotLink, run_robot};
-use swarmseg_world::scenario::ControllerSpec;
+use swarmseg_world::Scenario;
 use swarmseg_world::scenario::ScenarioFile;
-use swarmseg_world::sim::{curve_brain, radial_brain};
+use swarmseg_world::sim::brain;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -56,14 +57,26 @@ fn run(a: &Args) -> anyhow::Result<()> {
         link.publish_raw(0, 3, &[0xde, 0xad, 0xbe, 0xef, k as u8], 5)?;
         link.publish_raw(0, 77, &[], 0)?;
     }
-    let k = a.robot as usize;
-    match scenario.controller {
-        ControllerSpec::Radial(_) => {
-            run_robot(&mut link, &mut radial_brain(&scenario, k), scenario.dt)?
-        }
-        ControllerSpec::Curve { .. } => {
-            run_robot(&mut link, &mut curve_brain(&scenario, k), scenario.dt)?
-        }
-    };
-    Ok(())
+    let spec = scenario.controller;
+    spec.visit(RunRobot {
+        link: &mut link,
+        scenario: &scenario,
+        robot: a.robot as usize,
+    })
+}
+
+/// Runs robot `robot`'s brain of whichever kind the scenario names (the registry calls back).
+struct RunRobot<'a> {
+    link: &'a mut RobotLink,
+    scenario: &'a Scenario,
+    robot: usize,
+}
+
+impl KindVisitor for RunRobot<'_> {
+    type Output = anyhow::Result<()>;
+    fn visit<K: ControllerKind>(self, spec: &K::Spec) -> anyhow::Result<()> {
+        let mut b = brain::<K>(self.scenario, spec, self.robot);
+        run_robot(self.link, &mut b, self.scenario.dt)?;
+        Ok(())
+    }
 }

@@ -159,7 +159,7 @@ pub fn small_run(dir: &Path) -> Vec<(u16, f64, f64)> {
         scenario.controller.columns(),
     )
     .expect("recorder");
-    let mut sim = swarmseg_world::sim::Sim::radial(scenario);
+    let mut sim = swarmseg_world::sim::Sim::<swarmseg_control::radial::Radial>::new(scenario);
     while !sim.engine.is_done() {
         sim.step(Some(&mut rec)).expect("step");
     }

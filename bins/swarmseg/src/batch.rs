@@ -105,7 +105,7 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
             while !sim.is_done() {
                 let m = sim.step(None).expect("no recorder, no I/O error");
                 if m.tick % every == 0 {
-                    series.push(m.radial.value());
+                    series.push(m.segregation.value());
                 }
             }
             let p = sim.progress();

@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_core::cluster::cluster_overlap;
 use swarmseg_core::rng::scenario_rng;
+use swarmseg_world::scenario::ControllerFile;
 use swarmseg_world::scenario::{InitialFile, ScenarioFile};
 use swarmseg_world::sim::Sim;
 
@@ -51,7 +52,15 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     )?;
     let steps = a.steps.unwrap_or(20_000);
     let mut cells = Vec::new();
-    for (k, curve) in ["a", "b", "c"].into_iter().enumerate() {
+    use swarmseg_core::curves::CurveKind;
+    for (k, (curve, kind)) in [
+        ("a", CurveKind::A),
+        ("b", CurveKind::B),
+        ("c", CurveKind::C),
+    ]
+    .into_iter()
+    .enumerate()
+    {
         for r in 0..50u64 {
             let seed = a.seed + 1000 * k as u64 + r;
             let mut rng = scenario_rng(seed, 5);
@@ -65,10 +74,9 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             f.initial = InitialFile::Explicit {
                 positions: spread(groups * per as usize, seed),
             };
-            let text = f
-                .to_toml()
-                .replace("curve = \"a\"", &format!("curve = \"{curve}\""));
-            let f = ScenarioFile::parse(&text, std::path::Path::new("fig-5-14"))?;
+            if let ControllerFile::Curve(c) = &mut f.controller {
+                c.curve = kind;
+            }
             cells.push((curve, f.validate()?));
         }
     }
@@ -88,13 +96,12 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             let t = Instant::now();
             let (groups, per_group, seed) = (sc.group_sizes.len(), sc.group_sizes[0], sc.seed);
             let dims = sc.dims;
-            let rb = match sc.controller {
-                swarmseg_world::scenario::ControllerSpec::Curve { robot_radius, .. } => {
-                    robot_radius
-                }
-                _ => unreachable!("fig-5-14 runs curve scenarios"),
-            };
-            let mut sim = Sim::curve(sc);
+            let rb = sc
+                .controller
+                .measure()
+                .robot_radius()
+                .expect("fig-5-14 runs curve scenarios, which count collisions");
+            let mut sim = Sim::<swarmseg_control::curve::CurveController>::new(sc);
             let mut series = Vec::new();
             // Santos et al. (2014): summed pairwise hull overlap, as in Fig. 5.14
             let overlap = |sim: &Sim<_>| {

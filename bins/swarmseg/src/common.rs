@@ -170,17 +170,20 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
         (false, Some(t)) => format!("NOT segregated at the end (was at tick {t})"),
         _ => "NOT segregated".into(),
     };
-    let shape = if s.controller == "curve" {
+    // a measure that counts collisions (cluster segregation) reports them; radial order its
+    // uniformity
+    let shape = if s.segregation_metric == "cross_pairs_within_range" {
         format!("{} collision pair-ticks", s.collisions)
     } else {
         format!("uniformity {:.3}", s.final_uniformity_error)
     };
     println!(
-        "{} robots in {} groups, {} ticks, seed {}: {seg}; final error {:.4}, {shape}, info {:.1} %, {:.1} s ({:.0} ticks/s)",
+        "{} robots in {} groups, {} ticks, seed {}: {seg}; final {} {:.4}, {shape}, info {:.1} %, {:.1} s ({:.0} ticks/s)",
         s.robots,
         s.groups,
         s.ticks_run,
         s.seed,
+        s.segregation_metric,
         s.final_error,
         100.0 * s.mean_information_fraction,
         s.wall_seconds,

@@ -39,7 +39,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
                 rec.flush()?; // an interrupted run keeps what it computed
             }
             if let Some(m) = sim.last_metrics() {
-                pb.set_message(format!("error {:.3}", m.radial.value()));
+                pb.set_message(format!("error {:.3}", m.segregation.value()));
             }
         }
     }

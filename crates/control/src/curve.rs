@@ -15,6 +15,7 @@
 //! the step ε of the consensus (4.7).
 
 use crate::contract::{Action, Channel, Controller, Observation, StepCtx};
+use crate::registry::{BuildCtx, ControllerKind, Invalid, KindInfo, Measure, Overlay, ScenarioCtx};
 use serde::{Deserialize, Serialize};
 use swarmseg_core::Vec3;
 use swarmseg_core::curves::{Curve, CurveKind};
@@ -938,5 +939,174 @@ mod tests {
         let (_, st, min_dist) = closed_loop(p, &groups, &ring, &start, 0.033, 6000, f64::MAX);
         assert!(min_dist < p.c_in, "{min_dist}");
         assert!(st.iter().any(|s| s.position.norm() > 10.0));
+    }
+}
+
+/// `consensus_step` as written: `"metropolis"`, `"degree"` or a number ε in (0, 1].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ConsensusStepFile(pub ConsensusStep);
+
+impl Serialize for ConsensusStepFile {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.0 {
+            ConsensusStep::Metropolis => s.serialize_str("metropolis"),
+            ConsensusStep::Degree => s.serialize_str("degree"),
+            ConsensusStep::Fixed(e) => s.serialize_f64(e),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for ConsensusStepFile {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        const WHAT: &str =
+            "\"metropolis\", \"degree\" or a number in (0, 1] (≤ 1/(Δ+1) is stable, eq. 4.7)";
+        impl serde::de::Visitor<'_> for V {
+            type Value = ConsensusStepFile;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str(WHAT)
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Self::Value, E> {
+                match v {
+                    "metropolis" => Ok(ConsensusStepFile(ConsensusStep::Metropolis)),
+                    "degree" => Ok(ConsensusStepFile(ConsensusStep::Degree)),
+                    _ => Err(E::invalid_value(serde::de::Unexpected::Str(v), &self)),
+                }
+            }
+            fn visit_f64<E: serde::de::Error>(self, e: f64) -> Result<Self::Value, E> {
+                if e > 0.0 && e <= 1.0 {
+                    Ok(ConsensusStepFile(ConsensusStep::Fixed(e)))
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Float(e), &self))
+                }
+            }
+            fn visit_i64<E: serde::de::Error>(self, e: i64) -> Result<Self::Value, E> {
+                if e == 1 {
+                    Ok(ConsensusStepFile(ConsensusStep::Fixed(1.0)))
+                } else {
+                    Err(E::invalid_value(serde::de::Unexpected::Signed(e), &self))
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+/// `[controller] kind = "curve"`: thesis Sec. 4.2 (Alg. 4.1), over a fixed topology (required)
+/// plus range. Collision radii c_in < c_out < comm_radius (= c).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CurveFile {
+    pub curve: CurveKind,
+    pub c_out: f64,
+    pub c_in: f64,
+    pub gamma: f64,
+    pub delta_b: f64,
+    pub delta_w: f64,
+    /// Q_col of (4.9); the author's code uses 600,000.
+    #[serde(default = "q_col_default")]
+    pub q_col: f64,
+    /// ε of (4.7): "metropolis" (default), "degree", or a number ≤ 1/(Δ + 1).
+    #[serde(default = "metropolis")]
+    pub consensus_step: ConsensusStepFile,
+    #[serde(default)]
+    pub predict_neighbours: bool,
+    /// R_b, for the disc overlap and the collision count (default c_in / 2, as in Fig. 5.16).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot_radius: Option<f64>,
+}
+
+fn q_col_default() -> f64 {
+    600_000.0
+}
+fn metropolis() -> ConsensusStepFile {
+    ConsensusStepFile(ConsensusStep::Metropolis)
+}
+
+/// A validated curve swarm: the controller's parameters and the robot radius R_b the
+/// collision count and the disc overlap use.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CurveSpec {
+    pub params: CurveParams,
+    pub robot_radius: f64,
+}
+
+impl CurveFile {
+    pub fn validate(&self, ctx: &ScenarioCtx<'_>) -> Result<CurveSpec, Invalid> {
+        for (name, v) in [
+            ("gamma", self.gamma),
+            ("q_col", self.q_col),
+            ("c_in", self.c_in),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Invalid::new(format!("controller.{name}"), v, "must be > 0"));
+            }
+        }
+        for (name, v) in [("delta_b", self.delta_b), ("delta_w", self.delta_w)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Invalid::new(
+                    format!("controller.{name}"),
+                    v,
+                    "must be ≥ 0 (Alg. 4.1)",
+                ));
+            }
+        }
+        if self.c_in >= self.c_out {
+            return Err(Invalid::new(
+                "controller.c_in",
+                self.c_in,
+                format!("must be < controller.c_out = {} (eq. 4.8)", self.c_out),
+            ));
+        }
+        if self.c_out >= ctx.comm_radius {
+            return Err(Invalid::new(
+                "controller.c_out",
+                self.c_out,
+                format!("must be < comm_radius = {} (Sec. 4.2.7.3)", ctx.comm_radius),
+            ));
+        }
+        let rb = self.robot_radius.unwrap_or(self.c_in / 2.0);
+        if !(rb.is_finite() && rb > 0.0) {
+            return Err(Invalid::new("controller.robot_radius", rb, "must be > 0"));
+        }
+        Ok(CurveSpec {
+            params: CurveParams {
+                curve: self.curve,
+                comm_radius: ctx.comm_radius,
+                c_out: self.c_out,
+                c_in: self.c_in,
+                gamma: self.gamma,
+                delta_b: self.delta_b,
+                delta_w: self.delta_w,
+                q_col: self.q_col,
+                consensus_step: self.consensus_step.0,
+                predict_neighbours: self.predict_neighbours,
+            },
+            robot_radius: rb,
+        })
+    }
+}
+
+impl CurveSpec {
+    /// The registry's view of a curve swarm: cross-group pairs within R_com.
+    pub fn info(&self) -> KindInfo {
+        KindInfo {
+            name: CurveController::NAME,
+            columns: CurveController::COLUMNS,
+            measure: Measure::CrossPairsWithinRange {
+                robot_radius: self.robot_radius,
+            },
+            dims: self.params.curve.dims(),
+            needs_topology: true,
+            overlay: Overlay::None,
+        }
+    }
+}
+
+impl ControllerKind for CurveController {
+    const NAME: &'static str = "curve";
+    type Spec = CurveSpec;
+    fn build(spec: &CurveSpec, ctx: BuildCtx<'_>) -> Self {
+        CurveController::new(spec.params, ctx.group.0, ctx.rng)
     }
 }

@@ -15,7 +15,12 @@
 pub mod contract;
 pub mod curve;
 pub mod radial;
+pub mod registry;
 
 pub use contract::{
     Action, Channel, Controller, Delivery, Inbox, MAX_COLUMNS, Observation, RobotBrain, StepCtx,
+};
+pub use registry::{
+    ControllerFile, ControllerKind, ControllerSpec, Invalid, KindInfo, KindVisitor, Measure,
+    Overlay,
 };

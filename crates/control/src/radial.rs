@@ -11,6 +11,7 @@
 //! garbled lines 18–25 of Alg. 4.2.
 
 use crate::contract::{Action, Channel, Controller, Observation, StepCtx};
+use crate::registry::{BuildCtx, ControllerKind, Invalid, KindInfo, Measure, Overlay, ScenarioCtx};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 use swarmseg_core::Vec3;
@@ -629,5 +630,123 @@ mod tests {
         i.step(&mut ctx, &obs, &mut out);
         // ż_j ← 2 + 0.1·10 = 3, z_j ← 1 + 0.1·3 = 1.3; û_x = −[(0 − 1.3) + 5(0 − 3)] = 16.3
         assert!((out.accel.x - 16.3).abs() < 1e-12, "{}", out.accel.x);
+    }
+}
+
+/// `[controller] kind = "radial"`: thesis Sec. 4.3. `scenario = 1` (fixed topology, eq. 4.33)
+/// or `2` (reference point, eq. 4.34).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RadialFile {
+    pub scenario: u8,
+    pub d: f64,
+    pub gamma: f64,
+    pub kp: f64,
+    pub kd: f64,
+    pub komega: f64,
+    pub kbeta: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_point: Option<[f64; 2]>,
+    /// Advance neighbours' virtual points by one tick before the consensus (default true;
+    /// `docs/controllers.md`, "Timing").
+    #[serde(default = "yes")]
+    pub predict_neighbours: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+impl RadialFile {
+    /// Positive gains, d < 0.5 R_com (eq. 4.36), and a scenario number with its reference point.
+    pub fn validate(&self, ctx: &ScenarioCtx<'_>) -> Result<RadialParams, Invalid> {
+        for (name, v) in [
+            ("gamma", self.gamma),
+            ("kp", self.kp),
+            ("kd", self.kd),
+            ("komega", self.komega),
+            ("kbeta", self.kbeta),
+            ("d", self.d),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Invalid::new(
+                    format!("controller.{name}"),
+                    v,
+                    "must be > 0 (thesis Sec. 4.3: positive gains)",
+                ));
+            }
+        }
+        if self.d >= 0.5 * ctx.comm_radius {
+            return Err(Invalid::new(
+                "controller.d",
+                self.d,
+                format!(
+                    "must be < 0.5·comm_radius = {} (thesis eq. 4.36)",
+                    0.5 * ctx.comm_radius
+                ),
+            ));
+        }
+        let scenario = match (self.scenario, self.reference_point) {
+            (1, None) => RadialScenario::Topology,
+            (1, Some(p)) => {
+                return Err(Invalid::new(
+                    "controller.reference_point",
+                    format!("{p:?}"),
+                    "is only used by scenario = 2 (Scenario 1 has no reference point, Sec. 4.3.4.1)",
+                ));
+            }
+            (2, p) => RadialScenario::Reference {
+                point: p.unwrap_or([0.0, 0.0]),
+            },
+            (s, _) => {
+                return Err(Invalid::new(
+                    "controller.scenario",
+                    s,
+                    "must be 1 (fixed topology) or 2 (reference point)",
+                ));
+            }
+        };
+        Ok(RadialParams {
+            d: self.d,
+            gamma: self.gamma,
+            kp: self.kp,
+            kd: self.kd,
+            komega: self.komega,
+            kbeta: self.kbeta,
+            scenario,
+            predict_neighbours: self.predict_neighbours,
+        })
+    }
+}
+
+impl RadialParams {
+    /// The registry's view of a radial swarm: Groß et al. radial order around the reference
+    /// point (Scenario 2) or the rendezvous point of the virtual points (Scenario 1).
+    pub fn info(&self) -> KindInfo {
+        let point = match self.scenario {
+            RadialScenario::Reference { point } => Some(point),
+            RadialScenario::Topology => None,
+        };
+        KindInfo {
+            name: Radial::NAME,
+            columns: Radial::COLUMNS,
+            measure: Measure::RadialOrder {
+                reference: point.map(|p| Vec3::new(p[0], p[1], 0.0)),
+            },
+            dims: 2,
+            needs_topology: point.is_none(),
+            overlay: Overlay::Circles {
+                d: self.d,
+                centre: point,
+            },
+        }
+    }
+}
+
+impl ControllerKind for Radial {
+    const NAME: &'static str = "radial";
+    type Spec = RadialParams;
+    fn build(spec: &RadialParams, ctx: BuildCtx<'_>) -> Self {
+        Radial::new(*spec, ctx.group.0, ctx.rng)
     }
 }

@@ -24,7 +24,7 @@ pub trait Curve {
 }
 
 /// The curves the thesis uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum CurveKind {
     /// Curve A (Fig. 5.14): s = [d, 0].
@@ -68,6 +68,21 @@ impl CurveKind {
         Self::ALL
             .into_iter()
             .find(|k| k.name().eq_ignore_ascii_case(name.trim()))
+    }
+}
+
+/// Read by name, case-insensitively ([`CurveKind::from_name`]); an unknown name is an error
+/// that names the field, the value and the choices.
+impl<'de> Deserialize<'de> for CurveKind {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        CurveKind::from_name(&name).ok_or_else(|| {
+            let all: Vec<&str> = CurveKind::ALL.iter().map(|k| k.name()).collect();
+            serde::de::Error::custom(format!(
+                "controller.curve = {name:?} must be one of {} (thesis Sec. 5.2.1)",
+                all.join(", ")
+            ))
+        })
     }
 }
 

@@ -133,7 +133,7 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
                 let (plot, legend) = rest.split_vertically(h - TITLE_H - LEGEND_H);
                 let err = run.metrics.col("tick").and_then(|t| {
                     let i = t.iter().rposition(|v| *v <= frame.tick as f64)?;
-                    run.metrics.col("radial_error").map(|e| e[i])
+                    run.metrics.col("segregation_error").map(|e| e[i])
                 });
                 let mut text = format!(
                     "{}  tick {}  t = {:.1} s",

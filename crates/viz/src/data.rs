@@ -12,9 +12,11 @@ use std::collections::BTreeSet;
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use swarmseg_world::scenario::{Overlay, ScenarioFile};
 
-/// What the pictures need from `scenario.toml`, read leniently (unknown keys are fine, so a
-/// newer or older run directory still draws).
+/// What the pictures need from `scenario.toml`, read through the world's typed schema
+/// ([`ScenarioFile`]): the controller kind's [`Overlay`] decides what is drawn besides the
+/// robots, and the topology is drawn from the seed exactly as the world drew it.
 #[derive(Clone, Debug, Default)]
 pub struct ScenarioInfo {
     pub name: String,
@@ -23,16 +25,15 @@ pub struct ScenarioInfo {
     pub dt: Option<f64>,
     /// R_com, metres.
     pub comm_radius: Option<f64>,
-    /// The controller kind (`"radial"`).
+    /// The controller kind (`"radial"`, `"curve"`).
     pub controller: Option<String>,
-    /// Radial step d between group circles.
+    /// The step d between the target circles d, 2d, 3d … when the controller draws them
+    /// (radial segregation, Sec. 4.3).
     pub d: Option<f64>,
-    /// Radial scenario 1 (fixed topology) or 2 (reference point).
-    pub radial_scenario: Option<u8>,
-    /// Scenario 2's reference point o (defaults to the origin, as in the world crate).
+    /// The fixed centre of those circles (radial Scenario 2's reference point o).
     pub reference_point: Option<[f64; 2]>,
     pub group_sizes: Vec<u32>,
-    /// The fixed underlying topology of Scenario 1, when the scenario has one.
+    /// The fixed underlying topology, when the scenario has one.
     pub topology: Vec<(u32, u32)>,
 }
 
@@ -42,78 +43,28 @@ impl ScenarioInfo {
             path: path.to_path_buf(),
             message,
         };
-        let table: toml::Table = toml::from_str(text).map_err(|e| err(e.to_string()))?;
-        let num = |t: &toml::Table, key: &str| -> Result<Option<f64>, VizError> {
-            match t.get(key) {
-                None => Ok(None),
-                Some(toml::Value::Float(f)) => Ok(Some(*f)),
-                Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
-                Some(v) => Err(err(format!("`{key}` must be a number, found {v}"))),
-            }
+        let file = ScenarioFile::parse(text, path).map_err(|e| err(e.to_string()))?;
+        let spec = file.check().map_err(|e| err(e.to_string()))?.controller;
+        let n = file.groups.sizes.iter().map(|&s| s as usize).sum();
+        let topology = file
+            .topology_graph(n, false, spec.name())
+            .map_err(|e| err(e.to_string()))?;
+        let (d, reference_point) = match spec.info().overlay {
+            Overlay::Circles { d, centre } => (Some(d), centre),
+            Overlay::None => (None, None),
         };
-        let int = |t: &toml::Table, key: &str| -> Result<Option<i64>, VizError> {
-            match t.get(key) {
-                None => Ok(None),
-                Some(toml::Value::Integer(i)) => Ok(Some(*i)),
-                Some(v) => Err(err(format!("`{key}` must be an integer, found {v}"))),
-            }
-        };
-        let mut info = ScenarioInfo {
-            name: table
-                .get("name")
-                .and_then(|v| v.as_str())
-                .unwrap_or("run")
-                .to_string(),
-            seed: int(&table, "seed")?.map(|s| s as u64),
-            steps: int(&table, "steps")?.map(|s| s as u64),
-            dt: num(&table, "dt")?,
-            comm_radius: num(&table, "comm_radius")?.filter(|c| c.is_finite() && *c > 0.0),
-            ..Default::default()
-        };
-        if let Some(groups) = table.get("groups").and_then(|g| g.as_table())
-            && let Some(sizes) = groups.get("sizes")
-        {
-            let arr = sizes
-                .as_array()
-                .ok_or_else(|| err("`groups.sizes` must be an array".into()))?;
-            for v in arr {
-                let n = v
-                    .as_integer()
-                    .filter(|n| (0..=u32::MAX as i64).contains(n))
-                    .ok_or_else(|| err(format!("`groups.sizes` holds {v}, not a robot count")))?;
-                info.group_sizes.push(n as u32);
-            }
-        }
-        if let Some(c) = table.get("controller").and_then(|c| c.as_table()) {
-            info.controller = c.get("kind").and_then(|k| k.as_str()).map(str::to_string);
-            info.d = num(c, "d")?.filter(|d| d.is_finite() && *d > 0.0);
-            info.radial_scenario = int(c, "scenario")?.map(|s| s as u8);
-            if let Some(p) = c.get("reference_point") {
-                let a = p.as_array().filter(|a| a.len() == 2).ok_or_else(|| {
-                    err("`controller.reference_point` must be [x, y]".to_string())
-                })?;
-                let coord = |v: &toml::Value| {
-                    v.as_float()
-                        .or_else(|| v.as_integer().map(|i| i as f64))
-                        .ok_or_else(|| err("`controller.reference_point` must be numbers".into()))
-                };
-                info.reference_point = Some([coord(&a[0])?, coord(&a[1])?]);
-            } else if info.radial_scenario == Some(2) {
-                info.reference_point = Some([0.0, 0.0]);
-            }
-        }
-        if table.contains_key("topology") {
-            // The topology may be drawn from the scenario seed (`kind = "random"`), so build it
-            // exactly as the world does. A scenario the world no longer accepts just loses the
-            // topology overlay; nothing else depends on it.
-            if let Ok(s) =
-                swarmseg_world::scenario::ScenarioFile::parse(text, path).and_then(|f| f.validate())
-                && let Some(g) = s.topology
-            {
-                info.topology = g.edges();
-            }
-        }
-        Ok(info)
+        Ok(ScenarioInfo {
+            name: file.name.clone(),
+            seed: Some(file.seed),
+            steps: Some(file.steps),
+            dt: Some(file.dt),
+            comm_radius: Some(file.comm_radius),
+            controller: Some(spec.name().to_string()),
+            d,
+            reference_point,
+            group_sizes: file.groups.sizes.clone(),
+            topology: topology.map(|g| g.edges()).unwrap_or_default(),
+        })
     }
 }
 
@@ -444,7 +395,16 @@ impl Table {
         numeric: Option<&[&str]>,
     ) -> Result<Self, VizError> {
         let mut lines = Lines::open(path)?;
-        let columns = lines.header()?;
+        let mut columns = lines.header()?;
+        // run directories written before the registry (issue 11) call the segregation error
+        // `radial_error`, whatever the controller
+        if !columns.iter().any(|c| c == "segregation_error") {
+            for c in &mut columns {
+                if c == "radial_error" {
+                    *c = "segregation_error".into();
+                }
+            }
+        }
         for r in required {
             column(&columns, r, path)?;
         }
@@ -506,7 +466,7 @@ impl Table {
 pub const METRICS_COLUMNS: [&str; 11] = [
     "tick",
     "time",
-    "radial_error",
+    "segregation_error",
     "wrong_pairs",
     "cross_pairs",
     "uniformity_error",
@@ -810,7 +770,7 @@ mod tests {
         )
         .unwrap();
         let t = Table::read(&p, &["tick"], Some(&METRICS_COLUMNS)).unwrap();
-        assert_eq!(t.col("radial_error"), Some(&[0.5, 0.25][..]));
+        assert_eq!(t.col("segregation_error"), Some(&[0.5, 0.25][..]));
         assert!(t.col("dropped").unwrap()[1].is_nan());
         std::fs::write(&p, "tick,radial_error\n0,0.5\nzz,0.25\n").unwrap();
         let msg = Table::read(&p, &["tick"], Some(&METRICS_COLUMNS))

@@ -352,7 +352,6 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
         let radius = run
             .scenario
             .d
-            .filter(|_| run.scenario.controller.as_deref() == Some("radial"))
             .map(|_| match k {
                 0 => ", r = d".to_string(),
                 k => format!(", r = {}d", k + 1),
@@ -456,7 +455,7 @@ fn snapshot_opts(run: &Run, frame: &Frame) -> SceneOpts {
 fn status_line(run: &Run, frame: &Frame) -> String {
     let err = run.metrics.col("tick").and_then(|ticks| {
         let i = ticks.iter().rposition(|t| *t <= frame.tick as f64)?;
-        run.metrics.col("radial_error").map(|e| e[i])
+        run.metrics.col("segregation_error").map(|e| e[i])
     });
     match err {
         Some(e) => format!(

@@ -118,8 +118,8 @@ fn panels(t: &Table) -> Vec<Panel<'_>> {
             y_desc: "error",
             series: [
                 s(
-                    "radial_error",
-                    "radial segregation error (Groß et al.)",
+                    "segregation_error",
+                    "segregation error (the controller's measure)",
                     false,
                 ),
                 s("uniformity_error", "uniformity error (Wilson et al.)", true),

@@ -18,7 +18,7 @@ const TEMPLATE: &str = include_str!("report.html");
 /// Metrics shown in the replay's readout, in this order (those the file has), followed by
 /// any later `dropped*`, `delayed` and `duplicated` columns.
 const READOUT: [&str; 7] = [
-    "radial_error",
+    "segregation_error",
     "uniformity_error",
     "min_distance",
     "information_fraction",
@@ -127,7 +127,8 @@ fn legend(run: &Run) -> String {
             *c += 1;
         }
     }
-    let radial = run.scenario.controller.as_deref() == Some("radial") && run.scenario.d.is_some();
+    // the controller draws target circles (radial segregation): label each group's radius
+    let radial = run.scenario.d.is_some();
     let mut html = String::new();
     for (k, n) in counts.iter().enumerate() {
         let r = match (radial, k) {

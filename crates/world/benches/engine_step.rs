@@ -14,7 +14,7 @@ fn sim(groups: usize, per_group: u32, warmup: u64) -> Sim<swarmseg_control::radi
     if let swarmseg_world::scenario::InitialFile::Normal { std, .. } = &mut f.initial {
         *std = 5.0 * (groups as f64 * per_group as f64 / 15.0).sqrt();
     }
-    let mut s = Sim::radial(f.validate().unwrap());
+    let mut s = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     for _ in 0..warmup {
         s.step(None).unwrap();
     }
@@ -41,7 +41,7 @@ fn bench(c: &mut Criterion) {
         *min = [-2.5, -2.5];
         *max = [2.5, 2.5];
     }
-    let mut s = Sim::curve(f.validate().unwrap());
+    let mut s = Sim::<swarmseg_control::curve::CurveController>::new(f.validate().unwrap());
     for _ in 0..5_000 {
         s.step(None).unwrap();
     }

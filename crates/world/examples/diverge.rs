@@ -10,7 +10,7 @@ fn main() {
         .map(|s| s.parse().unwrap())
         .unwrap_or(100);
     let f = ScenarioFile::load(std::path::Path::new(&p)).unwrap();
-    let mut sim = Sim::radial(f.validate().unwrap());
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     while !sim.engine.is_done() {
         sim.step(None).unwrap();
         let k = sim.engine.tick();
@@ -38,7 +38,7 @@ fn main() {
                 "{k} umax {umax:.3e} vmax {vmax:.3} zc ({:.2},{:.2}) err {:.3}",
                 c.x,
                 c.y,
-                sim.engine.last_metrics().unwrap().radial.value()
+                sim.engine.last_metrics().unwrap().segregation.value()
             );
         }
     }

@@ -3,7 +3,7 @@ use swarmseg_world::sim::Sim;
 fn main() {
     let p = std::env::args().nth(1).unwrap();
     let f = ScenarioFile::load(std::path::Path::new(&p)).unwrap();
-    let mut sim = Sim::radial(f.validate().unwrap());
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
     while !sim.engine.is_done() {
         sim.step(None).unwrap();
         let k = sim.engine.tick();
@@ -21,7 +21,7 @@ fn main() {
                 c.x,
                 c.y,
                 spread,
-                sim.engine.last_metrics().unwrap().radial.value(),
+                sim.engine.last_metrics().unwrap().segregation.value(),
                 lv.join("")
             );
         }

@@ -2,10 +2,14 @@
 //!
 //! 1. **sense**: [`Engine::observation`] gives robot i its measured state and its inbox.
 //! 2. **control**: the driver fills `actions[i]` (in-process controllers, or replies over IPC).
-//! 3. **medium**: [`Engine::finish_tick`] routes the broadcasts on the tick-k positions.
-//! 4. **record**: metrics, and the trajectory row of tick k (the state the robots sensed and
+//! 3. **route**: [`Engine::finish_tick`] routes the broadcasts on the tick-k positions.
+//! 4. **measure**: the controller kind's segregation [`Measure`], the collisions, the
+//!    information fraction.
+//! 5. **record**: metrics, and the trajectory row of tick k (the state the robots sensed and
 //!    the columns of the actions they chose), when k is a recorded tick.
-//! 5. **act**: the double integrator advances every alive body by one tick under its action.
+//! 6. **act**: every alive, simulated body advances one tick under its action ([`Bodies`]).
+//!
+//! `finish_tick` is those four calls; each stage is a method below.
 //!
 //! Recording before acting is the same data as the blueprint's "act, then record" of the
 //! previous state; it keeps row k = (what robot i sensed at k, what it decided at k).
@@ -14,9 +18,9 @@ use crate::faults::RobotFault;
 use crate::medium::{Medium, Traffic};
 use crate::recorder::Recorder;
 use crate::scenario::Scenario;
-use swarmseg_control::{Action, Observation};
+use swarmseg_control::{Action, Measure, Observation};
 use swarmseg_core::Vec3;
-use swarmseg_core::dynamics::BodyState;
+use swarmseg_core::dynamics::{BodyState, Integrator};
 use swarmseg_core::metrics::{self, RadialError, Scratch};
 use swarmseg_core::unicycle::{self, UnicycleState};
 
@@ -37,12 +41,43 @@ pub enum BodyFate {
     Remove,
 }
 
+/// The segregation error of one tick under the controller kind's [`Measure`]: a value (0 =
+/// segregated) and the pairs it counts (cross-group pairs in the wrong order, or within
+/// range, out of all cross-group pairs).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SegregationError {
+    pub wrong_pairs: u64,
+    pub cross_pairs: u64,
+    value: f64,
+}
+
+impl SegregationError {
+    /// From a pair count: the value is wrong / cross.
+    pub fn from_pairs(e: RadialError) -> Self {
+        Self {
+            wrong_pairs: e.wrong_pairs,
+            cross_pairs: e.cross_pairs,
+            value: e.value(),
+        }
+    }
+
+    /// The headline number written as `segregation_error` (0 = segregated).
+    pub fn value(&self) -> f64 {
+        self.value
+    }
+
+    pub fn segregated(&self) -> bool {
+        self.wrong_pairs == 0
+    }
+}
+
 /// Metrics of one tick.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TickMetrics {
     pub tick: u64,
     pub time: f64,
-    pub radial: RadialError,
+    /// The controller kind's segregation measure.
+    pub segregation: SegregationError,
     /// Mean fraction of the other robots each robot received from at this tick.
     pub information_fraction: f64,
     pub traffic: Traffic,
@@ -54,7 +89,7 @@ pub struct TickMetrics {
 /// Segregation bookkeeping over a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Progress {
-    /// First tick at which the radial error was 0.
+    /// First tick at which the segregation error was 0.
     pub first_segregated_tick: Option<u64>,
     /// The tick from which the error has stayed 0 (None while it is not 0).
     pub settled_tick: Option<u64>,
@@ -62,7 +97,8 @@ pub struct Progress {
     pub information_sum: f64,
     /// Smallest inter-robot distance over the recorded ticks.
     pub min_distance: f64,
-    pub last: Option<(RadialError, f64)>,
+    /// The last tick's segregation error and the last computed uniformity error.
+    pub last: Option<(SegregationError, f64)>,
     /// Pair-ticks closer than two robot radii, and the first tick with one (cluster controllers).
     pub collisions: u64,
     pub first_collision_tick: Option<u64>,
@@ -73,34 +109,113 @@ pub struct Progress {
     pub diverged_tick: Option<u64>,
 }
 
+/// The bodies of the simulated robots, decided once in [`Engine::new`] from `[physics]`.
+/// A bridged (external) robot's body is not stepped whatever the kind.
+#[derive(Clone, Debug)]
+pub enum Bodies {
+    /// The double integrator of eq. (4.1): the state is the body.
+    DoubleIntegrator(Integrator),
+    /// Differential-drive robots (App. A.1.2): each [`UnicycleState`] is the pose; the
+    /// engine's `BodyState` is the controlled point at d_a ahead of the axle and its velocity.
+    Unicycle {
+        body: crate::scenario::UnicycleBody,
+        dt: f64,
+        poses: Vec<UnicycleState>,
+    },
+}
+
+impl Bodies {
+    /// The bodies of `scenario`; unicycles start at rest, headings from (seed, robot), with
+    /// their controlled point where the scenario put the robot (velocities are set to zero).
+    fn new(scenario: &Scenario, states: &mut [BodyState]) -> Self {
+        let Some(body) = scenario.unicycle else {
+            return Bodies::DoubleIntegrator(scenario.integrator);
+        };
+        let d = body.projection_distance;
+        let poses = states
+            .iter_mut()
+            .enumerate()
+            .map(|(i, s)| {
+                let th = initial_heading(scenario.seed, i as u32);
+                s.velocity = Vec3::zeros();
+                UnicycleState::at_rest(s.position.x - d * th.cos(), s.position.y - d * th.sin(), th)
+            })
+            .collect();
+        Bodies::Unicycle {
+            body,
+            dt: scenario.dt,
+            poses,
+        }
+    }
+
+    /// Advance body i one tick under acceleration `u`.
+    fn step(&mut self, i: usize, state: &mut BodyState, u: &Vec3) {
+        match self {
+            Bodies::DoubleIntegrator(integ) => integ.step(state, u),
+            Bodies::Unicycle { body, dt, poses } => {
+                let d = body.projection_distance;
+                let pose = &mut poses[i];
+                *pose = unicycle::drive(pose, d, u, body.mode, &body.limits, *dt);
+                let (p, v) = pose.projection(d);
+                *state = BodyState {
+                    position: p,
+                    velocity: v,
+                };
+            }
+        }
+    }
+
+    /// Body i stops where it is.
+    fn halt(&mut self, i: usize) {
+        if let Bodies::Unicycle { poses, .. } = self {
+            poses[i].v = 0.0;
+            poses[i].omega = 0.0;
+        }
+    }
+
+    fn unicycles(&self) -> &[UnicycleState] {
+        match self {
+            Bodies::Unicycle { poses, .. } => poses,
+            Bodies::DoubleIntegrator(_) => &[],
+        }
+    }
+}
+
+/// Per-robot life-cycle flags, indexed by robot id.
+#[derive(Clone, Debug)]
+struct Roster {
+    /// In the run: sends, receives, counts in the metrics (not failed, joined).
+    alive: Vec<bool>,
+    /// Alive and not frozen at the current tick: it senses and acts.
+    active: Vec<bool>,
+    /// Written to the trajectory (alive, or failed with a body that stays).
+    visible: Vec<bool>,
+    /// Frozen until this tick.
+    frozen_until: Vec<u64>,
+    /// The body is owned by a bridge (a real robot): not integrated; the driver sets its state
+    /// from the bridge's reports ([`Engine::set_body`]).
+    external: Vec<bool>,
+}
+
 pub struct Engine<M> {
     scenario: Scenario,
     tick: u64,
     states: Vec<BodyState>,
     positions: Vec<Vec3>,
     groups: Vec<u16>,
-    alive: Vec<bool>,
-    visible: Vec<bool>,
+    roster: Roster,
+    bodies: Bodies,
+    measure: Measure,
     failed: Vec<(u32, u64)>,
     actions: Vec<Action<M>>,
     medium: Medium<M>,
     scratch: Scratch,
-    reference: Option<Vec3>,
     progress: Progress,
     last_metrics: Option<TickMetrics>,
-    /// Robot i is alive and not frozen at the current tick: it senses and acts.
-    active: Vec<bool>,
-    frozen_until: Vec<u64>,
     fault_cursor: usize,
     events: Vec<(u32, RobotFault)>,
     cand: Vec<u32>,
     group_counts: Vec<u64>,
-    /// Robot i's body is owned by a bridge (a real robot): the engine does not integrate it;
-    /// the driver sets its state from the bridge's reports ([`Engine::set_body`]).
-    external: Vec<bool>,
-    /// Unicycle bodies (App. A.1.2) when the scenario asks for them; `states` then hold the
-    /// controlled point (the projection at d_a) and its velocity.
-    unicycles: Vec<UnicycleState>,
 }
 
 impl<M: Clone> Engine<M> {
@@ -117,25 +232,7 @@ impl<M: Clone> Engine<M> {
             scenario.seed,
         );
         let mut states = scenario.initial.clone();
-        // a unicycle starts at rest with its controlled point where the scenario put the robot
-        let unicycles: Vec<UnicycleState> = match scenario.unicycle {
-            None => Vec::new(),
-            Some(u) => states
-                .iter_mut()
-                .enumerate()
-                .map(|(i, s)| {
-                    let th = initial_heading(scenario.seed, i as u32);
-                    let d = u.projection_distance;
-                    s.velocity = Vec3::zeros();
-                    UnicycleState::at_rest(
-                        s.position.x - d * th.cos(),
-                        s.position.y - d * th.sin(),
-                        th,
-                    )
-                })
-                .collect(),
-        };
-        let reference = scenario.controller.reference_point();
+        let bodies = Bodies::new(&scenario, &mut states);
         // robots that join later are dormant until their tick: no body, no messages
         let mut alive = vec![true; n];
         for &(_, r, f) in &scenario.faults.robots {
@@ -148,21 +245,23 @@ impl<M: Clone> Engine<M> {
             positions: states.iter().map(|s| s.position).collect(),
             states,
             groups,
-            active: alive.clone(),
-            visible: alive.clone(),
-            alive,
-            frozen_until: vec![0; n],
+            roster: Roster {
+                active: alive.clone(),
+                visible: alive.clone(),
+                alive,
+                frozen_until: vec![0; n],
+                external: vec![false; n],
+            },
+            bodies,
+            measure: scenario.controller.measure(),
             fault_cursor: 0,
             events: Vec::new(),
             cand: Vec::new(),
             group_counts: Vec::new(),
-            external: vec![false; n],
-            unicycles,
             failed: Vec::new(),
             actions: (0..n).map(|_| Action::default()).collect(),
             medium,
             scratch: Scratch::default(),
-            reference,
             progress: Progress {
                 min_distance: f64::INFINITY,
                 ..Progress::default()
@@ -194,7 +293,7 @@ impl<M: Clone> Engine<M> {
         &self.states
     }
     pub fn alive(&self) -> &[bool] {
-        &self.alive
+        &self.roster.alive
     }
     pub fn groups(&self) -> &[u16] {
         &self.groups
@@ -218,29 +317,29 @@ impl<M: Clone> Engine<M> {
     }
 
     fn senses(&self) -> Senses<'_, M> {
-        Senses {
-            tick: self.tick,
-            time: self.time(),
-            states: &self.states,
-            medium: &self.medium,
-            seed: self.scenario.seed,
-            noise: self.scenario.faults.position_std,
-        }
+        Senses::of(
+            self.tick,
+            self.scenario.dt,
+            &self.states,
+            &self.medium,
+            &self.scenario.faults,
+            self.scenario.seed,
+        )
     }
 
     /// Hand robot i's body to (or take it back from) a bridge: an external body is not
     /// integrated in step 5; its state is whatever [`Engine::set_body`] last gave it.
     pub fn set_external(&mut self, i: usize, external: bool) {
-        self.external[i] = external;
+        self.roster.external[i] = external;
     }
 
     pub fn external(&self) -> &[bool] {
-        &self.external
+        &self.roster.external
     }
 
     /// Unicycle bodies (empty for double integrators).
     pub fn unicycles(&self) -> &[UnicycleState] {
-        &self.unicycles
+        self.bodies.unicycles()
     }
 
     /// Set robot i's measured state (a bridged robot's latest report), before sensing.
@@ -251,7 +350,7 @@ impl<M: Clone> Engine<M> {
 
     /// Robots that sense and act at the current tick (alive and not frozen).
     pub fn active(&self) -> &[bool] {
-        &self.active
+        &self.roster.active
     }
 
     /// Apply the robot faults scheduled for the current tick (crash, freeze, join, regroup) and
@@ -268,11 +367,11 @@ impl<M: Clone> Engine<M> {
             let i = r as usize;
             match f {
                 RobotFault::Crash => self.fail(i, BodyFate::Stop),
-                RobotFault::Freeze { ticks } => self.frozen_until[i] = k + ticks,
+                RobotFault::Freeze { ticks } => self.roster.frozen_until[i] = k + ticks,
                 RobotFault::Join { .. } => {
                     if !self.failed.iter().any(|(fr, _)| *fr == r) {
-                        self.alive[i] = true;
-                        self.visible[i] = true;
+                        self.roster.alive[i] = true;
+                        self.roster.visible[i] = true;
                     }
                 }
                 RobotFault::Regroup { group } => {
@@ -282,29 +381,29 @@ impl<M: Clone> Engine<M> {
             }
             self.events.push((r, f));
         }
-        for i in 0..self.active.len() {
-            self.active[i] = self.alive[i] && k >= self.frozen_until[i];
+        for i in 0..self.roster.active.len() {
+            self.roster.active[i] = self.roster.alive[i] && k >= self.roster.frozen_until[i];
         }
         &self.events
     }
 
     /// Was robot i frozen at the current tick (it holds its last action)?
     pub fn frozen(&self, i: usize) -> bool {
-        self.alive[i] && self.tick < self.frozen_until[i]
+        self.roster.alive[i] && self.tick < self.roster.frozen_until[i]
     }
 
     /// Steps 1–2 for a driver that calls controllers in-process: the observations (read-only)
     /// and the actions to fill, borrowed together.
     pub fn sense_and_actions(&mut self) -> (Senses<'_, M>, &mut [Action<M>], &[bool]) {
-        let senses = Senses {
-            tick: self.tick,
-            time: self.time(),
-            states: &self.states,
-            medium: &self.medium,
-            seed: self.scenario.seed,
-            noise: self.scenario.faults.position_std,
-        };
-        (senses, &mut self.actions, &self.active)
+        let senses = Senses::of(
+            self.tick,
+            self.scenario.dt,
+            &self.states,
+            &self.medium,
+            &self.scenario.faults,
+            self.scenario.seed,
+        );
+        (senses, &mut self.actions, &self.roster.active)
     }
 
     /// The actions to fill (a driver that receives them over IPC).
@@ -315,79 +414,110 @@ impl<M: Clone> Engine<M> {
     /// Mark robot i failed at the current tick: it stops sending, receiving and counting in the
     /// metrics; its body stops or leaves, by `fate`.
     pub fn fail(&mut self, i: usize, fate: BodyFate) {
-        if !self.alive[i] {
+        if !self.roster.alive[i] {
             return;
         }
-        self.alive[i] = false;
-        self.active[i] = false;
+        self.roster.alive[i] = false;
+        self.roster.active[i] = false;
         self.states[i].velocity = Vec3::zeros();
-        if let Some(u) = self.unicycles.get_mut(i) {
-            u.v = 0.0;
-            u.omega = 0.0;
-        }
+        self.bodies.halt(i);
         self.actions[i].clear();
-        self.visible[i] = fate == BodyFate::Stop;
+        self.roster.visible[i] = fate == BodyFate::Stop;
         self.failed.push((i as u32, self.tick));
     }
 
-    /// Steps 3–5: medium, record, act. Advances the tick.
+    /// Steps 3–6: route, measure, record, act. Advances the tick.
     pub fn finish_tick(
         &mut self,
         recorder: Option<&mut Recorder>,
     ) -> Result<TickMetrics, crate::WorldError> {
+        self.route();
+        let m = self.measure();
+        self.record(recorder, &m)?;
+        self.act();
+        self.tick += 1;
+        self.last_metrics = Some(m);
+        Ok(m)
+    }
+
+    /// Step 3: the medium routes the broadcasts on the tick-k positions.
+    fn route(&mut self) {
+        self.medium.route(
+            self.tick,
+            &self.positions,
+            &self.roster.alive,
+            &mut self.actions,
+        );
+    }
+
+    /// Step 4: the segregation measure, collisions and information of tick k, and the
+    /// run's bookkeeping of them.
+    fn measure(&mut self) -> TickMetrics {
         let k = self.tick;
-        // 3. medium
-        self.medium
-            .route(k, &self.positions, &self.alive, &mut self.actions);
-        // 4. metrics and record
-        let centre = self.centre();
-        let (radial, collisions) = match self.scenario.controller {
-            crate::scenario::ControllerSpec::Curve { robot_radius, .. } => {
-                self.cluster_pairs(robot_radius)
+        let (segregation, collisions) = match self.measure {
+            Measure::CrossPairsWithinRange { robot_radius } => {
+                let (e, c) = self.cluster_pairs(robot_radius);
+                (SegregationError::from_pairs(e), c)
             }
-            _ => (
-                metrics::radial_error(
+            Measure::RadialOrder { reference } => {
+                let centre = self.centre(reference);
+                let e = metrics::radial_error(
                     &self.positions,
                     &self.groups,
-                    &self.alive,
+                    &self.roster.alive,
                     &centre,
                     &mut self.scratch,
-                ),
-                0,
-            ),
+                );
+                (SegregationError::from_pairs(e), 0)
+            }
         };
-        if collisions > 0 {
-            self.progress.collisions += u64::from(collisions);
-            self.progress.first_collision_tick.get_or_insert(k);
-        }
-        let alive_n = self.alive.iter().filter(|a| **a).count() as u32;
-        let info = metrics::information_fraction(self.medium.heard(), &self.alive);
+        let info = metrics::information_fraction(self.medium.heard(), &self.roster.alive);
         let m = TickMetrics {
             tick: k,
             time: self.time(),
-            radial,
+            segregation,
             information_fraction: info,
             traffic: self.medium.last,
-            alive: alive_n,
+            alive: self.roster.alive.iter().filter(|a| **a).count() as u32,
             collisions,
         };
         let p = &mut self.progress;
+        if collisions > 0 {
+            p.collisions += u64::from(collisions);
+            p.first_collision_tick.get_or_insert(k);
+        }
         p.ticks_run = k + 1;
         p.information_sum += info;
-        if radial.segregated() {
+        if segregation.segregated() {
             p.first_segregated_tick.get_or_insert(k);
             p.settled_tick.get_or_insert(k);
         } else {
             p.settled_tick = None;
         }
+        m
+    }
+
+    /// Step 5: on a recorded tick (and the last), the uniformity error, the minimum distance,
+    /// the hull overlap, and the trajectory and metrics rows.
+    fn record(
+        &mut self,
+        recorder: Option<&mut Recorder>,
+        m: &TickMetrics,
+    ) -> Result<(), crate::WorldError> {
+        let k = self.tick;
         let last_tick = k + 1 == self.scenario.steps;
         let recorded = k % self.scenario.record_every == 0 || last_tick;
         let mut uniformity = f64::NAN;
         if recorded || recorder.is_none() && last_tick {
+            let reference = match self.measure {
+                Measure::RadialOrder { reference } => reference,
+                Measure::CrossPairsWithinRange { .. } => None,
+            };
+            let centre = self.centre(reference);
             uniformity = metrics::uniformity_error(
                 &self.positions,
                 &self.groups,
-                &self.alive,
+                &self.roster.alive,
                 &centre,
                 self.scenario.group_sizes.len(),
                 &mut self.scratch,
@@ -403,60 +533,43 @@ impl<M: Clone> Engine<M> {
                 self.time(),
                 &self.states,
                 &self.groups,
-                &self.visible,
+                &self.roster.visible,
                 &self.actions,
             )?;
-            let overlap = match self.scenario.controller {
-                crate::scenario::ControllerSpec::Curve { robot_radius, .. } => {
-                    Some(swarmseg_core::cluster::cluster_overlap(
-                        &self.positions,
-                        &self.groups,
-                        &self.alive,
-                        self.scenario.dims,
-                        robot_radius,
-                    ))
-                }
-                _ => None,
-            };
+            let overlap = self.measure.robot_radius().map(|rb| {
+                swarmseg_core::cluster::cluster_overlap(
+                    &self.positions,
+                    &self.groups,
+                    &self.roster.alive,
+                    self.scenario.dims,
+                    rb,
+                )
+            });
             if overlap.is_some() {
                 self.progress.last_overlap = overlap;
             }
-            rec.metrics_row(&m, uniformity, dmin, overlap)?;
+            rec.metrics_row(m, uniformity, dmin, overlap)?;
         }
+        let keep = self.progress.last.map_or(f64::NAN, |l| l.1);
         self.progress.last = Some((
-            radial,
+            m.segregation,
             if uniformity.is_nan() {
-                self.progress.last.map_or(f64::NAN, |l| l.1)
+                keep
             } else {
                 uniformity
             },
         ));
-        // 5. act
-        let integ = self.scenario.integrator;
-        let uni = self.scenario.unicycle;
+        Ok(())
+    }
+
+    /// Step 6: every alive simulated body advances one tick; a state that stops being finite
+    /// ends the run (DIVERGED).
+    fn act(&mut self) {
         let mut diverged = false;
         for i in 0..self.states.len() {
-            if self.alive[i] && !self.external[i] {
-                match uni {
-                    None => integ.step(&mut self.states[i], &self.actions[i].accel),
-                    Some(b) => {
-                        let d = b.projection_distance;
-                        let u = &mut self.unicycles[i];
-                        *u = unicycle::drive(
-                            u,
-                            d,
-                            &self.actions[i].accel,
-                            b.mode,
-                            &b.limits,
-                            integ.dt,
-                        );
-                        let (p, v) = u.projection(d);
-                        self.states[i] = BodyState {
-                            position: p,
-                            velocity: v,
-                        };
-                    }
-                }
+            if self.roster.alive[i] && !self.roster.external[i] {
+                self.bodies
+                    .step(i, &mut self.states[i], &self.actions[i].accel);
                 self.positions[i] = self.states[i].position;
                 // one sum per body: any NaN or infinity makes it non-finite (bridged bodies
                 // come from reports the link already checked)
@@ -466,31 +579,28 @@ impl<M: Clone> Engine<M> {
         }
         if diverged {
             // a run whose numbers blew up proves nothing: stop it and say so
-            self.progress.diverged_tick = Some(k);
+            self.progress.diverged_tick = Some(self.tick);
             self.progress.settled_tick = None;
             self.progress.last = None;
         }
-        self.tick += 1;
-        self.last_metrics = Some(m);
-        Ok(m)
     }
 
     /// The centre radial order is measured from: the reference point (radial Scenario 2), else
     /// the mean of the alive robots' virtual points (the rendezvous point), else their centroid.
-    fn centre(&self) -> Vec3 {
-        if let Some(c) = self.reference {
+    fn centre(&self, reference: Option<Vec3>) -> Vec3 {
+        if let Some(c) = reference {
             return c;
         }
         let mut sum = Vec3::zeros();
         let mut n = 0usize;
-        for (a, alive) in self.actions.iter().zip(&self.alive) {
+        for (a, alive) in self.actions.iter().zip(&self.roster.alive) {
             if let (Some(z), true) = (a.virtual_point, *alive) {
                 sum += z;
                 n += 1;
             }
         }
         if n == 0 {
-            for (s, alive) in self.states.iter().zip(&self.alive) {
+            for (s, alive) in self.states.iter().zip(&self.roster.alive) {
                 if *alive {
                     sum += s.position;
                     n += 1;
@@ -516,7 +626,7 @@ impl<M: Clone> Engine<M> {
         sizes.clear();
         sizes.resize(self.scenario.group_sizes.len(), 0);
         for i in 0..self.positions.len() {
-            if !self.alive[i] {
+            if !self.roster.alive[i] {
                 continue;
             }
             sizes[self.groups[i] as usize] += 1;
@@ -554,7 +664,7 @@ impl<M: Clone> Engine<M> {
         let mut best = f64::INFINITY;
         let mut cand = Vec::new();
         for i in 0..self.positions.len() {
-            if !self.alive[i] {
+            if !self.roster.alive[i] {
                 continue;
             }
             self.medium
@@ -567,7 +677,7 @@ impl<M: Clone> Engine<M> {
         if best.is_finite() {
             best
         } else {
-            metrics::min_distance(&self.positions, &self.alive)
+            metrics::min_distance(&self.positions, &self.roster.alive)
         }
     }
 }
@@ -583,6 +693,24 @@ pub struct Senses<'a, M> {
 }
 
 impl<'a, M: Clone> Senses<'a, M> {
+    fn of(
+        tick: u64,
+        dt: f64,
+        states: &'a [BodyState],
+        medium: &'a Medium<M>,
+        faults: &crate::faults::Faults,
+        seed: u64,
+    ) -> Self {
+        Senses {
+            tick,
+            time: tick as f64 * dt,
+            states,
+            medium,
+            seed,
+            noise: faults.position_std,
+        }
+    }
+
     /// Robot i's observation; with `faults.noise`, its measured position carries Gaussian
     /// noise drawn from (seed, tick, i).
     pub fn observation(&self, i: usize) -> Observation<'a, M> {

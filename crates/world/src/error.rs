@@ -61,3 +61,14 @@ impl WorldError {
         }
     }
 }
+
+impl From<swarmseg_control::Invalid> for WorldError {
+    fn from(e: swarmseg_control::Invalid) -> Self {
+        WorldError::Invalid {
+            path: None,
+            field: e.field,
+            value: e.value,
+            constraint: e.constraint,
+        }
+    }
+}

@@ -21,7 +21,7 @@ use swarmseg_core::dynamics::BodyState;
 /// The fixed leading columns of `trajectory.csv`.
 pub const TRAJECTORY_HEADER: &str = "tick,time,robot,group,x,y,z,vx,vy,vz";
 /// The columns of `metrics.csv`.
-pub const METRICS_HEADER: &str = "tick,time,radial_error,wrong_pairs,cross_pairs,uniformity_error,min_distance,information_fraction,sent,delivered,alive,dropped_range,dropped_loss,dropped_partition,dropped_overflow,delayed,duplicated,collisions,hull_overlap,disc_overlap";
+pub const METRICS_HEADER: &str = "tick,time,segregation_error,wrong_pairs,cross_pairs,uniformity_error,min_distance,information_fraction,sent,delivered,alive,dropped_range,dropped_loss,dropped_partition,dropped_overflow,delayed,duplicated,collisions,hull_overlap,disc_overlap";
 
 fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> WorldError + '_ {
     move |source| WorldError::Write {
@@ -133,9 +133,9 @@ impl Recorder {
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             m.tick,
             m.time,
-            m.radial.value(),
-            m.radial.wrong_pairs,
-            m.radial.cross_pairs,
+            m.segregation.value(),
+            m.segregation.wrong_pairs,
+            m.segregation.cross_pairs,
             uniformity,
             min_distance,
             m.information_fraction,
@@ -184,13 +184,18 @@ pub struct FailedRobot {
 pub struct Summary {
     pub name: String,
     pub controller: String,
+    /// The controller kind's segregation measure, which `final_error` and the
+    /// `segregation_error` column of `metrics.csv` hold (`radial_order`,
+    /// `cross_pairs_within_range`).
+    pub segregation_metric: String,
     pub mode: String,
     pub interrupted: bool,
-    /// Radially segregated (Groß error 0) at the last tick run.
+    /// Segregated (segregation error 0) at the last tick run.
     pub segregated: bool,
     pub first_segregated_tick: Option<u64>,
     /// The tick from which the error stayed 0 to the end.
     pub settled_tick: Option<u64>,
+    /// The segregation error at the last tick run.
     pub final_error: f64,
     pub final_uniformity_error: f64,
     pub min_distance: f64,
@@ -235,6 +240,7 @@ impl Summary {
         Summary {
             name: sc.name.clone(),
             controller: sc.controller.name().into(),
+            segregation_metric: sc.controller.measure().name().into(),
             mode: mode.into(),
             interrupted,
             segregated: p.last.is_some_and(|(e, _)| e.segregated()),

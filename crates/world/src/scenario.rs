@@ -12,9 +12,8 @@ use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
-use swarmseg_control::curve::{ConsensusStep, CurveParams};
-use swarmseg_control::radial::{RadialParams, RadialScenario};
-use swarmseg_core::curves::CurveKind;
+use swarmseg_control::registry::ScenarioCtx;
+pub use swarmseg_control::registry::{ControllerFile, ControllerSpec, Overlay};
 use swarmseg_core::dynamics::{BodyState, Integrator};
 use swarmseg_core::graph::Graph;
 use swarmseg_core::rng::{Purpose, robot_rng, scenario_rng};
@@ -217,60 +216,6 @@ impl Default for PhysicsFile {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
-pub enum ControllerFile {
-    /// Thesis Sec. 4.3: `scenario = 1` (fixed topology, eq. 4.33) or `2` (reference point,
-    /// eq. 4.34).
-    Radial {
-        scenario: u8,
-        d: f64,
-        gamma: f64,
-        kp: f64,
-        kd: f64,
-        komega: f64,
-        kbeta: f64,
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        reference_point: Option<[f64; 2]>,
-        /// Advance neighbours' virtual points by one tick before the consensus (default true;
-        /// `docs/controllers.md`, "Timing").
-        #[serde(default = "yes")]
-        predict_neighbours: bool,
-    },
-    /// Thesis Sec. 4.2 (Alg. 4.1): cluster segregation along a known curve, over a fixed
-    /// topology (required) plus range. Collision radii c_in < c_out < comm_radius (= c).
-    Curve {
-        /// a, b, c, spiral, line3, helicoid
-        curve: String,
-        c_out: f64,
-        c_in: f64,
-        gamma: f64,
-        delta_b: f64,
-        delta_w: f64,
-        /// Q_col of (4.9); the author's code uses 600,000.
-        #[serde(default = "q_col_default")]
-        q_col: f64,
-        /// ε of (4.7): "metropolis" (default), "degree", or a number ≤ 1/(Δ + 1).
-        #[serde(default = "metropolis")]
-        consensus_step: toml::Value,
-        #[serde(default)]
-        predict_neighbours: bool,
-        /// R_b, for the disc overlap and the collision count (default c_in / 2, as in Fig. 5.16).
-        #[serde(default, skip_serializing_if = "Option::is_none")]
-        robot_radius: Option<f64>,
-    },
-}
-
-fn yes() -> bool {
-    true
-}
-fn q_col_default() -> f64 {
-    600_000.0
-}
-fn metropolis() -> toml::Value {
-    toml::Value::String("metropolis".into())
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, tag = "kind", rename_all = "snake_case")]
 pub enum TopologyFile {
     /// A random connected graph from the scenario seed: a random tree plus each other pair with
     /// probability `extra_edge_p`.
@@ -320,43 +265,16 @@ pub struct Scenario {
     pub unicycle: Option<UnicycleBody>,
 }
 
-/// Which controller every robot runs, with its validated parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum ControllerSpec {
-    Radial(RadialParams),
-    Curve {
-        params: CurveParams,
-        robot_radius: f64,
-    },
-}
-
-impl ControllerSpec {
-    pub fn name(&self) -> &'static str {
-        match self {
-            ControllerSpec::Radial(_) => "radial",
-            ControllerSpec::Curve { .. } => "curve",
-        }
-    }
-
-    /// Trajectory columns of this controller.
-    pub fn columns(&self) -> &'static [&'static str] {
-        use swarmseg_control::Controller;
-        match self {
-            ControllerSpec::Radial(_) => swarmseg_control::radial::Radial::COLUMNS,
-            ControllerSpec::Curve { .. } => swarmseg_control::curve::CurveController::COLUMNS,
-        }
-    }
-
-    /// The fixed point the metrics measure radial order from, if the controller has one.
-    pub fn reference_point(&self) -> Option<Vec3> {
-        match self {
-            ControllerSpec::Radial(RadialParams {
-                scenario: RadialScenario::Reference { point },
-                ..
-            }) => Some(Vec3::new(point[0], point[1], 0.0)),
-            _ => None,
-        }
-    }
+/// A scenario file whose every constraint holds, before its seeded draws
+/// ([`ScenarioFile::build`]).
+#[derive(Clone, Debug)]
+pub struct Checked {
+    pub n: usize,
+    pub controller: ControllerSpec,
+    pub integrator: Integrator,
+    pub unicycle: Option<UnicycleBody>,
+    pub faults: Faults,
+    pub bridge: Option<BridgeFile>,
 }
 
 impl ScenarioFile {
@@ -385,8 +303,99 @@ impl ScenarioFile {
         toml::to_string_pretty(self).expect("a scenario always serialises")
     }
 
-    /// Check every constraint and build the validated scenario.
+    /// Check every constraint and build the validated scenario: [`ScenarioFile::check`], then
+    /// the seeded draws of [`ScenarioFile::build`].
     pub fn validate(&self) -> Result<Scenario, WorldError> {
+        self.build(self.check()?)
+    }
+
+    /// Every constraint, section by section, without drawing anything random.
+    pub fn check(&self) -> Result<Checked, WorldError> {
+        let n = self.check_groups()?;
+        let controller = self
+            .controller
+            .validate(&ScenarioCtx {
+                comm_radius: self.comm_radius,
+                group_sizes: &self.groups.sizes,
+                dt: self.dt,
+            })
+            .map_err(WorldError::from)?;
+        let dims = controller.info().dims;
+        let (integrator, unicycle) = self.check_physics(dims)?;
+        self.check_initial(n)?;
+        let faults = self.faults.validate(n, self.groups.sizes.len())?;
+        let bridge = self.check_bridge(n)?;
+        Ok(Checked {
+            n,
+            controller,
+            integrator,
+            unicycle,
+            faults,
+            bridge,
+        })
+    }
+
+    /// The seeded draws of a checked scenario: the topology (if the file asks for a random one)
+    /// and the initial states.
+    pub fn build(&self, c: Checked) -> Result<Scenario, WorldError> {
+        let n = c.n;
+        let info = c.controller.info();
+        let dims = info.dims;
+        let topology = self.topology_graph(n, info.needs_topology, info.name)?;
+        let mut initial = self.initial_states(n)?;
+        if dims == 3 {
+            // z from its own stream: normal with the same σ, or uniform over the y range
+            for (i, st) in initial.iter_mut().enumerate() {
+                let mut rng = robot_rng(self.seed, i as u32, Purpose::Scenario);
+                st.position.z = match &self.initial {
+                    InitialFile::Normal { std, .. } => Normal::new(0.0, *std)
+                        .map(|d| d.sample(&mut rng))
+                        .unwrap_or(0.0),
+                    InitialFile::Uniform { min, max } => rng.random_range(min[1]..max[1]),
+                    InitialFile::Explicit { .. } => 0.0,
+                };
+            }
+        }
+        for &(_, r, f) in &c.faults.robots {
+            if let RobotFault::Join { position: Some(p) } = f {
+                initial[r as usize].position = Vec3::new(p[0], p[1], 0.0);
+            }
+        }
+        let record_every = if self.record.every == 0 {
+            (self.steps / 2000).max(1)
+        } else {
+            self.record.every
+        };
+        let groups: Vec<GroupId> = self
+            .groups
+            .sizes
+            .iter()
+            .enumerate()
+            .flat_map(|(g, &s)| std::iter::repeat_n(GroupId(g as u16), s as usize))
+            .collect();
+        Ok(Scenario {
+            file: self.clone(),
+            name: self.name.clone(),
+            seed: self.seed,
+            steps: self.steps,
+            dt: self.dt,
+            comm_radius: self.comm_radius,
+            group_sizes: self.groups.sizes.clone(),
+            groups,
+            initial,
+            integrator: c.integrator,
+            controller: c.controller,
+            topology,
+            record_every,
+            dims,
+            faults: c.faults,
+            bridge: c.bridge,
+            unicycle: c.unicycle,
+        })
+    }
+
+    /// dt, steps, R_com and the group sizes; returns the number of robots.
+    fn check_groups(&self) -> Result<usize, WorldError> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(WorldError::invalid(
                 "dt",
@@ -439,14 +448,11 @@ impl ScenarioFile {
                 "must total at most 1,000,000 robots",
             ));
         }
-        let n = n as usize;
-        let groups: Vec<GroupId> = self
-            .groups
-            .sizes
-            .iter()
-            .enumerate()
-            .flat_map(|(g, &s)| std::iter::repeat_n(GroupId(g as u16), s as usize))
-            .collect();
+        Ok(n as usize)
+    }
+
+    /// `[physics]`: substeps, speed limit and the body (unicycle needs 2D, App. A.1.2).
+    fn check_physics(&self, dims: u8) -> Result<(Integrator, Option<UnicycleBody>), WorldError> {
         if self.physics.substeps == 0 {
             return Err(WorldError::invalid(
                 "physics.substeps",
@@ -463,248 +469,6 @@ impl ScenarioFile {
                 "must be > 0 m/s",
             ));
         }
-        let controller = match self.controller {
-            ControllerFile::Radial {
-                scenario,
-                d,
-                gamma,
-                kp,
-                kd,
-                komega,
-                kbeta,
-                reference_point,
-                predict_neighbours,
-            } => {
-                for (name, v) in [
-                    ("gamma", gamma),
-                    ("kp", kp),
-                    ("kd", kd),
-                    ("komega", komega),
-                    ("kbeta", kbeta),
-                    ("d", d),
-                ] {
-                    if !(v.is_finite() && v > 0.0) {
-                        return Err(WorldError::invalid(
-                            format!("controller.{name}"),
-                            v,
-                            "must be > 0 (thesis Sec. 4.3: positive gains)",
-                        ));
-                    }
-                }
-                if d >= 0.5 * self.comm_radius {
-                    return Err(WorldError::invalid(
-                        "controller.d",
-                        d,
-                        format!(
-                            "must be < 0.5·comm_radius = {} (thesis eq. 4.36)",
-                            0.5 * self.comm_radius
-                        ),
-                    ));
-                }
-                let scenario = match (scenario, reference_point) {
-                    (1, None) => RadialScenario::Topology,
-                    (1, Some(p)) => {
-                        return Err(WorldError::invalid(
-                            "controller.reference_point",
-                            format!("{p:?}"),
-                            "is only used by scenario = 2 (Scenario 1 has no reference point, Sec. 4.3.4.1)",
-                        ));
-                    }
-                    (2, p) => RadialScenario::Reference {
-                        point: p.unwrap_or([0.0, 0.0]),
-                    },
-                    (s, _) => {
-                        return Err(WorldError::invalid(
-                            "controller.scenario",
-                            s,
-                            "must be 1 (fixed topology) or 2 (reference point)",
-                        ));
-                    }
-                };
-                ControllerSpec::Radial(RadialParams {
-                    d,
-                    gamma,
-                    kp,
-                    kd,
-                    komega,
-                    kbeta,
-                    scenario,
-                    predict_neighbours,
-                })
-            }
-            ControllerFile::Curve {
-                ref curve,
-                c_out,
-                c_in,
-                gamma,
-                delta_b,
-                delta_w,
-                q_col,
-                ref consensus_step,
-                predict_neighbours,
-                robot_radius,
-            } => {
-                let kind = CurveKind::from_name(curve).ok_or_else(|| {
-                    WorldError::invalid(
-                        "controller.curve",
-                        format!("{curve:?}"),
-                        "must be one of a, b, c, spiral, line3, helicoid (thesis Secs. 5.2.1)",
-                    )
-                })?;
-                for (name, v) in [("gamma", gamma), ("q_col", q_col), ("c_in", c_in)] {
-                    if !(v.is_finite() && v > 0.0) {
-                        return Err(WorldError::invalid(
-                            format!("controller.{name}"),
-                            v,
-                            "must be > 0",
-                        ));
-                    }
-                }
-                for (name, v) in [("delta_b", delta_b), ("delta_w", delta_w)] {
-                    if !(v.is_finite() && v >= 0.0) {
-                        return Err(WorldError::invalid(
-                            format!("controller.{name}"),
-                            v,
-                            "must be ≥ 0 (Alg. 4.1)",
-                        ));
-                    }
-                }
-                if c_in >= c_out {
-                    return Err(WorldError::invalid(
-                        "controller.c_in",
-                        c_in,
-                        format!("must be < controller.c_out = {c_out} (eq. 4.8)"),
-                    ));
-                }
-                if c_out >= self.comm_radius {
-                    return Err(WorldError::invalid(
-                        "controller.c_out",
-                        c_out,
-                        format!(
-                            "must be < comm_radius = {} (Sec. 4.2.7.3)",
-                            self.comm_radius
-                        ),
-                    ));
-                }
-                let step = match consensus_step {
-                    toml::Value::String(s) if s == "metropolis" => ConsensusStep::Metropolis,
-                    toml::Value::String(s) if s == "degree" => ConsensusStep::Degree,
-                    toml::Value::Float(e) if *e > 0.0 && *e <= 1.0 => ConsensusStep::Fixed(*e),
-                    other => {
-                        return Err(WorldError::invalid(
-                            "controller.consensus_step",
-                            other,
-                            "must be \"metropolis\", \"degree\" or a number in (0, 1] (≤ 1/(Δ+1) is stable, eq. 4.7)",
-                        ));
-                    }
-                };
-                let rb = robot_radius.unwrap_or(c_in / 2.0);
-                if !(rb.is_finite() && rb > 0.0) {
-                    return Err(WorldError::invalid(
-                        "controller.robot_radius",
-                        rb,
-                        "must be > 0",
-                    ));
-                }
-                ControllerSpec::Curve {
-                    params: CurveParams {
-                        curve: kind,
-                        comm_radius: self.comm_radius,
-                        c_out,
-                        c_in,
-                        gamma,
-                        delta_b,
-                        delta_w,
-                        q_col,
-                        consensus_step: step,
-                        predict_neighbours,
-                    },
-                    robot_radius: rb,
-                }
-            }
-        };
-        let needs_topology = matches!(
-            controller,
-            ControllerSpec::Radial(RadialParams {
-                scenario: RadialScenario::Topology,
-                ..
-            }) | ControllerSpec::Curve { .. }
-        );
-        let dims = match &controller {
-            ControllerSpec::Curve { params, .. } => {
-                use swarmseg_core::curves::Curve;
-                params.curve.dims()
-            }
-            _ => 2,
-        };
-        let topology = match (&self.topology, needs_topology) {
-            (None, true) => {
-                return Err(WorldError::invalid(
-                    "topology",
-                    "missing",
-                    "is required by radial scenario 1 and by curve (eqs. 4.33, 4.3–4.7 run over a fixed topology)",
-                ));
-            }
-            (None, false) => None,
-            (Some(t), _) => {
-                let g = match t {
-                    TopologyFile::Random { extra_edge_p } => {
-                        if !(0.0..=1.0).contains(extra_edge_p) {
-                            return Err(WorldError::invalid(
-                                "topology.extra_edge_p",
-                                extra_edge_p,
-                                "must be a probability in [0, 1]",
-                            ));
-                        }
-                        Graph::random_connected(n, *extra_edge_p, &mut scenario_rng(self.seed, 1))
-                    }
-                    TopologyFile::Ring => Graph::ring(n),
-                    TopologyFile::Edges { edges } => {
-                        let e: Vec<(u32, u32)> = edges.iter().map(|[a, b]| (*a, *b)).collect();
-                        Graph::from_edges(n, &e).map_err(|e| {
-                            WorldError::invalid(
-                                "topology.edges",
-                                format!("[{}, {}]", e.a, e.b),
-                                format!("is invalid: {} ({} robots)", e.why, n),
-                            )
-                        })?
-                    }
-                };
-                if n > 1 && !g.is_connected() {
-                    return Err(WorldError::invalid(
-                        "topology",
-                        format!("{} components", g.components()),
-                        "must be connected (thesis Secs. 4.2.2, 4.3.4.1)",
-                    ));
-                }
-                Some(g)
-            }
-        };
-        let mut initial = self.initial_states(n)?;
-        if dims == 3 {
-            // z from its own stream: normal with the same σ, or uniform over the y range
-            for (i, st) in initial.iter_mut().enumerate() {
-                let mut rng = robot_rng(self.seed, i as u32, Purpose::Scenario);
-                st.position.z = match &self.initial {
-                    InitialFile::Normal { std, .. } => Normal::new(0.0, *std)
-                        .map(|d| d.sample(&mut rng))
-                        .unwrap_or(0.0),
-                    InitialFile::Uniform { min, max } => rng.random_range(min[1]..max[1]),
-                    InitialFile::Explicit { .. } => 0.0,
-                };
-            }
-        }
-        let faults = self.faults.validate(n, self.groups.sizes.len())?;
-        for &(_, r, f) in &faults.robots {
-            if let RobotFault::Join { position: Some(p) } = f {
-                initial[r as usize].position = Vec3::new(p[0], p[1], 0.0);
-            }
-        }
-        let record_every = if self.record.every == 0 {
-            (self.steps / 2000).max(1)
-        } else {
-            self.record.every
-        };
         let unicycle = match (self.physics.body, self.physics.unicycle) {
             (BodyKind::DoubleIntegrator, Some(_)) => {
                 return Err(WorldError::invalid(
@@ -763,6 +527,16 @@ impl ScenarioFile {
                 })
             }
         };
+        let integrator = Integrator {
+            dt: self.dt,
+            substeps: self.physics.substeps,
+            max_speed: self.physics.max_speed,
+        };
+        Ok((integrator, unicycle))
+    }
+
+    /// `[bridge]`: distinct robot ids in range, positive timeouts.
+    fn check_bridge(&self, n: usize) -> Result<Option<BridgeFile>, WorldError> {
         let bridge = match &self.bridge {
             None => None,
             Some(b) => {
@@ -805,38 +579,103 @@ impl ScenarioFile {
                 Some(b.clone())
             }
         };
-        Ok(Scenario {
-            file: self.clone(),
-            name: self.name.clone(),
-            seed: self.seed,
-            steps: self.steps,
-            dt: self.dt,
-            comm_radius: self.comm_radius,
-            group_sizes: self.groups.sizes.clone(),
-            groups,
-            initial,
-            integrator: Integrator {
-                dt: self.dt,
-                substeps: self.physics.substeps,
-                max_speed: self.physics.max_speed,
-            },
-            controller,
-            topology,
-            record_every,
-            dims,
-            faults,
-            bridge,
-            unicycle,
-        })
+        Ok(bridge)
     }
 
+    /// The fixed underlying topology, drawn from the scenario seed when it is random; an error
+    /// when the controller needs one and the file has none, or when it is not connected.
+    pub fn topology_graph(
+        &self,
+        n: usize,
+        needs_topology: bool,
+        controller: &str,
+    ) -> Result<Option<Graph>, WorldError> {
+        let topology = match (&self.topology, needs_topology) {
+            (None, true) => {
+                return Err(WorldError::invalid(
+                    "topology",
+                    "missing",
+                    format!(
+                        "is required by the {} controller (it runs over a fixed topology: radial scenario 1, eq. 4.33; curve, eqs. 4.3–4.7)",
+                        controller
+                    ),
+                ));
+            }
+            (None, false) => None,
+            (Some(t), _) => {
+                let g = match t {
+                    TopologyFile::Random { extra_edge_p } => {
+                        if !(0.0..=1.0).contains(extra_edge_p) {
+                            return Err(WorldError::invalid(
+                                "topology.extra_edge_p",
+                                extra_edge_p,
+                                "must be a probability in [0, 1]",
+                            ));
+                        }
+                        Graph::random_connected(n, *extra_edge_p, &mut scenario_rng(self.seed, 1))
+                    }
+                    TopologyFile::Ring => Graph::ring(n),
+                    TopologyFile::Edges { edges } => {
+                        let e: Vec<(u32, u32)> = edges.iter().map(|[a, b]| (*a, *b)).collect();
+                        Graph::from_edges(n, &e).map_err(|e| {
+                            WorldError::invalid(
+                                "topology.edges",
+                                format!("[{}, {}]", e.a, e.b),
+                                format!("is invalid: {} ({} robots)", e.why, n),
+                            )
+                        })?
+                    }
+                };
+                if n > 1 && !g.is_connected() {
+                    return Err(WorldError::invalid(
+                        "topology",
+                        format!("{} components", g.components()),
+                        "must be connected (thesis Secs. 4.2.2, 4.3.4.1)",
+                    ));
+                }
+                Some(g)
+            }
+        };
+        Ok(topology)
+    }
+
+    /// `[initial]`: σ ≥ 0, min < max, one explicit position per robot.
+    fn check_initial(&self, n: usize) -> Result<(), WorldError> {
+        match &self.initial {
+            InitialFile::Normal { std, .. } => {
+                if !(std.is_finite() && *std >= 0.0) {
+                    return Err(WorldError::invalid("initial.std", std, "must be ≥ 0"));
+                }
+            }
+            InitialFile::Uniform { min, max } => {
+                for k in 0..2 {
+                    if !(min[k] < max[k]) {
+                        return Err(WorldError::invalid(
+                            format!("initial.min[{k}]"),
+                            min[k],
+                            format!("must be < initial.max[{k}] = {}", max[k]),
+                        ));
+                    }
+                }
+            }
+            InitialFile::Explicit { positions } => {
+                if positions.len() != n {
+                    return Err(WorldError::invalid(
+                        "initial.positions",
+                        format!("{} positions", positions.len()),
+                        format!("must give one position per robot ({n})"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The initial states of a checked `[initial]`, from each robot's `Initial` stream.
     fn initial_states(&self, n: usize) -> Result<Vec<BodyState>, WorldError> {
         let mut out = Vec::with_capacity(n);
         match &self.initial {
             InitialFile::Normal { mean, std } => {
-                if !(std.is_finite() && *std >= 0.0) {
-                    return Err(WorldError::invalid("initial.std", std, "must be ≥ 0"));
-                }
                 let normal = Normal::new(0.0, *std)
                     .map_err(|e| WorldError::invalid("initial.std", std, e.to_string()))?;
                 for i in 0..n {
@@ -853,15 +692,6 @@ impl ScenarioFile {
                 }
             }
             InitialFile::Uniform { min, max } => {
-                for k in 0..2 {
-                    if !(min[k] < max[k]) {
-                        return Err(WorldError::invalid(
-                            format!("initial.min[{k}]"),
-                            min[k],
-                            format!("must be < initial.max[{k}] = {}", max[k]),
-                        ));
-                    }
-                }
                 for i in 0..n {
                     let mut rng = robot_rng(self.seed, i as u32, Purpose::Initial);
                     let p = Vec3::new(
@@ -876,13 +706,6 @@ impl ScenarioFile {
                 }
             }
             InitialFile::Explicit { positions } => {
-                if positions.len() != n {
-                    return Err(WorldError::invalid(
-                        "initial.positions",
-                        format!("{} positions", positions.len()),
-                        format!("must give one position per robot ({n})"),
-                    ));
-                }
                 for p in positions {
                     out.push(BodyState {
                         position: Vec3::new(p[0], p[1], 0.0),
@@ -942,8 +765,8 @@ mod tests {
     #[test]
     fn eq_4_36_is_enforced_with_field_value_and_constraint() {
         let mut f = base();
-        if let ControllerFile::Radial { d, .. } = &mut f.controller {
-            *d = 2.6;
+        if let ControllerFile::Radial(r) = &mut f.controller {
+            r.d = 2.6;
         }
         let e = err_text(&f);
         assert!(
@@ -955,8 +778,8 @@ mod tests {
     #[test]
     fn bad_values_name_their_field() {
         let mut f = base();
-        if let ControllerFile::Radial { gamma, .. } = &mut f.controller {
-            *gamma = 0.0;
+        if let ControllerFile::Radial(r) = &mut f.controller {
+            r.gamma = 0.0;
         }
         assert!(err_text(&f).contains("controller.gamma = 0"));
         let mut f = base();
@@ -979,28 +802,10 @@ mod tests {
     fn disconnected_topology_is_rejected() {
         let mut f = base();
         f.groups.sizes = vec![2, 2];
-        f.controller = match f.controller {
-            ControllerFile::Radial {
-                d,
-                gamma,
-                kp,
-                kd,
-                komega,
-                kbeta,
-                ..
-            } => ControllerFile::Radial {
-                scenario: 1,
-                d,
-                gamma,
-                kp,
-                kd,
-                komega,
-                kbeta,
-                reference_point: None,
-                predict_neighbours: true,
-            },
-            other => other,
-        };
+        if let ControllerFile::Radial(r) = &mut f.controller {
+            r.scenario = 1;
+            r.reference_point = None;
+        }
         assert!(err_text(&f).contains("topology = missing"));
         f.topology = Some(TopologyFile::Edges {
             edges: vec![[0, 1], [2, 3]],

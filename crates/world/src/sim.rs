@@ -1,24 +1,32 @@
 //! The in-process driver: every controller is called directly, in robot-id order.
+//!
+//! [`Sim<K>`] is typed by the controller kind; [`AnySim`] is the one a scenario names, built
+//! through the registry ([`ControllerSpec::visit`]) without naming any kind here.
 
 use crate::WorldError;
-use crate::engine::{Engine, TickMetrics};
-use crate::recorder::Recorder;
-use crate::scenario::{ControllerSpec, Scenario};
-use swarmseg_control::curve::CurveController;
-use swarmseg_control::radial::Radial;
-use swarmseg_control::{Controller, RobotBrain};
+use crate::engine::{Engine, Progress, TickMetrics};
+use crate::medium::Traffic;
+use crate::recorder::{Recorder, Summary};
+use crate::scenario::Scenario;
+use swarmseg_control::registry::BuildCtx;
+use swarmseg_control::{ControllerKind, KindVisitor, RobotBrain};
 use swarmseg_core::RobotId;
 use swarmseg_core::rng::{Purpose, robot_rng};
 
-/// Robot `i`'s brain: its controller from `make(group, rng)` and its own stream (seed, i).
-fn brain<C>(
-    scenario: &Scenario,
-    i: usize,
-    make: impl FnOnce(u16, &mut rand_chacha::ChaCha8Rng) -> C,
-) -> RobotBrain<C> {
+/// Robot `i`'s brain for a scenario whose controller is `K`: its controller built from the
+/// spec, and its own stream (seed, i). The robot process builds it the same way.
+pub fn brain<K: ControllerKind>(scenario: &Scenario, spec: &K::Spec, i: usize) -> RobotBrain<K> {
     let mut rng = robot_rng(scenario.seed, i as u32, Purpose::Controller);
     let group = scenario.groups[i];
-    let controller = make(group.0, &mut rng);
+    let controller = K::build(
+        spec,
+        BuildCtx {
+            robot: RobotId(i as u32),
+            group,
+            group_sizes: &scenario.group_sizes,
+            rng: &mut rng,
+        },
+    );
     RobotBrain {
         controller,
         rng,
@@ -27,105 +35,31 @@ fn brain<C>(
     }
 }
 
-/// Build robot `i`'s radial controller from the scenario (panics if the scenario names
-/// another controller: dispatch on [`ControllerSpec`] first, as [`AnySim`] does).
-pub fn radial_brain(scenario: &Scenario, i: usize) -> RobotBrain<Radial> {
-    let ControllerSpec::Radial(params) = scenario.controller else {
-        panic!(
-            "radial_brain called for a {} scenario",
-            scenario.controller.name()
-        );
-    };
-    brain(scenario, i, |g, rng| Radial::new(params, g, rng))
+pub struct Sim<K: ControllerKind> {
+    pub engine: Engine<K::Msg>,
+    pub brains: Vec<RobotBrain<K>>,
 }
 
-/// Build robot `i`'s curve controller from the scenario (panics for another controller).
-pub fn curve_brain(scenario: &Scenario, i: usize) -> RobotBrain<CurveController> {
-    let ControllerSpec::Curve { params, .. } = scenario.controller else {
-        panic!(
-            "curve_brain called for a {} scenario",
-            scenario.controller.name()
-        );
-    };
-    brain(scenario, i, |g, rng| CurveController::new(params, g, rng))
-}
-
-pub struct Sim<C: Controller> {
-    pub engine: Engine<C::Msg>,
-    pub brains: Vec<RobotBrain<C>>,
-}
-
-impl Sim<CurveController> {
-    pub fn curve(scenario: Scenario) -> Self {
-        let brains = (0..scenario.groups.len())
-            .map(|i| curve_brain(&scenario, i))
-            .collect();
-        Sim {
-            engine: Engine::new(scenario),
-            brains,
-        }
-    }
-}
-
-/// A `Sim` of whichever controller the scenario names.
-pub enum AnySim {
-    Radial(Sim<Radial>),
-    Curve(Sim<CurveController>),
-}
-
-macro_rules! each {
-    ($self:expr, $s:ident => $e:expr) => {
-        match $self {
-            AnySim::Radial($s) => $e,
-            AnySim::Curve($s) => $e,
-        }
-    };
-}
-
-impl AnySim {
+impl<K: ControllerKind> Sim<K> {
+    /// The `Sim` of a scenario whose controller is `K` (panics for another kind: use
+    /// [`AnySim`] when the scenario decides).
     pub fn new(scenario: Scenario) -> Self {
-        match scenario.controller {
-            ControllerSpec::Radial(_) => AnySim::Radial(Sim::radial(scenario)),
-            ControllerSpec::Curve { .. } => AnySim::Curve(Sim::curve(scenario)),
-        }
+        typed::<K>(scenario)
     }
-    pub fn step(&mut self, recorder: Option<&mut Recorder>) -> Result<TickMetrics, WorldError> {
-        each!(self, s => s.step(recorder))
-    }
-    pub fn is_done(&self) -> bool {
-        each!(self, s => s.engine.is_done())
-    }
-    pub fn tick(&self) -> u64 {
-        each!(self, s => s.engine.tick())
-    }
-    pub fn last_metrics(&self) -> Option<TickMetrics> {
-        each!(self, s => s.engine.last_metrics().copied())
-    }
-    pub fn progress(&self) -> crate::engine::Progress {
-        each!(self, s => *s.engine.progress())
-    }
-    pub fn traffic(&self) -> crate::medium::Traffic {
-        each!(self, s => s.engine.traffic())
-    }
-    pub fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> crate::recorder::Summary {
-        each!(self, s => crate::recorder::Summary::from_engine(&s.engine, mode, wall, interrupted))
-    }
-}
 
-impl Sim<Radial> {
-    pub fn radial(scenario: Scenario) -> Self {
+    /// One brain per robot and the engine, for a scenario whose controller is `K`.
+    pub fn with_spec(scenario: Scenario, spec: &K::Spec) -> Self {
         let brains = (0..scenario.groups.len())
-            .map(|i| radial_brain(&scenario, i))
+            .map(|i| brain::<K>(&scenario, spec, i))
             .collect();
         Sim {
             engine: Engine::new(scenario),
             brains,
         }
     }
-}
 
-impl<C: Controller> Sim<C> {
-    /// One tick: sense and control every alive robot in id order, then medium, record, act.
+    /// One tick: sense and control every alive robot in id order, then route, measure, record,
+    /// act.
     pub fn step(&mut self, recorder: Option<&mut Recorder>) -> Result<TickMetrics, WorldError> {
         let dt = self.engine.scenario().dt;
         for &(r, f) in self.engine.begin_tick() {
@@ -142,4 +76,93 @@ impl<C: Controller> Sim<C> {
         }
         self.engine.finish_tick(recorder)
     }
+}
+
+/// What a driver needs of a `Sim` whatever its controller kind.
+pub trait SimDriver: Send {
+    fn step(&mut self, recorder: Option<&mut Recorder>) -> Result<TickMetrics, WorldError>;
+    fn is_done(&self) -> bool;
+    fn tick(&self) -> u64;
+    fn last_metrics(&self) -> Option<TickMetrics>;
+    fn progress(&self) -> Progress;
+    fn traffic(&self) -> Traffic;
+    fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> Summary;
+}
+
+impl<K: ControllerKind> SimDriver for Sim<K> {
+    fn step(&mut self, recorder: Option<&mut Recorder>) -> Result<TickMetrics, WorldError> {
+        Sim::step(self, recorder)
+    }
+    fn is_done(&self) -> bool {
+        self.engine.is_done()
+    }
+    fn tick(&self) -> u64 {
+        self.engine.tick()
+    }
+    fn last_metrics(&self) -> Option<TickMetrics> {
+        self.engine.last_metrics().copied()
+    }
+    fn progress(&self) -> Progress {
+        *self.engine.progress()
+    }
+    fn traffic(&self) -> Traffic {
+        self.engine.traffic()
+    }
+    fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> Summary {
+        Summary::from_engine(&self.engine, mode, wall, interrupted)
+    }
+}
+
+/// A `Sim` of whichever controller the scenario names.
+pub struct AnySim(Box<dyn SimDriver>);
+
+struct MakeSim(Scenario);
+
+impl KindVisitor for MakeSim {
+    type Output = Box<dyn SimDriver>;
+    fn visit<K: ControllerKind>(self, spec: &K::Spec) -> Self::Output {
+        Box::new(Sim::<K>::with_spec(self.0, spec))
+    }
+}
+
+impl AnySim {
+    pub fn new(scenario: Scenario) -> Self {
+        let spec = scenario.controller;
+        AnySim(spec.visit(MakeSim(scenario)))
+    }
+}
+
+impl std::ops::Deref for AnySim {
+    type Target = dyn SimDriver;
+    fn deref(&self) -> &Self::Target {
+        &*self.0
+    }
+}
+
+impl std::ops::DerefMut for AnySim {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut *self.0
+    }
+}
+
+/// A typed `Sim` for callers that know the kind (tests, benches): the spec comes from the
+/// scenario; panics if the scenario names another kind.
+pub fn typed<K: ControllerKind>(scenario: Scenario) -> Sim<K> {
+    struct Typed<K>(Scenario, std::marker::PhantomData<K>);
+    impl<K: ControllerKind> KindVisitor for Typed<K> {
+        type Output = Sim<K>;
+        fn visit<J: ControllerKind>(self, spec: &J::Spec) -> Sim<K> {
+            let spec: &dyn std::any::Any = spec;
+            let spec = spec.downcast_ref::<K::Spec>().unwrap_or_else(|| {
+                panic!(
+                    "a {} scenario asked for a {} sim",
+                    self.0.controller.name(),
+                    K::NAME
+                )
+            });
+            Sim::with_spec(self.0, spec)
+        }
+    }
+    let spec = scenario.controller;
+    spec.visit(Typed::<K>(scenario, std::marker::PhantomData))
 }
