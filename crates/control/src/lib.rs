@@ -12,6 +12,7 @@
 //! deliveries in the same order (channel, then sender id), so floating-point sums agree bit for
 //! bit between `swarmseg sim` and `swarmseg run`.
 
+pub mod abstraction;
 pub mod contract;
 pub mod curve;
 pub mod radial;
