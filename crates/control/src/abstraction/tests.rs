@@ -358,3 +358,475 @@ fn segregates_4x5_in_2d_without_collisions() {
     );
     assert_eq!(d.nonfinite(), 0);
 }
+
+/// Outcome of one driver run (read through `Debug` in the measurements).
+#[derive(Debug)]
+#[allow(dead_code)]
+struct Run {
+    /// Tick from which the intersection stayed zero to the end of the run.
+    segregated_at: Option<u64>,
+    ticks: u64,
+    min_dist: f64,
+    solves: u64,
+    fallbacks: u64,
+    nonfinite: u64,
+    final_intersection: f64,
+    /// Smallest σ_j/σ_j^des seen (overshoot towards the singular σ = 0).
+    min_sigma_ratio: f64,
+    /// At the end, over the groups: smallest and largest distance from a centre to its
+    /// nearest other centre (d for an α-lattice; beyond r a group has left every neighbour).
+    nearest_centre: (f64, f64),
+    /// At the end, mean |B_i| over the robots (Fig. 5.3).
+    mean_neighbours: f64,
+}
+
+/// `m`×`n` robots mixed in a box of side `side` (seed), run at dt = 0.02 up to `ticks`, or until
+/// the intersection has stayed zero for 500 ticks (checked every 10 ticks).
+fn run(params: AbstractionParams, m: usize, n: usize, side: f64, seed: u64, ticks: u64) -> Run {
+    let dims = params.dims;
+    let (pos, groups) = mixed(m, n, side, dims, 3.0 * params.robot_radius, seed);
+    let mut d = Driver::new(params, &pos, &groups, 0.02);
+    let mut segregated_at = None;
+    let mut min_sigma_ratio = f64::INFINITY;
+    let alive = vec![true; pos.len()];
+    while d.tick < ticks {
+        d.step();
+        if d.tick % 10 == 0 {
+            for s in abstractions(&d.positions(), &groups, &alive, dims)
+                .iter()
+                .flatten()
+            {
+                min_sigma_ratio = min_sigma_ratio.min(s.sigma / params.sigma_des_for(s.count));
+            }
+            if d.intersection(dims) == 0.0 {
+                segregated_at.get_or_insert(d.tick);
+            } else {
+                segregated_at = None;
+            }
+            if segregated_at.is_some_and(|t| d.tick >= t + 500) {
+                break;
+            }
+        }
+    }
+    let ab: Vec<GroupState> = abstractions(&d.positions(), &groups, &alive, dims)
+        .into_iter()
+        .flatten()
+        .collect();
+    let mut nearest_centre = (f64::INFINITY, 0.0f64);
+    for a in &ab {
+        let near = ab
+            .iter()
+            .filter(|b| *b != a)
+            .map(|b| (a.mu - b.mu).norm())
+            .fold(f64::INFINITY, f64::min);
+        nearest_centre = (nearest_centre.0.min(near), nearest_centre.1.max(near));
+    }
+    let mean_neighbours = d.actions.iter().map(|a| a.columns[0]).sum::<f64>() / pos.len() as f64;
+    Run {
+        nearest_centre,
+        mean_neighbours,
+        segregated_at,
+        ticks: d.tick,
+        min_dist: d.min_dist,
+        solves: d.solves(),
+        fallbacks: d.fallbacks(),
+        nonfinite: d.nonfinite(),
+        final_intersection: d.intersection(dims),
+        min_sigma_ratio,
+    }
+}
+
+/// The measurements quoted in the module docs and the report:
+/// `cargo test -p swarmseg-control measure_ -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn measure_dissipation_rules() {
+    for mode in [
+        Dissipation::Predicted,
+        Dissipation::Literal,
+        Dissipation::Off,
+    ] {
+        let mut p = AbstractionParams::new(2, 1.0, 0.02);
+        p.dissipation = mode;
+        let mut collided = 0;
+        let mut seg = 0;
+        for seed in 0..10 {
+            let r = run(p, 4, 5, 2.0, seed, 10_000);
+            eprintln!("{mode:?} seed {seed}: {r:?}");
+            collided += u32::from(r.min_dist < 2.0 * p.robot_radius);
+            seg += u32::from(r.segregated_at.is_some());
+        }
+        eprintln!("== {mode:?}: {collided}/10 runs with a collision, {seg}/10 segregated");
+    }
+}
+
+#[test]
+#[ignore]
+fn measure_gain_sets() {
+    for (k1, k2, ticks) in [(3.0, 1.0, 10_000), (3.0, 5.0, 10_000), (25.0, 0.05, 20_000)] {
+        let mut p = AbstractionParams::new(2, 1.0, 0.02);
+        p.k1 = k1;
+        p.k2 = k2;
+        for (m, seed) in [(4, 0), (4, 1), (8, 0)] {
+            let side = if m == 4 { 2.0 } else { 3.0 };
+            let r = run(p, m, 5, side, seed, ticks);
+            eprintln!("k1 {k1} k2 {k2} {m}x5 seed {seed}: {r:?}");
+        }
+    }
+}
+
+#[test]
+fn segregates_5x5_in_3d() {
+    // d = 1, R_b = 0.02, 25 robots uniform in a cube of side 2.
+    let p = AbstractionParams::new(3, 1.0, 0.02);
+    let r = run(p, 5, 5, 2.0, 3, 4000);
+    eprintln!("5x5 3D: {r:?}");
+    assert!(r.segregated_at.is_some(), "{r:?}");
+    assert!(r.min_dist >= 2.0 * p.robot_radius, "{r:?}");
+    assert_eq!(r.nonfinite, 0);
+}
+
+#[test]
+fn predicted_recheck_avoids_the_collisions_of_the_literal_rule() {
+    // seed 7 of `measure_dissipation_rules`: the literal rule lets two robots touch
+    let mut p = AbstractionParams::new(2, 1.0, 0.02);
+    let predicted = run(p, 4, 5, 2.0, 7, 3000);
+    p.dissipation = Dissipation::Literal;
+    let literal = run(p, 4, 5, 2.0, 7, 3000);
+    eprintln!("predicted {predicted:?}\nliteral {literal:?}");
+    assert!(predicted.min_dist >= 0.04, "{predicted:?}");
+    assert!(literal.min_dist < 0.04, "{literal:?}");
+    assert!(predicted.segregated_at.is_some() && literal.segregated_at.is_some());
+}
+
+#[test]
+fn every_robot_of_a_component_gets_the_same_qp_answer() {
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    let (pos, groups) = mixed(4, 5, 2.0, 2, 0.06, 1);
+    let mut d = Driver::new(p, &pos, &groups, 0.02);
+    let mut compared = 0;
+    let mut multi_group = 0;
+    for _ in 0..400 {
+        d.step();
+        let tick = d.tick - 1;
+        // (component groups, solution) of every robot that solved a QP this tick
+        let mut seen: Vec<(Vec<u16>, Vec<u64>, usize)> = Vec::new();
+        for (i, c) in d.ctrls.iter().enumerate() {
+            let Some((t, comp, x)) = c.last_qp() else {
+                continue;
+            };
+            if t != tick {
+                continue;
+            }
+            assert!(comp.contains(&groups[i].0));
+            let bits: Vec<u64> = x.iter().map(|v| v.to_bits()).collect();
+            match seen.iter().find(|(g, _, _)| g.as_slice() == comp) {
+                Some((_, b, j)) => {
+                    assert_eq!(b, &bits, "robots {j} and {i} disagree at tick {tick}");
+                    compared += 1;
+                    multi_group += usize::from(comp.len() > 1);
+                }
+                None => seen.push((comp.to_vec(), bits, i)),
+            }
+        }
+    }
+    eprintln!("{compared} agreeing pairs of QP answers, {multi_group} over several groups");
+    assert!(compared > 100 && multi_group > 10);
+}
+
+/// 6 robots alternating between 2 groups on a regular hexagon of circumradius 0.5: both
+/// triangles have their centroid exactly at the origin (group 1 = −group 0, coordinates whose
+/// sums are exact in floating point), a critical point of V (Sec. 5.1.1.1.1).
+fn hexagon(perturb: f64) -> (Vec<Vec3>, Vec<GroupId>) {
+    let (c, s) = (0.25, 0.5 * 3f64.sqrt() / 2.0);
+    let a = [
+        Vec3::new(0.5, 0.0, 0.0),
+        Vec3::new(-c, s, 0.0),
+        Vec3::new(-c, -s, 0.0),
+    ];
+    let mut pos = Vec::new();
+    let mut groups = Vec::new();
+    for k in 0..3 {
+        pos.push(a[k]);
+        groups.push(GroupId(0));
+        pos.push(-a[k]);
+        groups.push(GroupId(1));
+    }
+    pos[0].y += perturb;
+    (pos, groups)
+}
+
+#[test]
+fn hexagon_is_a_critical_point_broken_by_a_tiny_perturbation() {
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    for (perturb, segregates) in [(0.0, false), (1e-6, true)] {
+        let (pos, groups) = hexagon(perturb);
+        let mut d = Driver::new(p, &pos, &groups, 0.02);
+        for _ in 0..2500 {
+            d.step();
+        }
+        let alive = [true; 6];
+        let ab = abstractions(&d.positions(), &groups, &alive, 2);
+        let (a, b) = (ab[0].unwrap(), ab[1].unwrap());
+        let sep = (a.mu - b.mu).norm();
+        let inter = d.intersection(2);
+        eprintln!(
+            "perturb {perturb}: |μ0 − μ1| = {sep:e}, intersection {inter}, σ {} {}",
+            a.sigma, b.sigma
+        );
+        // either way each spread converges to σ_des and nobody collides
+        assert!((a.sigma / p.sigma_des_for(3) - 1.0).abs() < 1e-3);
+        assert!(d.min_dist >= 2.0 * p.robot_radius);
+        if segregates {
+            // Segregated. The pair does not settle at d: from coincident centres the repulsion
+            // stores ψ_α(0) ≈ 1.13 while the well below the cut-off r holds ≈ 0.45, and nothing
+            // damps μ̇ beyond r, so the two groups leave each other's neighbourhood for good.
+            assert_eq!(inter, 0.0);
+            assert!(sep > a.radius() + b.radius(), "{sep}");
+        } else {
+            assert_eq!(sep, 0.0, "exact symmetry is kept");
+            assert!(inter > 0.1);
+        }
+    }
+}
+
+#[test]
+fn validation_names_field_value_and_constraint() {
+    let sizes = [5, 5, 5, 5];
+    let ok = AbstractionFile::new(1.0, 0.02);
+    let p = validate(&ok, 1.0, &sizes, 0.02).unwrap();
+    assert_eq!(p, AbstractionParams::new(2, 1.0, 0.02));
+    let expect =
+        |f: AbstractionFile, sizes: &[u32], dt: f64, field: &str, value: &str, needle: &str| {
+            let e = validate(&f, 1.0, sizes, dt).unwrap_err();
+            assert_eq!(e.field, field, "{e}");
+            assert_eq!(e.value, value, "{e}");
+            assert!(e.constraint.contains(needle), "{e}");
+        };
+    let with = |edit: &dyn Fn(&mut AbstractionFile)| {
+        let mut f = ok.clone();
+        edit(&mut f);
+        f
+    };
+    expect(
+        with(&|f| f.sigma_des = Some(0.0)),
+        &sizes,
+        0.02,
+        "controller.sigma_des",
+        "0",
+        "> 0",
+    );
+    expect(
+        with(&|f| f.sigma_des = Some(-1.0)),
+        &sizes,
+        0.02,
+        "controller.sigma_des",
+        "-1",
+        "> 0",
+    );
+    expect(
+        with(&|f| f.sigma_des = Some(0.06)),
+        &sizes,
+        0.02,
+        "controller.sigma_des",
+        "0.06",
+        "3.29",
+    );
+    expect(
+        with(&|f| f.d = 0.0),
+        &sizes,
+        0.02,
+        "controller.d",
+        "0",
+        "> 0",
+    );
+    expect(
+        with(&|f| f.d = f64::NAN),
+        &sizes,
+        0.02,
+        "controller.d",
+        "NaN",
+        "finite",
+    );
+    expect(
+        with(&|f| f.r = Some(1.0)),
+        &sizes,
+        0.02,
+        "controller.r",
+        "1",
+        "> d",
+    );
+    expect(
+        with(&|f| f.c = f64::INFINITY),
+        &sizes,
+        0.02,
+        "controller.c",
+        "inf",
+        "finite",
+    );
+    expect(
+        with(&|f| f.h = 1.0),
+        &sizes,
+        0.02,
+        "controller.h",
+        "1",
+        "(0, 1)",
+    );
+    expect(
+        with(&|f| f.k1 = 0.0),
+        &sizes,
+        0.02,
+        "controller.k1",
+        "0",
+        "> 0",
+    );
+    expect(
+        with(&|f| f.k1 = 150.0),
+        &sizes,
+        0.02,
+        "controller.k1",
+        "150",
+        "unstable",
+    );
+    expect(
+        with(&|f| f.k2 = 1e4),
+        &sizes,
+        0.02,
+        "controller.k2",
+        "10000",
+        "unstable",
+    );
+    expect(ok.clone(), &sizes, 0.6, "dt", "0.6", "consensus");
+    expect(ok.clone(), &sizes, 0.0, "dt", "0", "> 0");
+    expect(
+        with(&|f| f.robot_radius = 0.03),
+        &sizes,
+        0.02,
+        "controller.robot_radius",
+        "0.03",
+        "gap",
+    );
+    expect(
+        with(&|f| f.robot_radius = -0.01),
+        &sizes,
+        0.02,
+        "controller.robot_radius",
+        "-0.01",
+        "≥ 0",
+    );
+    expect(
+        with(&|f| f.dims = 4),
+        &sizes,
+        0.02,
+        "controller.dims",
+        "4",
+        "2 or 3",
+    );
+    expect(
+        ok.clone(),
+        &[5, 1],
+        0.02,
+        "group_sizes",
+        "group 1: 1",
+        "singular",
+    );
+    expect(
+        with(&|f| f.dissipation_gain = 2.0),
+        &sizes,
+        0.02,
+        "controller.dissipation_gain",
+        "2",
+        "[0, 1]",
+    );
+    // σ_des too small for the bodies: 5 robots of radius 0.02 need σ ≥ 2·4/5·0.02² = 6.4e-4
+    expect(
+        with(&|f| f.sigma_des = Some(5e-4)),
+        &sizes,
+        0.02,
+        "controller.robot_radius",
+        "0.02",
+        "2(N−1)R_b²/N",
+    );
+    // the file format: defaults, and unknown fields refused
+    let f: AbstractionFile = serde_json::from_str(r#"{"d": 1.0, "robot_radius": 0.02}"#).unwrap();
+    assert_eq!(f, ok);
+    let f: AbstractionFile =
+        serde_json::from_str(r#"{"d": 2.0, "robot_radius": 0.02, "dims": 3, "k1": 25, "k2": 0.05, "dissipation": "literal"}"#)
+            .unwrap();
+    let p = validate(&f, 1.0, &sizes, 0.02).unwrap();
+    assert_eq!(
+        (p.dims, p.k1, p.k2, p.dissipation),
+        (3, 25.0, 0.05, Dissipation::Literal)
+    );
+    assert!((p.r - 2.8).abs() < 1e-12 && p.delta == 0.04);
+    assert!(
+        serde_json::from_str::<AbstractionFile>(r#"{"d": 1.0, "robot_radius": 0.02, "sigma": 1}"#)
+            .is_err()
+    );
+}
+
+#[test]
+fn bad_messages_regroup_and_the_columns() {
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    let (pos, groups) = mixed(2, 3, 1.0, 2, 0.1, 2);
+    let mut d = Driver::new(p, &pos, &groups, 0.02);
+    for _ in 0..3 {
+        d.step();
+    }
+    // a non-finite broadcast is ignored and counted; the receiver stays finite
+    d.sent[1].1.as_mut().unwrap().q[0] = f64::NAN;
+    d.sent[1].0.as_mut().unwrap().q[0] = f64::NAN;
+    d.step();
+    assert!(d.ctrls[0].stats().bad_messages >= 1);
+    assert_eq!(AbstractionController::COLUMNS.len(), 4);
+    let cols = d.actions[0].columns;
+    assert_eq!(cols[0], 1.0, "one neighbour group in B_i at this spread");
+    assert!(cols[2] > 0.0, "σ above σ_des at the start");
+    // regroup: robot 0 moves to group 1; one tick later everyone counts it there
+    d.ctrls[0].regroup(GroupId(1));
+    d.groups[0] = GroupId(1);
+    d.step();
+    d.step();
+    for c in &d.ctrls {
+        assert_eq!(c.group_state(1).unwrap().count, 4);
+        assert_eq!(c.group_state(0).unwrap().count, 2);
+    }
+    // messages survive the wire format
+    let m = d.sent[2].1.unwrap();
+    let cfg = bincode::config::standard();
+    let bytes = bincode::serde::encode_to_vec(m, cfg).unwrap();
+    let (back, _): (AbstractionMsg, usize) =
+        bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+    assert_eq!(back, m);
+}
+
+#[test]
+fn non_finite_inputs_give_a_safe_acceleration() {
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    let mut c = AbstractionController::new(p, RobotId(0), GroupId(0), &[2]);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut out = Action::default();
+    let obs = |tick, x: f64| Observation {
+        tick,
+        time: 0.0,
+        state: BodyState {
+            position: Vec3::new(x, 0.0, 0.0),
+            velocity: Vec3::new(1.0, 0.0, 0.0),
+        },
+        inbox: Inbox::empty(),
+    };
+    let mut ctx = StepCtx {
+        tick: 0,
+        time: 0.0,
+        dt: 0.02,
+        robot: RobotId(0),
+        group: GroupId(0),
+        rng: &mut rng,
+    };
+    c.step(&mut ctx, &obs(0, f64::NAN), &mut out);
+    assert!(out.accel.iter().all(|x| x.is_finite()));
+    // its own NaN broadcast is not a valid record: next tick's control is NaN → safe −v
+    c.step(&mut ctx, &obs(1, f64::NAN), &mut out);
+    assert_eq!(out.accel, Vec3::new(-1.0, 0.0, 0.0));
+    assert!(c.stats().nonfinite >= 1);
+}
