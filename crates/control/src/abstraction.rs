@@ -532,7 +532,8 @@ impl AbstractionController {
     }
 
     /// Pairs within 2R_b + δ (3.36), flagged imminent when (3.37) holds on the present
-    /// velocities.
+    /// velocities, sorted by (a, b). Only groups whose discs (3.7) come within the band of each
+    /// other are searched: by (3.9) every member lies inside its group's disc.
     fn find_pairs(&mut self) {
         let p = self.params;
         let band = 2.0 * p.robot_radius + p.delta;
@@ -541,26 +542,37 @@ impl AbstractionController {
         if band <= 0.0 {
             return;
         }
-        let n = self.table.len();
-        for a in 0..n {
-            if !self.present[a] {
+        let m = self.acc.len();
+        for g in 0..m {
+            if self.acc[g].count == 0 {
                 continue;
             }
-            for b in a + 1..n {
-                if !self.present[b] {
+            let (mu_g, r_g) = (self.acc[g].state.mu, self.acc[g].state.radius());
+            for h in g..m {
+                if self.acc[h].count == 0 {
                     continue;
                 }
-                let dq = self.q[a] - self.q[b];
-                if dq.norm_squared() < band2 {
-                    let imminent = (self.v[a] - self.v[b]).dot(&dq) < 0.0; // (3.37)
-                    self.close.push(Close {
-                        a: a as u32,
-                        b: b as u32,
-                        imminent,
-                    });
+                let (mu_h, r_h) = (self.acc[h].state.mu, self.acc[h].state.radius());
+                // a small relative slack keeps rounding in the radius from losing a pair
+                if h != g && (mu_g - mu_h).norm() > (r_g + r_h + band) * (1.0 + 1e-9) {
+                    continue;
+                }
+                for ia in self.members(g) {
+                    let a = self.by_group[ia] as usize;
+                    let jb = if h == g { ia + 1 } else { self.start[h] as usize };
+                    for ib in jb..self.start[h + 1] as usize {
+                        let b = self.by_group[ib] as usize;
+                        let dq = self.q[a] - self.q[b];
+                        if dq.norm_squared() < band2 {
+                            let imminent = (self.v[a] - self.v[b]).dot(&dq) < 0.0; // (3.37)
+                            let (a, b) = (a.min(b) as u32, a.max(b) as u32);
+                            self.close.push(Close { a, b, imminent });
+                        }
+                    }
                 }
             }
         }
+        self.close.sort_unstable_by_key(|c| (c.a, c.b));
     }
 
     /// N û* of (3.50) for group g: −gain · N(q̇ + dt S)/dt (zero without a null space).

@@ -383,6 +383,19 @@ struct Run {
 /// `m`×`n` robots mixed in a box of side `side` (seed), run at dt = 0.02 up to `ticks`, or until
 /// the intersection has stayed zero for 500 ticks (checked every 10 ticks).
 fn run(params: AbstractionParams, m: usize, n: usize, side: f64, seed: u64, ticks: u64) -> Run {
+    run_hold(params, m, n, side, seed, ticks, 500)
+}
+
+/// [`run`], stopping `hold` ticks after segregation.
+fn run_hold(
+    params: AbstractionParams,
+    m: usize,
+    n: usize,
+    side: f64,
+    seed: u64,
+    ticks: u64,
+    hold: u64,
+) -> Run {
     let dims = params.dims;
     let (pos, groups) = mixed(m, n, side, dims, 3.0 * params.robot_radius, seed);
     let mut d = Driver::new(params, &pos, &groups, 0.02);
@@ -403,7 +416,7 @@ fn run(params: AbstractionParams, m: usize, n: usize, side: f64, seed: u64, tick
             } else {
                 segregated_at = None;
             }
-            if segregated_at.is_some_and(|t| d.tick >= t + 500) {
+            if segregated_at.is_some_and(|t| d.tick >= t + hold) {
                 break;
             }
         }
@@ -450,13 +463,19 @@ fn measure_dissipation_rules() {
         p.dissipation = mode;
         let mut collided = 0;
         let mut seg = 0;
-        for seed in 0..10 {
+        let mut fallbacks = 0;
+        let runs = 20;
+        for seed in 0..runs {
             let r = run(p, 4, 5, 2.0, seed, 10_000);
             eprintln!("{mode:?} seed {seed}: {r:?}");
             collided += u32::from(r.min_dist < 2.0 * p.robot_radius);
             seg += u32::from(r.segregated_at.is_some());
+            fallbacks += r.fallbacks;
         }
-        eprintln!("== {mode:?}: {collided}/10 runs with a collision, {seg}/10 segregated");
+        eprintln!(
+            "== {mode:?}: {collided}/{runs} runs with a collision, {seg}/{runs} segregated, \
+             {fallbacks} QP fallbacks"
+        );
     }
 }
 
@@ -829,4 +848,14 @@ fn non_finite_inputs_give_a_safe_acceleration() {
     c.step(&mut ctx, &obs(1, f64::NAN), &mut out);
     assert_eq!(out.accel, Vec3::new(-1.0, 0.0, 0.0));
     assert!(c.stats().nonfinite >= 1);
+}
+
+#[test]
+#[ignore]
+fn measure_lattice_after_segregation() {
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    for (m, side, seed) in [(4, 2.0, 0), (4, 2.0, 1), (8, 3.0, 0), (8, 3.0, 1)] {
+        let r = run_hold(p, m, 5, side, seed, 10_000, 10_000);
+        eprintln!("{m}x5 seed {seed} (200 s): {r:?}");
+    }
 }
