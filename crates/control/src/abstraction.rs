@@ -234,7 +234,8 @@ pub struct AbstractionStats {
     pub bad_messages: u64,
     /// Ticks with at least one imminent pair involving this robot.
     pub imminent_ticks: u64,
-    /// Pairs added by the predicted re-check of [`Dissipation::Predicted`] (own component).
+    /// Pairs the predicted re-check of [`Dissipation::Predicted`] made imminent (whole swarm,
+    /// as this robot sees it).
     pub predicted_pairs: u64,
 }
 
@@ -559,7 +560,11 @@ impl AbstractionController {
                 }
                 for ia in self.members(g) {
                     let a = self.by_group[ia] as usize;
-                    let jb = if h == g { ia + 1 } else { self.start[h] as usize };
+                    let jb = if h == g {
+                        ia + 1
+                    } else {
+                        self.start[h] as usize
+                    };
                     for ib in jb..self.start[h + 1] as usize {
                         let b = self.by_group[ib] as usize;
                         let dq = self.q[a] - self.q[b];
@@ -835,11 +840,9 @@ impl AbstractionController {
         if self.imminent_now > 0 {
             self.stats.imminent_ticks += 1;
         }
+        self.stats.predicted_pairs += added;
         if self.in_qp[gi] {
             self.component_of(my_group);
-            if added > 0 {
-                self.stats.predicted_pairs += added;
-            }
             let nu = self.solve_component(me, tick);
             self.s[me] + nu // (3.34)/(3.38)
         } else {

@@ -859,3 +859,89 @@ fn measure_lattice_after_segregation() {
         eprintln!("{m}x5 seed {seed} (200 s): {r:?}");
     }
 }
+
+#[test]
+fn collision_qp_and_dissipation_leave_phi_ddot_alone() {
+    // Every robot's full acceleration (S + N û of the QP, or S + dissipation) applied to its
+    // group gives φ̈_j = ũ_j: the avoidance acts in the null space of Dφ_j only (3.35).
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    let (pos, groups) = mixed(4, 5, 2.0, 2, 0.06, 1);
+    let mut d = Driver::new(p, &pos, &groups, 0.02);
+    let mut checked_qp = 0;
+    for _ in 0..300 {
+        let before: Vec<BodyState> = d.states.clone();
+        let solves = d.solves();
+        d.step();
+        if d.tick < 2 {
+            continue;
+        }
+        let qp_now = d.solves() > solves;
+        let c = &d.ctrls[0];
+        for g in 0..4u16 {
+            let members: Vec<usize> = (0..20).filter(|&j| groups[j].0 == g).collect();
+            let q: Vec<Vec3> = members.iter().map(|&j| before[j].position).collect();
+            let v: Vec<Vec3> = members.iter().map(|&j| before[j].velocity).collect();
+            let u: Vec<Vec3> = members.iter().map(|&j| d.actions[j].accel).collect();
+            let (mu_dd, sigma_dd) = phi_ddot(&q, &v, &u, 1e-4);
+            let st = c.group_state(g).unwrap();
+            let u_sigma = -p.k1 * st.sigma_dot + p.k2 * (p.sigma_des_for(5) - st.sigma);
+            let f = c.force[g as usize];
+            assert!(
+                (mu_dd - f).norm() < 1e-5 * (1.0 + f.norm()),
+                "tick {}: {mu_dd:?} vs {f:?}",
+                d.tick
+            );
+            assert!(
+                (sigma_dd - u_sigma).abs() < 1e-5 * (1.0 + u_sigma.abs()),
+                "tick {} group {g}: σ̈ {sigma_dd} vs U^σ {u_sigma}",
+                d.tick
+            );
+        }
+        checked_qp += usize::from(qp_now);
+    }
+    assert!(checked_qp > 20, "{checked_qp}");
+}
+
+#[test]
+fn gram_of_d_phi_is_diagonal_with_det_4_sigma_over_n_pow() {
+    // (3.25) prints 2σ/N³; the Gram matrix of (3.20) is diag(1/N, …, 4σ/N): det 4σ/N³ (2D),
+    // 4σ/N⁴ (3D).
+    for dims in [2usize, 3] {
+        let q = [
+            Vec3::new(0.3, -0.1, 0.2),
+            Vec3::new(-0.4, 0.5, 0.1),
+            Vec3::new(0.2, 0.7, -0.3),
+            Vec3::new(0.9, 0.0, 0.4),
+        ];
+        let q: Vec<Vec3> = q.iter().map(|p| flatten(*p, dims as u8)).collect();
+        let n = q.len();
+        let (mu, sigma) = phi(&q);
+        let rows = dims + 1;
+        let mut dphi = vec![vec![0.0; dims * n]; rows];
+        for k in 0..n {
+            for a in 0..dims {
+                dphi[a][dims * k + a] = 1.0 / n as f64;
+                dphi[dims][dims * k + a] = 2.0 / n as f64 * (q[k][a] - mu[a]);
+            }
+        }
+        let mut gram = vec![vec![0.0; rows]; rows];
+        for a in 0..rows {
+            for b in 0..rows {
+                gram[a][b] = (0..dims * n).map(|c| dphi[a][c] * dphi[b][c]).sum();
+            }
+        }
+        let nf = n as f64;
+        for a in 0..rows {
+            for b in 0..rows {
+                let want = match (a == b, a == dims) {
+                    (false, _) => 0.0,
+                    (true, false) => 1.0 / nf,
+                    (true, true) => 4.0 * sigma / nf,
+                };
+                assert!((gram[a][b] - want).abs() < 1e-14, "{dims}D G[{a}][{b}]");
+            }
+        }
+        let det: f64 = (0..rows).map(|a| gram[a][a]).product();
+        assert!((det - 4.0 * sigma / nf.powi(dims as i32 + 1)).abs() < 1e-15);
+    }
+}
