@@ -309,21 +309,26 @@ fn phi_ddot_equals_u_tilde_with_a_neighbour_group() {
 }
 
 #[test]
-fn own_prediction_is_exact_and_first_tick_is_zero() {
-    let params = AbstractionParams::new(2, 1.0, 0.02);
-    let (pos, groups) = mixed(2, 3, 1.0, 2, 0.1, 1);
-    let mut d = Driver::new(params, &pos, &groups, 0.02);
-    d.step();
-    assert!(d.actions.iter().all(|a| a.accel == Vec3::zeros()));
-    for _ in 0..5 {
+fn prediction_is_exact_and_first_tick_is_zero() {
+    // Fault-free: every robot's view of every robot at tick k (the tick-(k−1) broadcast
+    // advanced with the engine's integrator) is the true state, bit for bit, itself included.
+    let mut p = AbstractionParams::new(2, 1.0, 0.02);
+    for (substeps, max_speed) in [(1, None), (4, Some(0.3))] {
+        p.substeps = substeps;
+        p.max_speed = max_speed;
+        let (pos, groups) = mixed(2, 3, 1.0, 2, 0.1, 1);
+        let mut d = Driver::new(p, &pos, &groups, 0.02);
         d.step();
-        for (i, c) in d.ctrls.iter().enumerate() {
-            // the state the controller used for itself is the true state of that tick
-            let m = c.last_sent.unwrap();
-            assert_eq!(
-                Vec3::from(m.q),
-                d.states[i].position - d.states[i].velocity * 0.02
-            );
+        assert!(d.actions.iter().all(|a| a.accel == Vec3::zeros()));
+        for _ in 0..40 {
+            let before = d.states.clone();
+            d.step();
+            for c in &d.ctrls {
+                for j in 0..6 {
+                    assert_eq!(c.q[j], before[j].position);
+                    assert_eq!(c.v[j], before[j].velocity);
+                }
+            }
         }
     }
 }
@@ -943,5 +948,72 @@ fn gram_of_d_phi_is_diagonal_with_det_4_sigma_over_n_pow() {
         }
         let det: f64 = (0..rows).map(|a| gram[a][a]).product();
         assert!((det - 4.0 * sigma / nf.powi(dims as i32 + 1)).abs() < 1e-15);
+    }
+}
+
+#[test]
+#[ignore]
+fn measure_sizes() {
+    let p2 = AbstractionParams::new(2, 1.0, 0.02);
+    let p3 = AbstractionParams::new(3, 1.0, 0.02);
+    for seed in 0..5 {
+        eprintln!("3D 5x5 seed {seed}: {:?}", run(p3, 5, 5, 2.0, seed, 10_000));
+    }
+    for seed in 0..5 {
+        eprintln!("2D 8x5 seed {seed}: {:?}", run(p2, 8, 5, 3.0, seed, 10_000));
+    }
+    eprintln!("2D 12x5 seed 0: {:?}", run(p2, 12, 5, 3.5, 0, 10_000));
+}
+
+/// The eight centres where 8×5 seed 2 of `measure_sizes` ends (6 decimals): groups 0 and 2,
+/// and 1 and 4, share a site.
+const MERGED_8: [[f64; 2]; 8] = [
+    [-0.346497, -0.595156],
+    [0.209443, 0.236067],
+    [-0.346497, -0.595156],
+    [1.207272, 0.170221],
+    [0.209443, 0.236067],
+    [0.651333, -0.661002],
+    [-0.788387, 0.301913],
+    [-1.344326, -0.529310],
+];
+
+#[test]
+fn two_groups_sharing_a_lattice_site_can_be_a_stable_minimum() {
+    // Abstraction level only (μ̈ = F of 3.16, semi-implicit Euler at dt = 0.02). Two groups on
+    // one site repel each other at ≈ |γ_α(0)| ≈ 4.4 per unit offset; the bonds to the sites
+    // around pull them back at ≈ c ρ_h(d_α/r_α)/(1 + εd²) ≈ 7 each. With enough bonds the
+    // shared site is a stable local minimum of V(μ), not the saddle Theorem 1 (ii) excludes:
+    // a 1e-3 offset in any direction decays. This is what leaves 8×5 seed 2 and 12×5 seed 0
+    // of `measure_sizes` unsegregated.
+    let p = AbstractionParams::new(2, 1.0, 0.02);
+    let l = p.lattice();
+    for dir in [[1e-3, 0.0], [0.0, 1e-3], [-7e-4, 7e-4]] {
+        let mut mu: Vec<Vec3> = MERGED_8
+            .iter()
+            .map(|m| Vec3::new(m[0], m[1], 0.0))
+            .collect();
+        mu[2] += Vec3::new(dir[0], dir[1], 0.0);
+        mu[4] -= Vec3::new(dir[0], dir[1], 0.0);
+        let mut md = vec![Vec3::zeros(); 8];
+        let mut f = vec![Vec3::zeros(); 8];
+        for _ in 0..8000 {
+            for i in 0..8 {
+                f[i] = Vec3::zeros();
+                for j in 0..8 {
+                    if i != j
+                        && let Some(x) = l.pair_force(&mu[i], &md[i], &mu[j], &md[j])
+                    {
+                        f[i] += x;
+                    }
+                }
+            }
+            for i in 0..8 {
+                md[i] += f[i] * 0.02;
+                mu[i] += md[i] * 0.02;
+            }
+        }
+        let (o02, o14) = ((mu[0] - mu[2]).norm(), (mu[1] - mu[4]).norm());
+        assert!(o02 < 1e-6 && o14 < 1e-6, "{dir:?}: offsets {o02:e} {o14:e}");
     }
 }
