@@ -64,6 +64,49 @@
 //! Each robot evaluates every group's abstraction (O(N)) and the imminent pairs (O(N²)); it
 //! solves only the QP of its own component. [`AbstractionController::neighbour_groups`] is
 //! |B_i| of Fig. 5.3: the groups whose centre lies within r of its own group's centre.
+//!
+//! # Gains
+//!
+//! σ_j obeys σ̈ = −k1 σ̇ + k2(σ_des − σ) (3.30); its poles are the roots of s² + k1 s + k2.
+//! * Sec. 5.1.1's k1 = 25, k2 = 0.05: poles ≈ −25 and ≈ −k2/k1 = −0.002, a 500 s time constant.
+//!   The centres reach the lattice, but after 400 s (20,000 ticks) σ is still 2.2–6.2 σ_des
+//!   and the discs intersect (`measure_gain_sets`, 4×5 seeds 0, 1 and 8×5 seed 0).
+//! * Sec. 5.1.2's k1 = 3, k2 = 5: ζ ≈ 0.67, σ overshoots to 0.10–0.18 σ_des, where Dφ_j Dφ_jᵀ
+//!   is nearly singular: robots of one group crowd and touch (closest 0.003–0.010 for
+//!   2R_b = 0.04), QPs fall back, and in 2 of 3 runs the accelerations grow without bound
+//!   (thousands of non-finite steps replaced by the safe −v, then a NaN state in the driver).
+//! * Default k1 = 3, k2 = 1: ζ = 1.5 (poles −0.38, −2.62), no overshoot (smallest σ/σ_des
+//!   seen 1.0005).
+//!
+//! # Measured
+//!
+//! `cargo test -p swarmseg-control measure_ -- --ignored --nocapture` (driver of the tests:
+//! all-to-all, one-tick delay, engine integrator, dt = 0.02 s; d = 1, R_b = 0.02, δ = 0.04;
+//! robots uniform in a box of side 2 (4 groups; 3D: cube of side 2), 3 (8 groups) or 3.5
+//! (12 groups), group = id mod M, redrawn closer than 3R_b; 5 robots per group):
+//! * 4×5 2D, 20 seeds: [`Dissipation::Predicted`] 0/20 runs with two robots closer than 2R_b
+//!   (closest 0.0402), 20/20 segregated (ticks 570–690), 0 QP fallbacks;
+//!   [`Dissipation::Literal`] 10/20 runs with a collision (closest 0.025); no dissipation
+//!   15/20 with a collision, 640 fallbacks, 18/20 segregated.
+//! * 3D 5×5, 5 seeds: 5/5 segregated (ticks 700–740), no collision.
+//! * 2D 8×5, 5 seeds: 4/5 segregated (ticks 750–790), no collision; 12×5 seed 0: not
+//!   segregated. After segregation the centres sit at d from their nearest neighbours to 1e-8
+//!   (mean |B_i| 2.5 for 4 groups, 3.25 for 8).
+//!
+//! # What does not work
+//!
+//! * Two groups can end on one lattice site: 8×5 seed 2 (groups 0 and 2, 1 and 4) and 12×5
+//!   seed 0 stay with two centres 1e-15 apart. Near zero distance a pair repels at
+//!   |γ_α(0)| ≈ 4.39 per unit offset while each bond to a surrounding site restores at
+//!   ≈ 7.03 (d = 1, r = 1.4 d, ε = 0.1, h = 0.3, c = 10), so with enough bonds the shared site
+//!   is a stable minimum of V(μ) (test `two_groups_sharing_a_lattice_site_can_be_a_stable_
+//!   minimum`). This contradicts Lemma 1 as quoted; Theorem 1 (ii) excludes only maxima and
+//!   saddles.
+//! * Two groups alone (the perturbed hexagon) do not settle at d: from coincident centres the
+//!   repulsion releases ψ_α(0) ≈ 1.12, the well inside the cut-off is only ψ_α(r_α) ≈ 0.16
+//!   deep, and nothing damps μ̇ beyond r, so they drift apart for good (still segregated).
+//! * Nothing bounds the accelerations: the QP's Torricelli rows and the dead-beat dissipation
+//!   can ask for large inputs, and σ near 0 makes (3.32) blow up (see k1 = 3, k2 = 5).
 
 mod geometry;
 mod qp;

@@ -603,8 +603,8 @@ fn hexagon_is_a_critical_point_broken_by_a_tiny_perturbation() {
         assert!(d.min_dist >= 2.0 * p.robot_radius);
         if segregates {
             // Segregated. The pair does not settle at d: from coincident centres the repulsion
-            // stores ψ_α(0) ≈ 1.13 while the well below the cut-off r holds ≈ 0.45, and nothing
-            // damps μ̇ beyond r, so the two groups leave each other's neighbourhood for good.
+            // releases ψ_α(0) ≈ 1.12, the well below the cut-off r is only ψ_α(r_α) ≈ 0.16 deep,
+            // and nothing damps μ̇ beyond r, so the two groups leave each other for good.
             assert_eq!(inter, 0.0);
             assert!(sep > a.radius() + b.radius(), "{sep}");
         } else {
@@ -981,8 +981,8 @@ const MERGED_8: [[f64; 2]; 8] = [
 #[test]
 fn two_groups_sharing_a_lattice_site_can_be_a_stable_minimum() {
     // Abstraction level only (μ̈ = F of 3.16, semi-implicit Euler at dt = 0.02). Two groups on
-    // one site repel each other at ≈ |γ_α(0)| ≈ 4.4 per unit offset; the bonds to the sites
-    // around pull them back at ≈ c ρ_h(d_α/r_α)/(1 + εd²) ≈ 7 each. With enough bonds the
+    // one site repel each other at |γ_α(0)| ≈ 4.39 per unit offset; each bond to a site around
+    // pulls back at ≈ 7.03 (dF/dz at z = d). With enough bonds the
     // shared site is a stable local minimum of V(μ), not the saddle Theorem 1 (ii) excludes:
     // a 1e-3 offset in any direction decays. This is what leaves 8×5 seed 2 and 12×5 seed 0
     // of `measure_sizes` unsegregated.
@@ -995,8 +995,8 @@ fn two_groups_sharing_a_lattice_site_can_be_a_stable_minimum() {
             .collect();
         mu[2] += Vec3::new(dir[0], dir[1], 0.0);
         mu[4] -= Vec3::new(dir[0], dir[1], 0.0);
-        let mut md = vec![Vec3::zeros(); 8];
-        let mut f = vec![Vec3::zeros(); 8];
+        let mut md = [Vec3::zeros(); 8];
+        let mut f = [Vec3::zeros(); 8];
         for _ in 0..8000 {
             for i in 0..8 {
                 f[i] = Vec3::zeros();
