@@ -4,8 +4,11 @@
 //! not count) and the key fields of `summary.json` are compared with `tests/golden/expected.tsv`.
 //!
 //! The expected file was written by this test (`SWARMSEG_GOLDEN_WRITE=1`) at commit a0d044f,
-//! before the controller-registry refactoring (issue 11). Renamed columns are mapped back to
-//! their old names by [`RENAMED`], so the hashes stay those of the old files.
+//! before the controller-registry refactoring (issue 11); the summary column was recomputed
+//! from the text of the same a0d044f run directories when the summary hash moved from
+//! re-parsed JSON values to the written text. Renamed columns are mapped back to their old
+//! names by [`RENAMED`], so the hashes stay those of the old files. Scenarios added later
+//! (the abstraction examples) were recorded when they were added.
 
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -111,17 +114,30 @@ fn csv_hash(path: &Path, columns: Option<&[&str]>) -> String {
     format!("{:x}", h.finalize())
 }
 
+/// sha256 of the `SUMMARY_FIELDS` entries of `summary.json` as text (the pretty-printed
+/// value of each top-level key), so that a float is compared as written, not as re-parsed
+/// (serde_json's float parsing depends on features other crates may switch on).
 fn summary_hash(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap();
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let obj = v.as_object().unwrap();
-    let mut renamed = BTreeMap::new();
-    for (k, val) in obj {
-        renamed.insert(old_name(k).to_string(), val.clone());
+    let mut fields: BTreeMap<String, String> = BTreeMap::new();
+    let mut current: Option<String> = None;
+    for line in text.lines() {
+        if let Some(rest) = line.strip_prefix("  \"")
+            && let Some((key, value)) = rest.split_once("\": ")
+        {
+            let key = old_name(key).to_string();
+            fields.insert(key.clone(), value.trim_end_matches(',').to_string());
+            current = Some(key);
+        } else if line.starts_with("    ") || line.starts_with("  ]") || line.starts_with("  }") {
+            if let Some(k) = &current {
+                let v = fields.get_mut(k).unwrap();
+                v.push_str(line.trim().trim_end_matches(','));
+            }
+        }
     }
     let mut h = Sha256::new();
     for f in SUMMARY_FIELDS {
-        let val = renamed
+        let val = fields
             .get(*f)
             .unwrap_or_else(|| panic!("{}: no field {f}", path.display()));
         h.update(format!("{f}={val}\n").as_bytes());

@@ -471,3 +471,47 @@ fn lockstep_run_of_a_curve_scenario_equals_sim() {
         "curve run and sim differ"
     );
 }
+
+/// The Sec. 3.2 controller over real messages (Group + Global channels, one process per
+/// robot, the collision QP solved in every robot): the same bits as `sim`, in 2D and 3D,
+/// trajectories and metrics (disc intersection, |B_i|, σ error, QP fallbacks).
+#[test]
+fn lockstep_run_of_the_abstraction_controller_equals_sim_in_2d_and_3d() {
+    for (name, steps) in [("abstraction-4x5", "900"), ("abstraction-3d-5x5", "900")] {
+        let rt = unique_dir("rt-abs");
+        let out = unique_dir("run-abs");
+        let sim_out = unique_dir("sim-abs");
+        let scenario = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join(format!("../../examples/{name}.toml"));
+        let sc = scenario.to_str().unwrap();
+        let args = [sc, "--steps", steps, "--record-every", "3"];
+        let mut a = vec!["run", "-q", "--no-viz", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        let (st, stdout, err) = run_ok(cmd(&rt, &a), 300);
+        assert!(st.success(), "{name}: {stdout}\n{err}");
+        let mut a = vec!["sim", "-q", "--no-viz", "--out", sim_out.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        let (st, _, err) = run_ok(cmd(&rt, &a), 300);
+        assert!(st.success(), "{name}: sim failed: {err}");
+        for f in ["trajectory.csv", "metrics.csv"] {
+            let run = std::fs::read_to_string(out.join(f)).unwrap();
+            let sim = std::fs::read_to_string(sim_out.join(f)).unwrap();
+            assert!(run == sim, "{name}: {f} of run and sim differ");
+        }
+        let metrics = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+        assert!(
+            metrics
+                .lines()
+                .next()
+                .unwrap()
+                .ends_with(",mean_n_neighbour_groups,mean_sigma_error,mean_qp_fallbacks")
+        );
+        let s = summary(&out);
+        assert_eq!(s["segregation_metric"], "disc_intersection");
+        assert_eq!(
+            s["segregated"], true,
+            "{name} did not segregate in {steps} ticks"
+        );
+        assert_eq!(s["collisions"], 0, "{name}: robots collided");
+    }
+}

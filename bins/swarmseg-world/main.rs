@@ -270,11 +270,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
             bridges.drain(&mut link, 0)?;
         }
     }
-    let mut rec = Recorder::create(
-        &info.run_dir,
-        &scenario.file.to_toml(),
-        scenario.controller.columns(),
-    )?;
+    let mut rec = Recorder::for_scenario(&info.run_dir, &scenario)?;
     let fate = if a.failed_body == Fate::Stop {
         BodyFate::Stop
     } else {

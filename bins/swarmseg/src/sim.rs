@@ -11,11 +11,7 @@ use swarmseg_world::sim::AnySim;
 pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let scenario = common::load_scenario(&a)?;
     let dir = common::run_dir(&a, &scenario)?;
-    let mut rec = Recorder::create(
-        &dir,
-        &scenario.file.to_toml(),
-        scenario.controller.columns(),
-    )?;
+    let mut rec = Recorder::for_scenario(&dir, &scenario)?;
     let steps = scenario.steps;
     let mut sim = AnySim::new(scenario);
     let stop = Arc::new(AtomicBool::new(false));

@@ -982,3 +982,30 @@ pub use file::{AbstractionFile, Invalid, validate};
 
 #[cfg(test)]
 mod tests;
+
+impl AbstractionParams {
+    /// The registry's view: the pairwise disc/ball intersection (3.10) as the segregation
+    /// measure; |B_i|, the σ error and the QP fallbacks averaged into `metrics.csv`.
+    pub fn info(&self) -> crate::registry::KindInfo {
+        crate::registry::KindInfo {
+            name: <AbstractionController as crate::registry::ControllerKind>::NAME,
+            columns: AbstractionController::COLUMNS,
+            measure: crate::registry::Measure::DiscIntersection {
+                dims: self.dims,
+                robot_radius: self.robot_radius,
+            },
+            dims: self.dims,
+            needs_topology: false,
+            overlay: crate::registry::Overlay::GroupDiscs,
+            metric_columns: &["n_neighbour_groups", "sigma_error", "qp_fallbacks"],
+        }
+    }
+}
+
+impl crate::registry::ControllerKind for AbstractionController {
+    const NAME: &'static str = "abstraction";
+    type Spec = AbstractionParams;
+    fn build(spec: &AbstractionParams, ctx: crate::registry::BuildCtx<'_>) -> Self {
+        AbstractionController::new(*spec, ctx.robot, ctx.group, ctx.group_sizes)
+    }
+}

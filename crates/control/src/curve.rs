@@ -1099,6 +1099,7 @@ impl CurveSpec {
             dims: self.params.curve.dims(),
             needs_topology: true,
             overlay: Overlay::None,
+            metric_columns: &[],
         }
     }
 }

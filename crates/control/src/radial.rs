@@ -739,6 +739,7 @@ impl RadialParams {
                 d: self.d,
                 centre: point,
             },
+            metric_columns: &[],
         }
     }
 }

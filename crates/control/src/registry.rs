@@ -14,6 +14,7 @@
 //! the `ControllerKind` impl; add one variant to each enum below and one arm to each `match`.
 
 use crate::Controller;
+use crate::abstraction::{AbstractionController, AbstractionFile, AbstractionParams};
 use crate::curve::{CurveController, CurveFile, CurveSpec};
 use crate::radial::{Radial, RadialFile, RadialParams};
 use rand_chacha::ChaCha8Rng;
@@ -53,6 +54,8 @@ pub struct ScenarioCtx<'a> {
     pub group_sizes: &'a [u32],
     /// Integration step, seconds.
     pub dt: f64,
+    /// The engine's double integrator (dt, sub-steps, speed limit).
+    pub integrator: swarmseg_core::dynamics::Integrator,
 }
 
 /// What building one robot's controller may look at.
@@ -78,6 +81,11 @@ pub enum Measure {
     /// closer than two robot radii (collisions) and, on recorded ticks, the Santos et al. hull
     /// overlap with discs of `robot_radius`.
     CrossPairsWithinRange { robot_radius: f64 },
+    /// Abstraction-based segregation (Sec. 3.2): the summed pairwise intersection (area in
+    /// 2D, volume in 3D) of the groups' discs/balls C_φj of (3.7), eq. (3.10) read pairwise.
+    /// The pairs it counts are group pairs whose discs intersect. 0 = segregated.
+    /// Also counts pairs closer than two robot radii (collisions).
+    DiscIntersection { dims: u8, robot_radius: f64 },
 }
 
 impl Measure {
@@ -86,6 +94,7 @@ impl Measure {
         match self {
             Measure::RadialOrder { .. } => "radial_order",
             Measure::CrossPairsWithinRange { .. } => "cross_pairs_within_range",
+            Measure::DiscIntersection { .. } => "disc_intersection",
         }
     }
 
@@ -98,13 +107,17 @@ impl Measure {
             Measure::CrossPairsWithinRange { .. } => {
                 "fraction of cross-group pairs within R_com (Alg. 4.1)"
             }
+            Measure::DiscIntersection { .. } => {
+                "summed pairwise intersection of the groups' discs/balls (eqs. 3.7, 3.10)"
+            }
         }
     }
 
     /// The robot radius collisions are counted with, when the measure counts them.
     pub fn robot_radius(&self) -> Option<f64> {
         match self {
-            Measure::CrossPairsWithinRange { robot_radius } => Some(*robot_radius),
+            Measure::CrossPairsWithinRange { robot_radius }
+            | Measure::DiscIntersection { robot_radius, .. } => Some(*robot_radius),
             Measure::RadialOrder { .. } => None,
         }
     }
@@ -118,6 +131,9 @@ pub enum Overlay {
     /// The radial target circles d, 2d, 3d … around `centre` (None: around the robots'
     /// centroid, radial Scenario 1).
     Circles { d: f64, centre: Option<[f64; 2]> },
+    /// Each group's abstraction disc C_φj (3.7): centre μ_j, radius √(N_j σ_j), from the
+    /// recorded positions (in 3D the projected ball).
+    GroupDiscs,
 }
 
 /// A controller kind: a [`Controller`] with its scenario section, its build step and its
@@ -140,6 +156,8 @@ pub enum ControllerFile {
     Radial(RadialFile),
     /// Thesis Sec. 4.2 (cluster segregation along a curve, Alg. 4.1).
     Curve(CurveFile),
+    /// Thesis Sec. 3.2 (abstraction-based segregation with null-space collision avoidance).
+    Abstraction(AbstractionFile),
 }
 
 /// A validated `[controller]`: the spec of the kind every robot runs.
@@ -147,6 +165,7 @@ pub enum ControllerFile {
 pub enum ControllerSpec {
     Radial(RadialParams),
     Curve(CurveSpec),
+    Abstraction(AbstractionParams),
 }
 
 /// Called back by [`ControllerSpec::visit`] with the concrete controller type.
@@ -167,6 +186,9 @@ pub struct KindInfo {
     /// The controller reads the `Topology` channel: the scenario must give a connected graph.
     pub needs_topology: bool,
     pub overlay: Overlay,
+    /// Controller columns (of [`Self::columns`]) whose mean over the alive robots the engine
+    /// writes to `metrics.csv` as `mean_<name>`.
+    pub metric_columns: &'static [&'static str],
 }
 
 impl ControllerFile {
@@ -175,6 +197,7 @@ impl ControllerFile {
         Ok(match self {
             ControllerFile::Radial(f) => ControllerSpec::Radial(f.validate(ctx)?),
             ControllerFile::Curve(f) => ControllerSpec::Curve(f.validate(ctx)?),
+            ControllerFile::Abstraction(f) => ControllerSpec::Abstraction(f.validate(ctx)?),
         })
     }
 }
@@ -185,6 +208,7 @@ impl ControllerSpec {
         match self {
             ControllerSpec::Radial(s) => v.visit::<Radial>(s),
             ControllerSpec::Curve(s) => v.visit::<CurveController>(s),
+            ControllerSpec::Abstraction(s) => v.visit::<AbstractionController>(s),
         }
     }
 
@@ -193,6 +217,7 @@ impl ControllerSpec {
         match self {
             ControllerSpec::Radial(p) => p.info(),
             ControllerSpec::Curve(s) => s.info(),
+            ControllerSpec::Abstraction(s) => s.info(),
         }
     }
 
@@ -210,7 +235,11 @@ impl ControllerSpec {
 }
 
 /// Every registered kind's name, for messages and docs.
-pub const KINDS: &[&str] = &[Radial::NAME, CurveController::NAME];
+pub const KINDS: &[&str] = &[
+    Radial::NAME,
+    CurveController::NAME,
+    AbstractionController::NAME,
+];
 
 #[cfg(test)]
 mod tests {

@@ -35,6 +35,8 @@ pub struct ScenarioInfo {
     pub group_sizes: Vec<u32>,
     /// The fixed underlying topology, when the scenario has one.
     pub topology: Vec<(u32, u32)>,
+    /// Draw each group's abstraction disc C_φj (Sec. 3.2, eq. 3.7).
+    pub group_discs: bool,
 }
 
 impl ScenarioInfo {
@@ -51,7 +53,7 @@ impl ScenarioInfo {
             .map_err(|e| err(e.to_string()))?;
         let (d, reference_point) = match spec.info().overlay {
             Overlay::Circles { d, centre } => (Some(d), centre),
-            Overlay::None => (None, None),
+            Overlay::None | Overlay::GroupDiscs => (None, None),
         };
         Ok(ScenarioInfo {
             name: file.name.clone(),
@@ -64,6 +66,7 @@ impl ScenarioInfo {
             reference_point,
             group_sizes: file.groups.sizes.clone(),
             topology: topology.map(|g| g.edges()).unwrap_or_default(),
+            group_discs: spec.info().overlay == Overlay::GroupDiscs,
         })
     }
 }

@@ -84,6 +84,9 @@ pub struct TickMetrics {
     pub alive: u32,
     /// Pairs of robots closer than two robot radii (cluster controllers; 0 otherwise).
     pub collisions: u32,
+    /// Means over the alive robots of the controller columns its kind names in
+    /// `KindInfo::metric_columns` (`mean_<name>` in `metrics.csv`); unused slots are 0.
+    pub extra: [f64; swarmseg_control::MAX_COLUMNS],
 }
 
 /// Segregation bookkeeping over a run.
@@ -206,6 +209,8 @@ pub struct Engine<M> {
     roster: Roster,
     bodies: Bodies,
     measure: Measure,
+    /// Indices into the controller's columns of the metric columns its kind asks for.
+    metric_columns: Vec<usize>,
     failed: Vec<(u32, u64)>,
     actions: Vec<Action<M>>,
     medium: Medium<M>,
@@ -254,6 +259,18 @@ impl<M: Clone> Engine<M> {
             },
             bodies,
             measure: scenario.controller.measure(),
+            metric_columns: {
+                let info = scenario.controller.info();
+                info.metric_columns
+                    .iter()
+                    .map(|m| {
+                        info.columns
+                            .iter()
+                            .position(|c| c == m)
+                            .expect("a metric column is one of the controller's columns")
+                    })
+                    .collect()
+            },
             fault_cursor: 0,
             events: Vec::new(),
             cand: Vec::new(),
@@ -470,7 +487,26 @@ impl<M: Clone> Engine<M> {
                 );
                 (SegregationError::from_pairs(e), 0)
             }
+            Measure::DiscIntersection { dims, robot_radius } => {
+                let (_, c) = self.cluster_pairs(robot_radius);
+                (self.disc_intersection(dims), c)
+            }
         };
+        let mut extra = [0.0; swarmseg_control::MAX_COLUMNS];
+        if !self.metric_columns.is_empty() {
+            let mut n = 0usize;
+            for (a, alive) in self.actions.iter().zip(&self.roster.alive) {
+                if *alive {
+                    n += 1;
+                    for (slot, &c) in extra.iter_mut().zip(&self.metric_columns) {
+                        *slot += a.columns[c];
+                    }
+                }
+            }
+            for v in &mut extra[..self.metric_columns.len()] {
+                *v /= n.max(1) as f64;
+            }
+        }
         let info = metrics::information_fraction(self.medium.heard(), &self.roster.alive);
         let m = TickMetrics {
             tick: k,
@@ -480,6 +516,7 @@ impl<M: Clone> Engine<M> {
             traffic: self.medium.last,
             alive: self.roster.alive.iter().filter(|a| **a).count() as u32,
             collisions,
+            extra,
         };
         let p = &mut self.progress;
         if collisions > 0 {
@@ -511,7 +548,7 @@ impl<M: Clone> Engine<M> {
         if recorded || recorder.is_none() && last_tick {
             let reference = match self.measure {
                 Measure::RadialOrder { reference } => reference,
-                Measure::CrossPairsWithinRange { .. } => None,
+                Measure::CrossPairsWithinRange { .. } | Measure::DiscIntersection { .. } => None,
             };
             let centre = self.centre(reference);
             uniformity = metrics::uniformity_error(
@@ -536,7 +573,12 @@ impl<M: Clone> Engine<M> {
                 &self.roster.visible,
                 &self.actions,
             )?;
-            let overlap = self.measure.robot_radius().map(|rb| {
+            // the Santos et al. hull overlap of cluster segregation along curves
+            let hull_radius = match self.measure {
+                Measure::CrossPairsWithinRange { robot_radius } => Some(robot_radius),
+                _ => None,
+            };
+            let overlap = hull_radius.map(|rb| {
                 swarmseg_core::cluster::cluster_overlap(
                     &self.positions,
                     &self.groups,
@@ -656,6 +698,41 @@ impl<M: Clone> Engine<M> {
             },
             collisions,
         )
+    }
+
+    /// Abstraction segregation (Sec. 3.2): the summed pairwise intersection of the groups'
+    /// discs/balls (3.7, 3.10); the pairs are group pairs, wrong when their discs intersect.
+    fn disc_intersection(&self, dims: u8) -> SegregationError {
+        use swarmseg_control::abstraction as ab;
+        let groups: Vec<swarmseg_core::GroupId> = self
+            .groups
+            .iter()
+            .map(|&g| swarmseg_core::GroupId(g))
+            .collect();
+        let abs = ab::abstractions(&self.positions, &groups, &self.roster.alive, dims);
+        let present: Vec<&ab::GroupState> = abs.iter().flatten().collect();
+        let (mut wrong, mut cross, mut value) = (0u64, 0u64, 0.0);
+        for a in 0..present.len() {
+            for b in a + 1..present.len() {
+                let (ga, gb) = (present[a], present[b]);
+                let dist = (ga.mu - gb.mu).norm();
+                let v = if dims == 3 {
+                    ab::ball_intersection_volume(ga.radius(), gb.radius(), dist)
+                } else {
+                    ab::disc_intersection_area(ga.radius(), gb.radius(), dist)
+                };
+                cross += 1;
+                if v > 0.0 {
+                    wrong += 1;
+                    value += v;
+                }
+            }
+        }
+        SegregationError {
+            wrong_pairs: wrong,
+            cross_pairs: cross,
+            value,
+        }
     }
 
     /// Smallest distance between two alive robots: from the grid when some pair is within

@@ -52,11 +52,33 @@ pub struct Recorder {
     trajectory: BufWriter<File>,
     metrics: BufWriter<File>,
     columns: usize,
+    /// `mean_<column>` metrics the controller kind asks for (after the fixed columns).
+    extra: usize,
     line: String,
 }
 
 impl Recorder {
-    /// Open the recorder in a claimed run directory and write `scenario.toml`.
+    /// Open the recorder for `scenario` in a claimed run directory: its resolved
+    /// `scenario.toml`, its controller's trajectory columns and its extra metric columns.
+    pub fn for_scenario(dir: &Path, scenario: &crate::Scenario) -> Result<Self, WorldError> {
+        let info = scenario.controller.info();
+        let mut rec = Self::create(dir, &scenario.file.to_toml(), info.columns)?;
+        if !info.metric_columns.is_empty() {
+            // rewrite the metrics header with the extra columns (nothing else is written yet)
+            let mp = dir.join("metrics.csv");
+            let mut header = METRICS_HEADER.to_string();
+            for c in info.metric_columns {
+                let _ = write!(header, ",mean_{c}");
+            }
+            rec.metrics = BufWriter::new(File::create(&mp).map_err(write_err(&mp))?);
+            writeln!(rec.metrics, "{header}").map_err(write_err(&mp))?;
+            rec.extra = info.metric_columns.len();
+        }
+        Ok(rec)
+    }
+
+    /// Open the recorder in a claimed run directory and write `scenario.toml` (no extra metric
+    /// columns: [`Recorder::for_scenario`] adds the controller kind's).
     pub fn create(dir: &Path, scenario_toml: &str, columns: &[&str]) -> Result<Self, WorldError> {
         let sc = dir.join("scenario.toml");
         std::fs::write(&sc, scenario_toml).map_err(write_err(&sc))?;
@@ -77,6 +99,7 @@ impl Recorder {
             trajectory,
             metrics,
             columns: columns.len(),
+            extra: 0,
             line: String::new(),
         })
     }
@@ -128,7 +151,7 @@ impl Recorder {
             (o.hull.unwrap_or(f64::NAN), o.discs)
         });
         let t = &m.traffic;
-        writeln!(
+        write!(
             self.metrics,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             m.tick,
@@ -152,7 +175,16 @@ impl Recorder {
             hull,
             discs
         )
-        .map_err(write_err(&self.dir))
+        .map_err(write_err(&self.dir))?;
+        let l = &mut self.line;
+        l.clear();
+        for v in &m.extra[..self.extra] {
+            let _ = write!(l, ",{v}");
+        }
+        l.push('\n');
+        self.metrics
+            .write_all(l.as_bytes())
+            .map_err(write_err(&self.dir))
     }
 
     pub fn flush(&mut self) -> Result<(), WorldError> {

@@ -318,6 +318,11 @@ impl ScenarioFile {
                 comm_radius: self.comm_radius,
                 group_sizes: &self.groups.sizes,
                 dt: self.dt,
+                integrator: Integrator {
+                    dt: self.dt,
+                    substeps: self.physics.substeps.max(1),
+                    max_speed: self.physics.max_speed,
+                },
             })
             .map_err(WorldError::from)?;
         let dims = controller.info().dims;

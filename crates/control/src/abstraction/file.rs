@@ -107,28 +107,10 @@ impl AbstractionFile {
     }
 }
 
-/// A refused value: which field, what it was, and the rule it breaks.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct Invalid {
-    pub field: String,
-    pub value: String,
-    pub constraint: String,
-}
-
-impl std::fmt::Display for Invalid {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{} = {}: {}", self.field, self.value, self.constraint)
-    }
-}
-
-impl std::error::Error for Invalid {}
+pub use crate::registry::Invalid;
 
 fn bad(field: &str, value: impl std::fmt::Display, constraint: impl Into<String>) -> Invalid {
-    Invalid {
-        field: field.to_string(),
-        value: value.to_string(),
-        constraint: constraint.into(),
-    }
+    Invalid::new(field, value, constraint)
 }
 
 fn finite_pos(field: &str, v: f64) -> Result<(), Invalid> {
@@ -347,4 +329,16 @@ pub fn validate(
         return Err(bad("controller.max_message_age", 0, "must be ≥ 1 tick"));
     }
     Ok(p)
+}
+
+impl AbstractionFile {
+    /// The registry's entry point: [`validate`], then the engine's integrator (sub-steps and
+    /// speed limit) so that every robot predicts the broadcasts exactly.
+    pub fn validate(
+        &self,
+        ctx: &crate::registry::ScenarioCtx<'_>,
+    ) -> Result<AbstractionParams, Invalid> {
+        Ok(validate(self, ctx.comm_radius, ctx.group_sizes, ctx.dt)?
+            .with_integrator(&ctx.integrator))
+    }
 }
