@@ -11,7 +11,7 @@
 //!
 //! The hierarchy estimate is kept as an integer: Alg. 4.1 starts it at 0 and only ever sets it
 //! to r_j or r_j + 1, so r_i ∈ ℕ (proof of Theorem 2), and integers avoid float equality tests.
-//! See `docs/curve-reading.md` for the reading of the garbled lines 17–24 of Alg. 4.1 and for
+//! See `docs/controllers.md` ("Our reading of the garbled lines 17–24") for the reading of the garbled lines 17–24 of Alg. 4.1 and for
 //! the step ε of the consensus (4.7).
 
 use crate::contract::{Action, Channel, Controller, Observation, StepCtx};
@@ -72,7 +72,7 @@ pub struct CurveParams {
 impl CurveParams {
     /// The Robotarium experiment of Fig. 5.16 (Sec. 5.2.1.2): δ_b = 0.0003, δ_W = 0.001, γ = 3,
     /// c = 0.30 m, c_out = 0.15 m, c_in = 0.11 m, on the spiral. The thesis gives no Q_col; the
-    /// author's code uses 600 000 (with a different potential, see `docs/curve-reading.md`),
+    /// author's code uses 600 000 (with a different potential, see `docs/controllers.md`, "Parameters"),
     /// and ε = 0.1.
     pub fn robotarium() -> Self {
         Self {

@@ -1,10 +1,11 @@
 //! # swarmseg-world
 //!
-//! The engine. It owns the tick order of ARCHITECTURE.md (sense → control → medium → act →
-//! record) in one place, [`engine::Engine`], and is driven two ways: by the in-process
-//! [`sim::Sim`], which calls controllers directly, and by the world process of `swarmseg run`,
-//! which reaches controllers over IPC. Both drivers call the same `Engine` methods, so they
-//! cannot drift apart; `tests/run_vs_sim.rs` holds them to identical bits.
+//! The engine. It owns the tick (sense → control → route → measure → record → act; recording
+//! before acting is explained in [`engine`]) in one place, [`engine::Engine`], and is driven
+//! two ways: by the in-process [`sim::Sim`], which calls controllers directly, and by the world
+//! process of `swarmseg run`, which reaches controllers over IPC. Both drivers call the same
+//! `Engine` methods, so they cannot drift apart; `tests/runtime.rs` (the `…equals_sim…` tests)
+//! holds them to identical bits.
 //!
 //! Design decision: the engine is generic over the message type `M`. `Sim` instantiates it with
 //! the controller's own message (no serialisation on the hot path); the world process
