@@ -193,6 +193,23 @@ pub trait Controller: Send {
     /// The robot now belongs to `group` (a regroup fault, as in thesis Fig. 5.4). The default
     /// does nothing.
     fn regroup(&mut self, _group: GroupId) {}
+
+    /// Communication rounds within a tick (thesis Sec. 3.3: the consensus estimators exchange
+    /// messages between two control steps without the bodies moving). Before `step` of tick k,
+    /// the engine calls `round` for r = 0 … K−1, K = the kind's rounds per tick (0 for every
+    /// controller but the estimator). `obs.inbox` holds the messages broadcast in round r − 1
+    /// of this tick (empty at r = 0); what the robot puts in `out.outbox` is routed, through
+    /// the fault medium, to round r + 1 (the last round's messages are dropped). `out.accel`,
+    /// `out.columns` and `out.virtual_point` are ignored. The tick's own inbox (the `step`
+    /// broadcasts of tick k − 1) is kept aside and given to `step` as usual.
+    fn round(
+        &mut self,
+        _ctx: &mut StepCtx<'_>,
+        _round: u32,
+        _obs: &Observation<'_, Self::Msg>,
+        _out: &mut Action<Self::Msg>,
+    ) {
+    }
 }
 
 /// One robot's controller with its identity and RNG stream: what both the in-process `Sim` and
@@ -210,6 +227,26 @@ impl<C: Controller> RobotBrain<C> {
     pub fn regroup(&mut self, group: GroupId) {
         self.group = group;
         self.controller.regroup(group);
+    }
+
+    /// One communication round ([`Controller::round`]): clear `out`, call the controller.
+    pub fn round(
+        &mut self,
+        dt: f64,
+        round: u32,
+        obs: &Observation<'_, C::Msg>,
+        out: &mut Action<C::Msg>,
+    ) {
+        out.clear();
+        let mut ctx = StepCtx {
+            tick: obs.tick,
+            time: obs.time,
+            dt,
+            robot: self.robot,
+            group: self.group,
+            rng: &mut self.rng,
+        };
+        self.controller.round(&mut ctx, round, obs, out);
     }
 
     /// One control step: clear `out`, build the ctx from the observation, call the controller.
