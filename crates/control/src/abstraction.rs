@@ -998,6 +998,7 @@ impl AbstractionParams {
             needs_topology: false,
             overlay: crate::registry::Overlay::GroupDiscs,
             metric_columns: &["n_neighbour_groups", "sigma_error", "qp_fallbacks"],
+            rounds_per_tick: 0,
         }
     }
 }

@@ -10,6 +10,7 @@ use swarmseg_core::{GroupId, RobotId, Vec3};
 #[derive(
     Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
 )]
+#[serde(rename_all = "snake_case")]
 #[repr(u8)]
 pub enum Channel {
     /// Every robot within R_com of the sender at send time (thesis Sec. 4.1.1; a_ij of eq. 4.35).

@@ -189,6 +189,8 @@ pub struct KindInfo {
     /// Controller columns (of [`Self::columns`]) whose mean over the alive robots the engine
     /// writes to `metrics.csv` as `mean_<name>`.
     pub metric_columns: &'static [&'static str],
+    /// Communication rounds within each tick ([`crate::Controller::round`]); 0 = none.
+    pub rounds_per_tick: u32,
 }
 
 impl ControllerFile {

@@ -214,6 +214,13 @@ pub struct Engine<M> {
     failed: Vec<(u32, u64)>,
     actions: Vec<Action<M>>,
     medium: Medium<M>,
+    /// Communication rounds within a tick (the kind's `rounds_per_tick`; 0 = none), their own
+    /// medium (same channels and faults, its own link draws and a clock that counts rounds)
+    /// and their outboxes.
+    rounds: u32,
+    round_medium: Option<Medium<M>>,
+    round_actions: Vec<Action<M>>,
+    round_clock: u64,
     scratch: Scratch,
     progress: Progress,
     last_metrics: Option<TickMetrics>,
@@ -236,6 +243,19 @@ impl<M: Clone> Engine<M> {
             scenario.faults.clone(),
             scenario.seed,
         );
+        let rounds = scenario.controller.info().rounds_per_tick;
+        let round_medium = (rounds > 0).then(|| {
+            Medium::new(
+                n,
+                scenario.comm_radius,
+                scenario.dims == 3,
+                scenario.topology.clone(),
+                groups.clone(),
+                scenario.faults.clone(),
+                // the rounds' link draws are a stream of their own
+                swarmseg_core::rng::hash_words(&[scenario.seed, 0x726f_756e_6473]),
+            )
+        });
         let mut states = scenario.initial.clone();
         let bodies = Bodies::new(&scenario, &mut states);
         // robots that join later are dormant until their tick: no body, no messages
@@ -278,6 +298,14 @@ impl<M: Clone> Engine<M> {
             failed: Vec::new(),
             actions: (0..n).map(|_| Action::default()).collect(),
             medium,
+            rounds,
+            round_medium,
+            round_actions: if rounds > 0 {
+                (0..n).map(|_| Action::default()).collect()
+            } else {
+                Vec::new()
+            },
+            round_clock: 0,
             scratch: Scratch::default(),
             progress: Progress {
                 min_distance: f64::INFINITY,
@@ -423,6 +451,68 @@ impl<M: Clone> Engine<M> {
         (senses, &mut self.actions, &self.roster.active)
     }
 
+    /// Communication rounds per tick (0 for controllers without rounds).
+    pub fn rounds(&self) -> u32 {
+        self.rounds
+    }
+
+    /// Round `round` of the current tick, for an in-process driver: each active robot's
+    /// observation with the inbox of round `round − 1` (empty at round 0), and the round's
+    /// outboxes to fill. Call [`Engine::route_round`] after every round but the last.
+    pub fn round_senses(&mut self, round: u32) -> (Senses<'_, M>, &mut [Action<M>], &[bool]) {
+        let medium = self
+            .round_medium
+            .as_ref()
+            .expect("round_senses called for a controller without rounds");
+        let senses = Senses {
+            empty_inbox: round == 0,
+            ..Senses::of(
+                self.tick,
+                self.scenario.dt,
+                &self.states,
+                medium,
+                &self.scenario.faults,
+                self.scenario.seed,
+            )
+        };
+        (senses, &mut self.round_actions, &self.roster.active)
+    }
+
+    /// The round outboxes to fill (a driver that receives them over IPC).
+    pub fn round_actions_mut(&mut self) -> &mut [Action<M>] {
+        &mut self.round_actions
+    }
+
+    /// Route the round's broadcasts (same channels and link faults as the tick's, on the
+    /// tick's positions; a delay counts rounds) into the next round's inboxes.
+    pub fn route_round(&mut self) {
+        let clock = self.round_clock;
+        self.round_clock += 1;
+        if let Some(m) = self.round_medium.as_mut() {
+            m.route(clock, &self.positions, &self.roster.alive, &mut self.round_actions);
+        }
+    }
+
+    /// Robot i's observation in round `round` (an IPC driver).
+    pub fn round_observation(&self, i: usize, round: u32) -> Observation<'_, M> {
+        let medium = self
+            .round_medium
+            .as_ref()
+            .expect("round_observation called for a controller without rounds");
+        Senses {
+            empty_inbox: round == 0,
+            ..Senses::of(
+                self.tick,
+                self.scenario.dt,
+                &self.states,
+                medium,
+                &self.scenario.faults,
+                self.scenario.seed,
+            )
+        }
+        .observation(i)
+    }
+
     /// The actions to fill (a driver that receives them over IPC).
     pub fn actions_mut(&mut self) -> &mut [Action<M>] {
         &mut self.actions
@@ -439,6 +529,9 @@ impl<M: Clone> Engine<M> {
         self.states[i].velocity = Vec3::zeros();
         self.bodies.halt(i);
         self.actions[i].clear();
+        if let Some(a) = self.round_actions.get_mut(i) {
+            a.clear();
+        }
         self.roster.visible[i] = fate == BodyFate::Stop;
         self.failed.push((i as u32, self.tick));
     }
@@ -767,6 +860,8 @@ pub struct Senses<'a, M> {
     medium: &'a Medium<M>,
     seed: u64,
     noise: f64,
+    /// Round 0 of a tick: nothing has been sent in this tick's rounds yet.
+    empty_inbox: bool,
 }
 
 impl<'a, M: Clone> Senses<'a, M> {
@@ -785,6 +880,7 @@ impl<'a, M: Clone> Senses<'a, M> {
             medium,
             seed,
             noise: faults.position_std,
+            empty_inbox: false,
         }
     }
 
@@ -802,7 +898,11 @@ impl<'a, M: Clone> Senses<'a, M> {
             tick: self.tick,
             time: self.time,
             state,
-            inbox: self.medium.inbox(i),
+            inbox: if self.empty_inbox {
+                swarmseg_control::Inbox::empty()
+            } else {
+                self.medium.inbox(i)
+            },
         }
     }
     pub fn tick(&self) -> u64 {

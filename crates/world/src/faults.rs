@@ -47,7 +47,7 @@ use swarmseg_core::rng::LinkDraw;
 #[serde(deny_unknown_fields)]
 pub struct FaultsFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub channels: Option<Vec<String>>,
+    pub channels: Option<Vec<Channel>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub loss: Option<LossFile>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -261,14 +261,7 @@ impl FaultsFile {
         };
         if let Some(chs) = &self.channels {
             f.channels = [false; Channel::COUNT];
-            for (k, c) in chs.iter().enumerate() {
-                let ch = Channel::ALL.iter().find(|x| x.name() == c).ok_or_else(|| {
-                    WorldError::invalid(
-                        format!("faults.channels[{k}]"),
-                        format!("{c:?}"),
-                        "must be one of range, topology, group, global",
-                    )
-                })?;
+            for ch in chs {
                 f.channels[ch.index()] = true;
             }
         }

@@ -67,6 +67,18 @@ impl<K: ControllerKind> Sim<K> {
                 self.brains[r as usize].regroup(swarmseg_core::GroupId(group));
             }
         }
+        let rounds = self.engine.rounds();
+        for r in 0..rounds {
+            let (senses, outs, active) = self.engine.round_senses(r);
+            for (i, brain) in self.brains.iter_mut().enumerate() {
+                if active[i] {
+                    brain.round(dt, r, &senses.observation(i), &mut outs[i]);
+                }
+            }
+            if r + 1 < rounds {
+                self.engine.route_round();
+            }
+        }
         let (senses, actions, alive) = self.engine.sense_and_actions();
         for (i, brain) in self.brains.iter_mut().enumerate() {
             if alive[i] {
