@@ -7,6 +7,7 @@
 pub mod barrier;
 pub mod body;
 pub mod config;
+pub mod driver;
 pub mod node;
 pub mod ros2;
 pub mod safety;

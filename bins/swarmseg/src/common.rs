@@ -1,6 +1,7 @@
 //! What `sim` and `run` share: the scenario flags, scenario loading, and the run directory.
 
 use anyhow::Context;
+use swarmseg_runtime::console;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarmseg_world::scenario::{ScenarioFile, parse_groups};
@@ -48,10 +49,12 @@ pub fn render(dir: &Path, skip: bool) {
                 .iter()
                 .filter_map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()))
                 .collect();
-            println!("pictures: {}", names.join(", "));
+            console::line(format_args!("pictures: {}", names.join(", ")));
         }
         Err(e) => {
-            eprintln!("warning: the run is complete, but its pictures could not be drawn: {e}")
+            console::note(format_args!(
+                "warning: the run is complete, but its pictures could not be drawn: {e}"
+            ))
         }
     }
 }
@@ -127,7 +130,13 @@ pub fn claim_table_dir(
 
 /// Exit code 2 for bad input, 1 for everything else.
 pub fn exit_code_for(e: &anyhow::Error) -> ExitCode {
-    match e.downcast_ref::<WorldError>() {
+    let world = e.downcast_ref::<WorldError>().or_else(|| {
+        match e.downcast_ref::<swarmseg_runtime::RuntimeError>() {
+            Some(swarmseg_runtime::RuntimeError::World(w)) => Some(w),
+            _ => None,
+        }
+    });
+    match world {
         Some(
             WorldError::ReadScenario { .. }
             | WorldError::ParseScenario { .. }
@@ -175,7 +184,7 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
     } else {
         format!("uniformity {:.3}", s.final_uniformity_error)
     };
-    println!(
+    console::line(format_args!(
         "{} robots in {} groups, {} ticks, seed {}: {seg}; final error {:.4}, {shape}, info {:.1} %, {:.1} s ({:.0} ticks/s)",
         s.robots,
         s.groups,
@@ -185,13 +194,13 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
         100.0 * s.mean_information_fraction,
         s.wall_seconds,
         s.ticks_per_second
-    );
+    ));
     if let Some(t) = s.diverged_tick {
-        println!(
+        console::line(format_args!(
             "DIVERGED at tick {t}: a robot's state stopped being finite (gains too high for dt? see docs/results.md)"
-        );
+        ));
     }
-    println!("run directory: {}", dir.display());
+    console::line(format_args!("run directory: {}", dir.display()));
 }
 
 pub fn context_dir(dir: &Path) -> String {

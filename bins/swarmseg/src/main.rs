@@ -11,6 +11,7 @@ mod sim;
 mod sweep;
 
 use clap::{Parser, Subcommand};
+use swarmseg_runtime::console;
 use std::process::ExitCode;
 
 #[derive(Parser, Debug)]
@@ -51,12 +52,7 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    swarmseg_runtime::cli::init();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(a) => sim::run(a),
@@ -69,7 +65,7 @@ fn main() -> ExitCode {
     match result {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            console::error(None, format_args!("{e:#}"));
             common::exit_code_for(&e)
         }
     }
@@ -77,14 +73,14 @@ fn main() -> ExitCode {
 
 fn clean() -> anyhow::Result<ExitCode> {
     let r = swarmseg_ipc::registry::clean()?;
-    println!(
+    console::line(format_args!(
         "removed {} dead run(s) ({} files); left {} live run(s) alone",
         r.dead_runs.len(),
         r.files_removed,
         r.live_runs.len()
-    );
+    ));
     for id in &r.dead_runs {
-        println!("  cleaned {id}");
+        console::line(format_args!("  cleaned {id}"));
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -101,7 +97,7 @@ fn report(dirs: &[std::path::PathBuf]) -> anyhow::Result<ExitCode> {
             swarmseg_viz::render_run(d)?
         };
         for f in files {
-            println!("{}", f.display());
+            console::line(format_args!("{}", f.display()));
         }
     }
     Ok(ExitCode::SUCCESS)

@@ -1,0 +1,399 @@
+//! The launcher's supervisor: spawns the world process, waits for its `READY`, spawns one
+//! process per robot (and a bridge if asked), forwards an interrupt to the world, and reaps
+//! every child. It signals only the pids of children it spawned, and a `Supervisor` dropped
+//! on an error path kills and reaps whatever it still holds.
+
+use crate::RuntimeError;
+use crate::cli::{self, Interrupt, Mode};
+use serde::Serialize;
+use std::io::BufRead;
+use std::os::unix::process::CommandExt;
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::Receiver;
+use std::time::{Duration, Instant};
+use swarmseg_ipc::registry::RunInfo;
+use swarmseg_world::engine::BodyFate;
+
+/// How often the supervisor looks at its children (robots and world never sleep-wait).
+const POLL: Duration = Duration::from_millis(50);
+/// Robots exit by themselves on Stop or when the world is gone (≤ 200 ms); after this grace
+/// the supervisor kills them.
+const GRACE: Duration = Duration::from_secs(3);
+/// A bridge gets SIGTERM first (it stops its robots) and this long before SIGKILL.
+const BRIDGE_GRACE: Duration = Duration::from_secs(2);
+
+/// What to start.
+#[derive(Clone, Debug)]
+pub struct Launch {
+    pub world_bin: PathBuf,
+    pub robot_bin: PathBuf,
+    pub mode: Mode,
+    pub rate: f64,
+    pub failed_body: BodyFate,
+    pub bridge: Option<BridgeSpawn>,
+    /// Test hook: robot K publishes malformed payloads before it starts.
+    pub malformed_from: Option<u32>,
+}
+
+/// A bridge started with the run: `bin --run ID --config FILE --robots ids`.
+#[derive(Clone, Debug)]
+pub struct BridgeSpawn {
+    pub bin: PathBuf,
+    pub config: PathBuf,
+    pub robots: Vec<u32>,
+}
+
+/// What the launcher adds to `summary.json` under `runtime`.
+#[derive(Clone, Debug, Serialize)]
+pub struct LauncherStats {
+    pub run_id: String,
+    /// From the world's `READY` to the last child spawned.
+    pub spawn_seconds: f64,
+    pub robot_exit_codes: Vec<Option<i32>>,
+    /// Robots still running after the grace period.
+    pub robots_killed_by_launcher: u32,
+}
+
+impl LauncherStats {
+    pub fn write_into(&self, map: &mut serde_json::Map<String, serde_json::Value>) {
+        if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(self) {
+            map.extend(m);
+        }
+    }
+}
+
+/// The world's progress as its `T <tick> <alive>` lines tell it.
+#[derive(Debug)]
+struct WorldLines {
+    tick: AtomicU64,
+    alive: AtomicU64,
+}
+
+/// The children of one run.
+pub struct Supervisor {
+    world: Option<Child>,
+    lines: Arc<WorldLines>,
+    ready: Receiver<()>,
+    robots: Vec<Option<Child>>,
+    exit_codes: Vec<Option<i32>>,
+    killed: u32,
+    bridge: Option<Child>,
+    /// The interrupt went on to the world (once).
+    forwarded: bool,
+    interrupt: Interrupt,
+}
+
+/// How the run's children ended.
+#[derive(Debug)]
+pub struct Supervised {
+    pub world_status: ExitStatus,
+    pub stats: LauncherStats,
+}
+
+impl Supervisor {
+    /// Run the whole swarm: world, robots, bridge; `progress(tick, alive)` hears the world's
+    /// progress every poll. Records the world's pid in the registry entry.
+    pub fn run(
+        launch: &Launch,
+        info: &mut RunInfo,
+        interrupt: Interrupt,
+        mut progress: impl FnMut(u64, u64),
+    ) -> Result<Supervised, RuntimeError> {
+        let mut s = Self::spawn_world(launch, info, interrupt)?;
+        s.await_world_ready()?;
+        let t_spawn = Instant::now();
+        s.spawn_robots(launch, info)?;
+        if let Some(b) = &launch.bridge {
+            s.spawn_bridge(b, info)?;
+        }
+        let spawn_seconds = t_spawn.elapsed().as_secs_f64();
+        let world_status = s.watch(&mut progress)?;
+        s.reap()?;
+        Ok(Supervised {
+            world_status,
+            stats: LauncherStats {
+                run_id: info.run_id.clone(),
+                spawn_seconds,
+                robot_exit_codes: std::mem::take(&mut s.exit_codes),
+                robots_killed_by_launcher: s.killed,
+            },
+        })
+    }
+
+    /// The world, in its own process group, its stdout read by a thread.
+    fn spawn_world(
+        launch: &Launch,
+        info: &mut RunInfo,
+        interrupt: Interrupt,
+    ) -> Result<Self, RuntimeError> {
+        let mut world = Command::new(&launch.world_bin)
+            .args(["--run", &info.run_id, "--mode", launch.mode.as_str()])
+            .args(["--rate", &launch.rate.to_string()])
+            .args(["--failed-body", cli::fate_str(launch.failed_body)])
+            .stdout(Stdio::piped())
+            .process_group(0)
+            .spawn()
+            .map_err(RuntimeError::io(format!(
+                "spawning {}",
+                launch.world_bin.display()
+            )))?;
+        let stdout = world.stdout.take();
+        let n = info.robots as usize;
+        let lines = Arc::new(WorldLines {
+            tick: AtomicU64::new(0),
+            alive: AtomicU64::new(n as u64),
+        });
+        let (ready_tx, ready) = std::sync::mpsc::channel();
+        if let Some(stdout) = stdout {
+            let lines = lines.clone();
+            std::thread::spawn(move || read_world_lines(stdout, &lines, &ready_tx));
+        }
+        info.world_pid = Some(world.id());
+        let s = Self {
+            world: Some(world),
+            lines,
+            ready,
+            robots: Vec::with_capacity(n),
+            exit_codes: vec![None; n],
+            killed: 0,
+            bridge: None,
+            forwarded: false,
+            interrupt,
+        };
+        info.write()?;
+        Ok(s)
+    }
+
+    fn world(&mut self) -> &mut Child {
+        self.world.as_mut().expect("the world is reaped last")
+    }
+
+    /// Wait for the world's services (its `READY` line).
+    fn await_world_ready(&mut self) -> Result<(), RuntimeError> {
+        loop {
+            if self.ready.recv_timeout(Duration::from_millis(100)).is_ok() {
+                return Ok(());
+            }
+            if let Some(st) = self.try_wait_world()? {
+                self.world = None;
+                return Err(RuntimeError::Setup(format!(
+                    "the world process exited before it was ready ({st})"
+                )));
+            }
+            if self.interrupt.is_set() {
+                return Err(RuntimeError::Setup(
+                    "interrupted before the run started".into(),
+                ));
+            }
+        }
+    }
+
+    fn try_wait_world(&mut self) -> Result<Option<ExitStatus>, RuntimeError> {
+        self.world()
+            .try_wait()
+            .map_err(RuntimeError::io("waiting for the world process"))
+    }
+
+    /// One process per robot, each in its own process group (a terminal's Ctrl-C reaches
+    /// only the launcher).
+    fn spawn_robots(&mut self, launch: &Launch, info: &RunInfo) -> Result<(), RuntimeError> {
+        for k in 0..info.robots {
+            let mut cmd = Command::new(&launch.robot_bin);
+            cmd.args(["--run", &info.run_id, "--robot", &k.to_string()])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .process_group(0);
+            if launch.malformed_from == Some(k) {
+                cmd.args(["--malformed", "3"]);
+            }
+            let child = cmd.spawn().map_err(RuntimeError::io(format!(
+                "spawning {}",
+                launch.robot_bin.display()
+            )))?;
+            self.robots.push(Some(child));
+        }
+        Ok(())
+    }
+
+    fn spawn_bridge(&mut self, b: &BridgeSpawn, info: &RunInfo) -> Result<(), RuntimeError> {
+        let ids: Vec<String> = b.robots.iter().map(u32::to_string).collect();
+        let child = Command::new(&b.bin)
+            .args(["--run", &info.run_id, "--config"])
+            .arg(&b.config)
+            .args(["--robots", &ids.join(",")])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .process_group(0)
+            .spawn()
+            .map_err(RuntimeError::io(format!("spawning {}", b.bin.display())))?;
+        self.bridge = Some(child);
+        Ok(())
+    }
+
+    /// Until the world exits: forward an interrupt, note robots that end, stop the run if its
+    /// bridge could not start.
+    fn watch(&mut self, progress: &mut impl FnMut(u64, u64)) -> Result<ExitStatus, RuntimeError> {
+        loop {
+            if let Some(st) = self.try_wait_world()? {
+                return Ok(st);
+            }
+            if self.interrupt.is_set() {
+                self.forward_interrupt();
+            }
+            self.poll_robots()?;
+            self.poll_bridge()?;
+            progress(
+                self.lines.tick.load(Ordering::Relaxed),
+                self.lines.alive.load(Ordering::Relaxed),
+            );
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// SIGINT to the world, once: it ends the run and writes what it has.
+    fn forward_interrupt(&mut self) {
+        if !self.forwarded {
+            let pid = self.world().id();
+            cli::signal(pid, libc::SIGINT);
+            self.forwarded = true;
+        }
+    }
+
+    /// Reap the robots that ended; returns how many still run.
+    fn poll_robots(&mut self) -> Result<usize, RuntimeError> {
+        let mut running = 0;
+        for (k, slot) in self.robots.iter_mut().enumerate() {
+            let Some(c) = slot else { continue };
+            match c.try_wait().map_err(RuntimeError::io("waiting for a robot"))? {
+                Some(st) => {
+                    self.exit_codes[k] = st.code();
+                    *slot = None;
+                }
+                None => running += 1,
+            }
+        }
+        Ok(running)
+    }
+
+    /// A bridge that could not start (bad config, no router) ends the run: the world would
+    /// otherwise wait for its claim until bridge.claim_timeout. (A bridge that dies once the
+    /// run is under way is the world's business: it fails that bridge's robots.)
+    fn poll_bridge(&mut self) -> Result<(), RuntimeError> {
+        let Some(c) = &mut self.bridge else {
+            return Ok(());
+        };
+        let Some(st) = c
+            .try_wait()
+            .map_err(RuntimeError::io("waiting for the bridge"))?
+        else {
+            return Ok(());
+        };
+        self.bridge = None;
+        if !st.success() && !self.forwarded && self.lines.tick.load(Ordering::Relaxed) == 0 {
+            crate::console::error(
+                None,
+                format_args!("swarmseg-bridge exited ({st}); stopping the run"),
+            );
+            self.forward_interrupt();
+        }
+        Ok(())
+    }
+
+    /// After the world: give the robots and the bridge the grace period, then stop them.
+    fn reap(&mut self) -> Result<(), RuntimeError> {
+        self.world = None; // reaped by `watch`
+        let grace = Instant::now() + GRACE;
+        loop {
+            let running = self.poll_robots()?;
+            if let Some(c) = &mut self.bridge
+                && c.try_wait()
+                    .map_err(RuntimeError::io("waiting for the bridge"))?
+                    .is_some()
+            {
+                self.bridge = None;
+            }
+            if running == 0 && self.bridge.is_none() {
+                return Ok(());
+            }
+            if Instant::now() > grace {
+                self.stop_bridge();
+                return self.kill_robots();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM, and SIGKILL if it is still there after [`BRIDGE_GRACE`].
+    fn stop_bridge(&mut self) {
+        let Some(mut c) = self.bridge.take() else {
+            return;
+        };
+        cli::signal(c.id(), libc::SIGTERM);
+        let t = Instant::now();
+        while matches!(c.try_wait(), Ok(None)) && t.elapsed() < BRIDGE_GRACE {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        if matches!(c.try_wait(), Ok(None)) {
+            cli::signal(c.id(), libc::SIGKILL);
+        }
+        let _ = c.wait();
+    }
+
+    fn kill_robots(&mut self) -> Result<(), RuntimeError> {
+        for c in self.robots.iter().flatten() {
+            cli::signal(c.id(), libc::SIGKILL);
+            self.killed += 1;
+        }
+        for (k, slot) in self.robots.iter_mut().enumerate() {
+            if let Some(mut c) = slot.take() {
+                self.exit_codes[k] = c.wait().map_err(RuntimeError::io("reaping a robot"))?.code();
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Supervisor {
+    /// An error path: kill and reap every child still held (robots, bridge, then the world).
+    fn drop(&mut self) {
+        for c in self.robots.iter().flatten() {
+            cli::signal(c.id(), libc::SIGKILL);
+        }
+        for mut c in self.robots.drain(..).flatten() {
+            let _ = c.wait();
+        }
+        self.stop_bridge();
+        if let Some(mut w) = self.world.take() {
+            cli::signal(w.id(), libc::SIGKILL);
+            let _ = w.wait();
+        }
+    }
+}
+
+/// The world's stdout: `READY` once, then `T <tick> <alive>` lines.
+fn read_world_lines(
+    stdout: std::process::ChildStdout,
+    lines: &WorldLines,
+    ready: &std::sync::mpsc::Sender<()>,
+) {
+    for line in std::io::BufReader::new(stdout)
+        .lines()
+        .map_while(Result::ok)
+    {
+        if line == "READY" {
+            let _ = ready.send(());
+        } else if let Some(rest) = line.strip_prefix("T ") {
+            let mut it = rest.split(' ');
+            if let (Some(t), Some(al)) = (
+                it.next().and_then(|x| x.parse().ok()),
+                it.next().and_then(|x| x.parse().ok()),
+            ) {
+                lines.tick.store(t, Ordering::Relaxed);
+                lines.alive.store(al, Ordering::Relaxed);
+            }
+        }
+    }
+}

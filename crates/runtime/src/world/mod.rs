@@ -1,0 +1,578 @@
+//! The world process as a library: [`WorldStart`] creates the run's services and waits for the
+//! robots and bridges; [`WorldDriver`] then drives the engine one tick at a time, the same
+//! `Engine` calls as the in-process `Sim`, with the controllers reached over iceoryx2
+//! (docs/protocol.md). One tick is a list of named steps (see [`WorldDriver::tick`]).
+
+mod bridges;
+mod stats;
+
+pub use stats::{BridgeClaimStats, BridgeStats, LostBridgeStats, RealtimeStats, RuntimeStats};
+
+use crate::RuntimeError;
+use crate::cli::{self, Interrupt, Mode};
+use bridges::Bridges;
+use std::time::{Duration, Instant};
+use swarmseg_control::Action;
+use swarmseg_core::Vec3;
+use swarmseg_core::dynamics::BodyState;
+use swarmseg_ipc::IpcError;
+use swarmseg_ipc::registry::RunInfo;
+use swarmseg_ipc::wire::{ActionWire, BridgeCommand, BridgeEntry, DeliveryWire, ObservationRef};
+use swarmseg_ipc::world::{Incoming, WorldLink};
+use swarmseg_world::Scenario;
+use swarmseg_world::engine::{BodyFate, Engine};
+use swarmseg_world::faults::RobotFault;
+use swarmseg_world::recorder::{Recorder, Summary};
+use swarmseg_world::scenario::ScenarioFile;
+
+/// Messages as the world routes them: each robot's own bincode, never decoded here.
+type Raw = Vec<u8>;
+
+/// How often the driver reports its progress and flushes the recorder.
+const PROGRESS_EVERY: Duration = Duration::from_millis(100);
+
+/// How the world runs (the `swarmseg-world` flags).
+#[derive(Clone, Copy, Debug)]
+pub struct WorldOptions {
+    pub mode: Mode,
+    /// Ticks per second of wall-clock time (real-time mode).
+    pub rate: f64,
+    /// What happens to the body of a robot whose process died.
+    pub failed_body: BodyFate,
+}
+
+/// Where a run stands: the tick about to run and how many robots are alive.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Status {
+    pub tick: u64,
+    pub alive: usize,
+}
+
+/// How the run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Finished {
+    pub status: Status,
+    pub interrupted: bool,
+}
+
+/// The run's services exist (robots may connect); nothing has ticked yet.
+pub struct WorldStart {
+    info: RunInfo,
+    scenario: Scenario,
+    link: WorldLink,
+    opts: WorldOptions,
+    interrupt: Interrupt,
+}
+
+impl WorldStart {
+    /// Read run `run_id` from the registry, its resolved scenario from the run directory, and
+    /// create its services.
+    pub fn create(
+        run_id: &str,
+        opts: WorldOptions,
+        interrupt: Interrupt,
+    ) -> Result<Self, RuntimeError> {
+        let info = RunInfo::load(run_id)?;
+        let path = info.run_dir.join("scenario.toml");
+        let scenario = ScenarioFile::load(&path)?
+            .validate()
+            .map_err(|e| e.in_file(&path))?;
+        let n = scenario.groups.len();
+        if n != info.robots as usize {
+            return Err(RuntimeError::Setup(format!(
+                "run.json says {} robots, the scenario {n}",
+                info.robots
+            )));
+        }
+        let link = WorldLink::create(&info)?;
+        Ok(Self {
+            info,
+            scenario,
+            link,
+            opts,
+            interrupt,
+        })
+    }
+
+    /// Wait for every robot's hello and for the bridges the scenario names, then open the
+    /// recorder. [`RuntimeError::Interrupted`] if the interrupt came first.
+    pub fn connect(mut self) -> Result<WorldDriver, RuntimeError> {
+        let n = self.scenario.groups.len();
+        let t_ready = Instant::now();
+        let ready_timeout = Duration::from_secs_f64(30.0 + 0.1 * n as f64);
+        let interrupt = self.interrupt.clone();
+        let pids = match self.link.wait_ready(ready_timeout, &|| interrupt.is_set()) {
+            Ok(p) => p,
+            Err(IpcError::Interrupted) => return Err(RuntimeError::Interrupted),
+            Err(e) => return Err(e.into()),
+        };
+        let ready_seconds = t_ready.elapsed().as_secs_f64();
+        let stale_after = self.scenario.bridge.as_ref().map_or(0.25, |b| b.stale_after);
+        let mut bridges = Bridges::new(n, stale_after);
+        for c in std::mem::take(&mut self.link.early_claims) {
+            bridges.claim(c, 0);
+        }
+        self.await_scenario_bridges(&mut bridges)?;
+        let rec = Recorder::create(
+            &self.info.run_dir,
+            &self.scenario.file.to_toml(),
+            self.scenario.controller.columns(),
+        )?;
+        Ok(WorldDriver {
+            timeout: Duration::from_secs_f64(self.info.robot_timeout),
+            period: Duration::from_secs_f64(1.0 / self.opts.rate),
+            engine: Engine::new(self.scenario),
+            link: self.link,
+            rec,
+            bridges,
+            opts: self.opts,
+            robot_timeout: self.info.robot_timeout,
+            pids,
+            got: vec![false; n],
+            active: Vec::with_capacity(n),
+            late: vec![0; n],
+            lateness_ms: Vec::new(),
+            thaw: Vec::new(),
+            deliveries: Vec::new(),
+            t0: Instant::now(),
+            ready_seconds,
+            interrupt: self.interrupt,
+            interrupted: false,
+        })
+    }
+
+    /// The scenario names bridged robots: their bridge must be there before tick 0.
+    fn await_scenario_bridges(&mut self, bridges: &mut Bridges) -> Result<(), RuntimeError> {
+        let Some(b) = &self.scenario.bridge else {
+            return Ok(());
+        };
+        let t = Instant::now();
+        while !bridges.covers(&b.robots) {
+            if self.interrupt.is_set() {
+                return Err(RuntimeError::Interrupted);
+            }
+            if t.elapsed().as_secs_f64() >= b.claim_timeout {
+                return Err(RuntimeError::Setup(format!(
+                    "no bridge claimed robots {:?} within bridge.claim_timeout = {} s \
+                     (start swarmseg-bridge --run {} or pass --bridge to swarmseg run)",
+                    b.robots, b.claim_timeout, self.info.run_id
+                )));
+            }
+            self.link.wait(Duration::from_millis(50))?;
+            bridges.drain(&mut self.link, 0)?;
+        }
+        Ok(())
+    }
+}
+
+/// The world process's tick loop over an [`Engine`] of opaque messages.
+pub struct WorldDriver {
+    engine: Engine<Raw>,
+    link: WorldLink,
+    rec: Recorder,
+    bridges: Bridges,
+    opts: WorldOptions,
+    robot_timeout: f64,
+    /// Each robot's pid, from its hello (0: unknown, never signalled).
+    pids: Vec<u32>,
+    /// Lockstep: how long a tick waits for the actions, and then for the bridges' reports.
+    timeout: Duration,
+    /// Real time: one tick of wall clock.
+    period: Duration,
+    /// Robot i's action of this tick arrived (or it is not expected: robot i is not active).
+    got: Vec<bool>,
+    active: Vec<bool>,
+    late: Vec<u64>,
+    lateness_ms: Vec<f64>,
+    /// Frozen robot processes to continue: (tick, pid).
+    thaw: Vec<(u64, u32)>,
+    deliveries: Vec<DeliveryWire>,
+    t0: Instant,
+    ready_seconds: f64,
+    interrupt: Interrupt,
+    interrupted: bool,
+}
+
+impl WorldDriver {
+    pub fn status(&self) -> Status {
+        Status {
+            tick: self.engine.tick(),
+            alive: self.engine.alive().iter().filter(|x| **x).count(),
+        }
+    }
+
+    pub fn engine(&self) -> &Engine<Raw> {
+        &self.engine
+    }
+
+    /// Tick until the scenario ends or the interrupt comes; `progress` hears the status every
+    /// 100 ms, when the rows so far are also flushed to disk (a run killed now leaves them).
+    pub fn run(&mut self, mut progress: impl FnMut(Status)) -> Result<(), RuntimeError> {
+        let mut last_report = Instant::now();
+        while !self.engine.is_done() {
+            if self.interrupt.is_set() {
+                self.interrupted = true;
+                break;
+            }
+            self.tick()?;
+            if last_report.elapsed() > PROGRESS_EVERY {
+                progress(self.status());
+                self.rec.flush()?;
+                last_report = Instant::now();
+            }
+        }
+        Ok(())
+    }
+
+    /// One tick, in the engine's order (docs/architecture.md, "The tick").
+    pub fn tick(&mut self) -> Result<(), RuntimeError> {
+        let k = self.engine.tick();
+        let tick_start = Instant::now();
+        self.apply_robot_faults(k);
+        self.fail_lost_bridges(k, false);
+        self.sync_bridged_bodies();
+        // 1. sense
+        self.publish_observations(k)?;
+        // 2. control happens in the robot processes
+        self.collect_actions(k, self.deadline(k, tick_start))?;
+        self.settle_missing_actions(k);
+        self.command_bridges(k)?;
+        // 3–5. medium, record, act
+        self.engine.finish_tick(Some(&mut self.rec))?;
+        if self.opts.mode == Mode::Lockstep && self.bridges.any() {
+            self.await_bridge_reports(k)?;
+        }
+        Ok(())
+    }
+
+    /// The engine applies the robot faults of tick `k`; the processes follow: a crashed robot
+    /// is killed, a frozen one stopped until its thaw tick.
+    fn apply_robot_faults(&mut self, k: u64) {
+        for &(r, f) in self.engine.begin_tick() {
+            let pid = self.pids[r as usize];
+            match f {
+                RobotFault::Crash => cli::signal(pid, libc::SIGKILL),
+                RobotFault::Freeze { ticks } => {
+                    cli::signal(pid, libc::SIGSTOP);
+                    self.thaw.push((k + ticks, pid));
+                }
+                RobotFault::Join { .. } | RobotFault::Regroup { .. } => {}
+            }
+        }
+        self.thaw.retain(|&(t, pid)| {
+            if t <= k {
+                cli::signal(pid, libc::SIGCONT);
+                false
+            } else {
+                true
+            }
+        });
+    }
+
+    /// A dead bridge's robots fail (their bodies stop where they were last measured).
+    fn fail_lost_bridges(&mut self, k: u64, now: bool) {
+        for r in self.bridges.reap(k, now) {
+            self.engine.fail(r as usize, BodyFate::Stop);
+        }
+    }
+
+    /// Bridged bodies take their state from their bridge's latest report.
+    fn sync_bridged_bodies(&mut self) {
+        let stale_after = self.bridges.stale_after;
+        for (i, slot) in self.bridges.robots.iter_mut().enumerate() {
+            let Some(b) = slot.as_mut() else {
+                continue;
+            };
+            self.engine.set_external(i, true);
+            let Some((at, r)) = &b.last else {
+                b.stale_ticks += 1;
+                continue;
+            };
+            if r.seq > b.applied_seq {
+                b.applied_seq = r.seq;
+                self.engine.set_body(
+                    i,
+                    BodyState {
+                        position: Vec3::from(r.position),
+                        velocity: Vec3::from(r.velocity),
+                    },
+                );
+            }
+            if at.elapsed().as_secs_f64() > stale_after {
+                b.stale_ticks += 1;
+            }
+        }
+    }
+
+    /// One observation per active robot; an inactive robot's action is not expected.
+    fn publish_observations(&mut self, k: u64) -> Result<(), RuntimeError> {
+        let mut bodies: Vec<&[u8]> = Vec::new();
+        for i in 0..self.got.len() {
+            let active = self.engine.active()[i];
+            self.got[i] = !active;
+            if !active {
+                continue;
+            }
+            let obs = self.engine.observation(i);
+            self.deliveries.clear();
+            bodies.clear();
+            for (d, m) in obs.inbox.iter() {
+                self.deliveries.push(DeliveryWire {
+                    from: d.from.0,
+                    channel: d.channel as u8,
+                    index: bodies.len() as u32,
+                });
+                bodies.push(m.as_slice());
+            }
+            let wire = ObservationRef {
+                time: obs.time,
+                group: self.engine.groups()[i],
+                position: obs.state.position.into(),
+                velocity: obs.state.velocity.into(),
+                deliveries: &self.deliveries,
+                messages: &bodies,
+            };
+            self.link.send_observation(i as u32, k, &wire)?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep: the robot timeout after the tick began; real time: the end of tick `k` on
+    /// the wall clock.
+    fn deadline(&self, k: u64, tick_start: Instant) -> Instant {
+        match self.opts.mode {
+            Mode::Lockstep => tick_start + self.timeout,
+            Mode::Realtime => self.t0 + self.period * (k as u32 + 1),
+        }
+    }
+
+    /// Take actions (and bridge traffic) until every action of tick `k` is in (lockstep) or
+    /// the deadline passes.
+    fn collect_actions(&mut self, k: u64, deadline: Instant) -> Result<(), RuntimeError> {
+        loop {
+            let pending = self.got.iter().any(|g| !g);
+            if self.opts.mode == Mode::Lockstep && !pending {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(());
+            }
+            self.link.wait(deadline - now)?;
+            self.receive_actions(k)?;
+        }
+    }
+
+    /// Drain the action service once: actions of tick ≤ `k` fill their slot (a late one holds
+    /// over to this tick), bridge reports and claims go to the bridges (claims from `k + 1`).
+    fn receive_actions(&mut self, k: u64) -> Result<(), RuntimeError> {
+        self.active.clear();
+        self.active.extend_from_slice(self.engine.active());
+        let Self {
+            engine,
+            link,
+            bridges,
+            got,
+            active,
+            lateness_ms,
+            opts,
+            t0,
+            period,
+            ..
+        } = self;
+        let actions = engine.actions_mut();
+        let mut claims = Vec::new();
+        link.receive(|inc| match inc {
+            Incoming::BridgeClaim(c) => claims.push(c),
+            Incoming::BridgeReport {
+                robot,
+                tick,
+                report,
+            } => bridges.report(robot, tick, report),
+            Incoming::Hello { .. } => {}
+            Incoming::Action {
+                robot,
+                tick,
+                action,
+            } => {
+                let i = robot as usize;
+                if tick > k {
+                    return;
+                }
+                if opts.mode == Mode::Realtime {
+                    let due = *t0 + *period * (tick as u32);
+                    lateness_ms
+                        .push(Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3);
+                }
+                if tick == k {
+                    got[i] = true;
+                }
+                bridges.action_arrived(i);
+                if active[i] {
+                    apply(&mut actions[i], action);
+                }
+            }
+        })?;
+        for c in claims {
+            bridges.claim(c, k + 1);
+        }
+        Ok(())
+    }
+
+    /// A robot without its action of tick `k` failed if its process is gone (its body by
+    /// `--failed-body`); otherwise it is late, and its last action holds (zero-order hold).
+    fn settle_missing_actions(&mut self, k: u64) {
+        for i in 0..self.got.len() {
+            if self.got[i] {
+                continue;
+            }
+            let pid = self.pids[i];
+            if pid != 0 && !swarmseg_ipc::pid_alive(pid) {
+                tracing::warn!("robot {i} (pid {pid}) died at tick {k}");
+                self.engine.fail(i, self.opts.failed_body);
+            } else {
+                self.late[i] += 1;
+            }
+        }
+    }
+
+    /// The bridged robots' actions of tick `k` go to their bridges, with the swarm around
+    /// them (for a bridge's barrier certificate).
+    fn command_bridges(&mut self, k: u64) -> Result<(), RuntimeError> {
+        if !self.bridges.any() {
+            return Ok(());
+        }
+        let mut entries = Vec::new();
+        for i in 0..self.got.len() {
+            let Some(b) = self.bridges.get(i) else {
+                continue;
+            };
+            if !self.engine.alive()[i] {
+                continue;
+            }
+            let st = self.engine.states()[i];
+            entries.push(BridgeEntry {
+                robot: i as u32,
+                accel: self.engine.actions_mut()[i].accel.into(),
+                position: st.position.into(),
+                velocity: st.velocity.into(),
+                owner: b.owner,
+                action_age_s: b
+                    .last_action
+                    .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64()),
+            });
+        }
+        let neighbours = self.bridge_neighbours(&entries);
+        let sent_unix_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i64)
+            .unwrap_or(0);
+        let command = BridgeCommand {
+            time: self.engine.time(),
+            dt: self.engine.scenario().dt,
+            sent_unix_ns,
+            robots: entries,
+            neighbours,
+        };
+        self.link.send_bridge(k, &command)?;
+        Ok(())
+    }
+
+    /// The alive simulated robots within R_com of a bridged one: [x, y, vx, vy] each.
+    fn bridge_neighbours(&self, entries: &[BridgeEntry]) -> Vec<[f64; 4]> {
+        let rc = self.engine.scenario().comm_radius;
+        let rc2 = rc * rc;
+        let st = self.engine.states();
+        (0..st.len())
+            .filter(|&j| self.engine.alive()[j] && self.bridges.get(j).is_none())
+            .filter(|&j| {
+                entries
+                    .iter()
+                    .any(|e| (st[j].position - st[e.robot as usize].position).norm_squared() <= rc2)
+            })
+            .map(|j| {
+                let (p, v) = (st[j].position, st[j].velocity);
+                [p.x, p.y, v.x, v.y]
+            })
+            .collect()
+    }
+
+    /// Lockstep: a bridge answers like a robot, with a report made after command `k`. Waits
+    /// up to the robot timeout; a bridge that is gone, or a robot silent three ticks running,
+    /// fails.
+    fn await_bridge_reports(&mut self, k: u64) -> Result<(), RuntimeError> {
+        let deadline = Instant::now() + self.timeout;
+        loop {
+            if !self.bridges.waiting(k, self.engine.alive()) {
+                self.bridges.all_reported();
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline || self.interrupt.is_set() {
+                self.bridges.late_reports += 1;
+                self.fail_lost_bridges(k, true);
+                for i in self.bridges.stalled(k, self.engine.alive()) {
+                    self.engine.fail(i, BodyFate::Stop);
+                }
+                return Ok(());
+            }
+            self.link.wait(deadline - now)?;
+            self.bridges.drain(&mut self.link, k + 1)?;
+        }
+    }
+
+    /// End the run: continue frozen robots, tell every process to stop, write
+    /// `summary.json` with the runtime figures.
+    pub fn finish(mut self) -> Result<Finished, RuntimeError> {
+        let wall = self.t0.elapsed().as_secs_f64();
+        for &(_, pid) in &self.thaw {
+            cli::signal(pid, libc::SIGCONT);
+        }
+        self.link.stop_all(self.engine.tick())?;
+        let mut summary = Summary::from_engine(
+            &self.engine,
+            self.opts.mode.as_str(),
+            wall,
+            self.interrupted,
+        );
+        self.stats().write_into(&mut summary.runtime);
+        let status = self.status();
+        self.rec.finish(&summary)?;
+        Ok(Finished {
+            status,
+            interrupted: self.interrupted,
+        })
+    }
+
+    /// The figures `summary.json` gets under `runtime`.
+    pub fn stats(&mut self) -> RuntimeStats {
+        let n = self.late.len();
+        let late_total: u64 = self.late.iter().sum();
+        let ticks = self.engine.progress().ticks_run.max(1) as f64;
+        let realtime = (self.opts.mode == Mode::Realtime).then(|| RealtimeStats {
+            rate_hz: self.opts.rate,
+            lateness_ms_p50: swarmseg_core::metrics::percentile(&mut self.lateness_ms, 0.5),
+            lateness_ms_p99: swarmseg_core::metrics::percentile(&mut self.lateness_ms, 0.99),
+        });
+        RuntimeStats {
+            robot_processes: n,
+            ready_seconds: self.ready_seconds,
+            robot_timeout_seconds: self.robot_timeout,
+            realtime,
+            late_actions: late_total,
+            late_fraction: late_total as f64 / (ticks * n as f64),
+            late_actions_per_robot: self.late.clone(),
+            rejected_payloads: self.link.rejected,
+            bridges: BridgeStats::of(&self.bridges),
+            robot_pids: self.pids.clone(),
+        }
+    }
+}
+
+/// An action off the wire into the engine's slot of the robot.
+fn apply(slot: &mut Action<Raw>, a: ActionWire) {
+    slot.accel = a.accel.into();
+    slot.columns = a.columns;
+    slot.virtual_point = a.virtual_point.map(Into::into);
+    slot.outbox = a.outbox;
+}

@@ -1,0 +1,208 @@
+//! The world's runtime figures, typed: serialized into `summary.json`'s `runtime` object
+//! (beside the engine's own figures, which `Summary::from_engine` fills).
+
+use super::bridges::Bridges;
+use serde::Serialize;
+
+/// What the world process adds to `summary.json` under `runtime`.
+#[derive(Clone, Debug, Serialize)]
+pub struct RuntimeStats {
+    pub robot_processes: usize,
+    /// From the world's services being up to every robot's hello.
+    pub ready_seconds: f64,
+    pub robot_timeout_seconds: f64,
+    #[serde(flatten)]
+    pub realtime: Option<RealtimeStats>,
+    /// Robot-ticks that ended without the robot's action (its last one held).
+    pub late_actions: u64,
+    /// `late_actions` over robot-ticks run.
+    pub late_fraction: f64,
+    pub late_actions_per_robot: Vec<u64>,
+    /// Samples the world refused (wrong run, bad header or length, undecodable).
+    pub rejected_payloads: u64,
+    #[serde(flatten)]
+    pub bridges: Option<BridgeStats>,
+    pub robot_pids: Vec<u32>,
+}
+
+/// Real-time mode only.
+#[derive(Clone, Debug, Serialize)]
+pub struct RealtimeStats {
+    pub rate_hz: f64,
+    /// How long after its tick's start an action arrived.
+    pub lateness_ms_p50: f64,
+    pub lateness_ms_p99: f64,
+}
+
+/// Only when a bridge took part (claimed, was lost, or stalled).
+#[derive(Clone, Debug, Serialize)]
+pub struct BridgeStats {
+    /// Robots bridged at the end of the run; the `_per_robot` lists follow this order.
+    pub bridged_robots: Vec<usize>,
+    pub bridges: Vec<BridgeClaimStats>,
+    pub bridge_reports_per_robot: Vec<u64>,
+    pub bridge_stale_ticks_per_robot: Vec<u64>,
+    pub bridge_out_of_order_reports: u64,
+    pub bridge_stale_after_seconds: f64,
+    pub bridge_late_ticks: u64,
+    pub bridge_refused_claims: u64,
+    pub bridges_lost: Vec<LostBridgeStats>,
+    /// (robot, tick) of bridged robots that failed for want of reports.
+    pub bridge_stalled_robots: Vec<(u32, u64)>,
+    pub bridge_foreign_reports: u64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BridgeClaimStats {
+    pub name: String,
+    pub pid: u32,
+    pub robots: Vec<u32>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct LostBridgeStats {
+    pub name: String,
+    pub pid: u32,
+    pub tick: u64,
+}
+
+impl BridgeStats {
+    pub(crate) fn of(b: &Bridges) -> Option<Self> {
+        if !b.ever() {
+            return None;
+        }
+        let ids: Vec<usize> = (0..b.robots.len())
+            .filter(|&i| b.get(i).is_some())
+            .collect();
+        let per = |f: &dyn Fn(&super::bridges::Bridged) -> u64| -> Vec<u64> {
+            ids.iter().map(|&i| b.get(i).map_or(0, f)).collect()
+        };
+        Some(Self {
+            bridges: b
+                .claims
+                .iter()
+                .map(|c| BridgeClaimStats {
+                    name: c.name.clone(),
+                    pid: c.pid,
+                    robots: c.robots.clone(),
+                })
+                .collect(),
+            bridge_reports_per_robot: per(&|x| x.reports),
+            bridge_stale_ticks_per_robot: per(&|x| x.stale_ticks),
+            bridge_out_of_order_reports: per(&|x| x.out_of_order).iter().sum(),
+            bridge_stale_after_seconds: b.stale_after,
+            bridge_late_ticks: b.late_reports,
+            bridge_refused_claims: b.refused_claims,
+            bridges_lost: b
+                .lost
+                .iter()
+                .map(|l| LostBridgeStats {
+                    name: l.name.clone(),
+                    pid: l.pid,
+                    tick: l.tick,
+                })
+                .collect(),
+            bridge_stalled_robots: b.stalled.clone(),
+            bridge_foreign_reports: b.foreign_reports,
+            bridged_robots: ids,
+        })
+    }
+}
+
+impl RuntimeStats {
+    /// Add these figures to a `summary.json` `runtime` object.
+    pub fn write_into(&self, map: &mut serde_json::Map<String, serde_json::Value>) {
+        if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(self) {
+            map.extend(m);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn keys(s: &RuntimeStats) -> Vec<String> {
+        let mut m = serde_json::Map::new();
+        s.write_into(&mut m);
+        m.keys().cloned().collect()
+    }
+
+    fn lockstep() -> RuntimeStats {
+        RuntimeStats {
+            robot_processes: 2,
+            ready_seconds: 0.1,
+            robot_timeout_seconds: 1.0,
+            realtime: None,
+            late_actions: 0,
+            late_fraction: 0.0,
+            late_actions_per_robot: vec![0, 0],
+            rejected_payloads: 0,
+            bridges: None,
+            robot_pids: vec![10, 11],
+        }
+    }
+
+    // the keys summary.json had when they were written one string at a time
+    #[test]
+    fn the_summary_keys_are_those_of_the_string_keyed_map() {
+        let mut want = vec![
+            "late_actions",
+            "late_actions_per_robot",
+            "late_fraction",
+            "ready_seconds",
+            "rejected_payloads",
+            "robot_pids",
+            "robot_processes",
+            "robot_timeout_seconds",
+        ];
+        assert_eq!(keys(&lockstep()), want);
+        let mut s = lockstep();
+        s.realtime = Some(RealtimeStats {
+            rate_hz: 50.0,
+            lateness_ms_p50: 1.0,
+            lateness_ms_p99: 2.0,
+        });
+        let mut b = Bridges::new(2, 0.25);
+        b.claim(
+            swarmseg_ipc::wire::BridgeClaim {
+                protocol: swarmseg_ipc::wire::PROTOCOL_VERSION,
+                pid: 7,
+                name: "ros2".into(),
+                robots: vec![1],
+            },
+            0,
+        );
+        s.bridges = BridgeStats::of(&b);
+        want.extend([
+            "rate_hz",
+            "lateness_ms_p50",
+            "lateness_ms_p99",
+            "bridged_robots",
+            "bridges",
+            "bridge_reports_per_robot",
+            "bridge_stale_ticks_per_robot",
+            "bridge_out_of_order_reports",
+            "bridge_stale_after_seconds",
+            "bridge_late_ticks",
+            "bridge_refused_claims",
+            "bridges_lost",
+            "bridge_stalled_robots",
+            "bridge_foreign_reports",
+        ]);
+        want.sort();
+        assert_eq!(keys(&s), want);
+        let mut m = serde_json::Map::new();
+        s.write_into(&mut m);
+        assert_eq!(m["bridged_robots"], serde_json::json!([1]));
+        assert_eq!(
+            m["bridges"],
+            serde_json::json!([{"name": "ros2", "pid": 7, "robots": [1]}])
+        );
+    }
+
+    #[test]
+    fn a_run_without_bridges_has_no_bridge_keys() {
+        assert!(BridgeStats::of(&Bridges::new(3, 0.25)).is_none());
+    }
+}

@@ -1,0 +1,128 @@
+//! `Medium::route` on hand-made layouts: who hears whom, in which order, what is counted as
+//! dropped, and what delay and a bounded queue do to a link.
+
+use swarmseg_control::{Action, Channel};
+use swarmseg_core::Vec3;
+use swarmseg_world::faults::{Delay, Faults};
+use swarmseg_world::medium::Medium;
+
+const R: f64 = 2.0;
+
+fn medium(n: usize, faults: Faults) -> Medium<u32> {
+    Medium::new(n, R, false, None, vec![0; n], faults, 7)
+}
+
+fn at(xs: &[f64]) -> Vec<Vec3> {
+    xs.iter().map(|&x| Vec3::new(x, 0.0, 0.0)).collect()
+}
+
+/// Robot i broadcasts `100 * i + channel` on each channel of `on`.
+fn broadcasts(n: usize, on: &[Channel], from: &[usize]) -> Vec<Action<u32>> {
+    let mut a: Vec<Action<u32>> = (0..n).map(|_| Action::default()).collect();
+    for &i in from {
+        for &c in on {
+            a[i].outbox[c.index()] = Some(100 * i as u32 + c.index() as u32);
+        }
+    }
+    a
+}
+
+/// (channel, sender, message) of robot i's inbox, in inbox order.
+fn inbox(m: &Medium<u32>, i: usize) -> Vec<(Channel, u32, u32)> {
+    m.inbox(i)
+        .iter()
+        .map(|(d, msg)| (d.channel, d.from.0, *msg))
+        .collect()
+}
+
+#[test]
+fn deliveries_are_ordered_by_channel_then_sender() {
+    // senders placed out of id order around robot 0, all within range of each other
+    let pos = at(&[0.0, 1.5, -1.0, 0.5, -0.2]);
+    let n = pos.len();
+    let mut m = medium(n, Faults::default());
+    let mut a = broadcasts(n, &[Channel::Global, Channel::Range], &[4, 2, 3, 1]);
+    m.route(0, &pos, &[true; 5], &mut a);
+    let got = inbox(&m, 0);
+    let mut want = Vec::new();
+    for c in [Channel::Range, Channel::Global] {
+        for j in 1..5u32 {
+            want.push((c, j, 100 * j + c.index() as u32));
+        }
+    }
+    assert_eq!(got, want);
+    assert_eq!(m.heard()[0], 4);
+    // the outboxes were emptied: a message is routed once
+    assert!(a.iter().all(|x| x.outbox.iter().all(Option::is_none)));
+}
+
+#[test]
+fn dropped_range_counts_each_alive_sender_out_of_reach() {
+    // 0 and 1 in range of each other; 2 far away; 3 dead (never counted)
+    let pos = at(&[0.0, 1.0, 10.0, 0.5]);
+    let alive = [true, true, true, false];
+    let mut m = medium(4, Faults::default());
+    let mut a = broadcasts(4, &[Channel::Range], &[0, 1, 2, 3]);
+    m.route(0, &pos, &alive, &mut a);
+    // receiver 0 misses 2, receiver 1 misses 2, receiver 2 misses 0 and 1
+    assert_eq!(m.last.sent, 3);
+    assert_eq!(m.last.delivered, 2);
+    assert_eq!(m.last.dropped_range, 4);
+    assert_eq!(inbox(&m, 0), vec![(Channel::Range, 1, 100)]);
+    assert!(inbox(&m, 2).is_empty());
+    assert!(inbox(&m, 3).is_empty(), "a dead robot receives nothing");
+}
+
+fn delayed(ticks: u32, queue: Option<u32>) -> Faults {
+    Faults {
+        channels: [true; Channel::COUNT],
+        delay: Some(Delay::Fixed(ticks)),
+        queue,
+        ..Faults::default()
+    }
+}
+
+fn silence() -> Vec<Action<u32>> {
+    broadcasts(2, &[], &[])
+}
+
+#[test]
+fn a_fixed_delay_holds_a_copy_for_exactly_its_ticks() {
+    let pos = at(&[0.0, 1.0]);
+    let alive = [true; 2];
+    let mut m = medium(2, delayed(2, None));
+    m.route(0, &pos, &alive, &mut broadcasts(2, &[Channel::Range], &[1]));
+    assert_eq!(m.last.delayed, 1);
+    assert!(inbox(&m, 0).is_empty(), "tick 1: still in flight");
+    m.route(1, &pos, &alive, &mut silence());
+    assert!(inbox(&m, 0).is_empty(), "tick 2: still in flight");
+    m.route(2, &pos, &alive, &mut silence());
+    assert_eq!(inbox(&m, 0), vec![(Channel::Range, 1, 100)], "tick 3: delivered");
+    m.route(3, &pos, &alive, &mut silence());
+    assert!(inbox(&m, 0).is_empty(), "delivered once");
+    assert_eq!(m.total.delivered, 1);
+}
+
+#[test]
+fn a_full_queue_drops_what_would_wait_behind_it() {
+    let pos = at(&[0.0, 1.0]);
+    let alive = [true; 2];
+    let mut m = medium(2, delayed(3, Some(1)));
+    let mut delivered_at = Vec::new();
+    for k in 0..8 {
+        // robot 1 sends every tick for three ticks, then falls silent
+        let from: &[usize] = if k < 3 { &[1] } else { &[] };
+        m.route(k, &pos, &alive, &mut broadcasts(2, &[Channel::Range], from));
+        if !inbox(&m, 0).is_empty() {
+            delivered_at.push(k + 1);
+        }
+    }
+    // one copy in flight per link at a time: the copies of ticks 1 and 2 overflow
+    assert_eq!(m.total.delayed, 1);
+    assert_eq!(m.total.dropped_overflow, 2);
+    assert_eq!(delivered_at, vec![4]);
+    // the queue frees up on delivery: the link carries again
+    m.route(8, &pos, &alive, &mut broadcasts(2, &[Channel::Range], &[1]));
+    assert_eq!(m.last.delayed, 1);
+    assert_eq!(m.last.dropped_overflow, 0);
+}
