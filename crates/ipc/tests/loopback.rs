@@ -1,0 +1,154 @@
+//! A world link and two robot links in one process: hellos, three ticks of observations with
+//! an inbox, actions back, and a stop. The robots run the library's own `run_robot` loop on
+//! threads; the test plays the world. A unique run id and its own registry directory keep it
+//! apart from every other run, a watchdog bounds every wait, and the run's shared memory is
+//! removed at the end.
+
+use serde::{Deserialize, Serialize};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+use swarmseg_control::{Action, Channel, Controller, Observation, RobotBrain, StepCtx};
+use swarmseg_core::rng::{Purpose, robot_rng};
+use swarmseg_core::{GroupId, RobotId};
+use swarmseg_ipc::registry::RunInfo;
+use swarmseg_ipc::robot::{RobotLink, RobotStats, run_robot};
+use swarmseg_ipc::wire::{self, DeliveryWire, ObservationRef};
+use swarmseg_ipc::world::{Incoming, WorldLink};
+
+const ROBOTS: u32 = 2;
+const TICKS: u64 = 3;
+const WATCHDOG: Duration = Duration::from_secs(20);
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Stamp(u32);
+
+/// accel = (2 x, the sum of the stamps heard, 0); broadcasts `1000 robot + tick`.
+struct Echo;
+
+impl Controller for Echo {
+    type Msg = Stamp;
+    const COLUMNS: &'static [&'static str] = &[];
+
+    fn step(&mut self, ctx: &mut StepCtx<'_>, obs: &Observation<'_, Stamp>, out: &mut Action<Stamp>) {
+        let heard: u32 = obs.inbox.on(Channel::Range).map(|(_, m)| m.0).sum();
+        out.accel = swarmseg_core::Vec3::new(2.0 * obs.state.position.x, f64::from(heard), 0.0);
+        out.broadcast(Channel::Range, Stamp(1000 * ctx.robot.0 + obs.tick as u32));
+    }
+}
+
+fn robot(run_id: String, k: u32, done: mpsc::Sender<(u32, Result<RobotStats, String>)>) {
+    std::thread::spawn(move || {
+        let r = RobotLink::connect(&run_id, k).and_then(|mut link| {
+            let mut brain = RobotBrain {
+                controller: Echo,
+                rng: robot_rng(0, k, Purpose::Controller),
+                robot: RobotId(k),
+                group: GroupId(0),
+            };
+            run_robot(&mut link, &mut brain, 0.02)
+        });
+        let _ = done.send((k, r.map_err(|e| e.to_string())));
+    });
+}
+
+/// The world's side of tick `k`: robot i is at x = i + k and hears the other robot's
+/// broadcast of tick k − 1.
+fn publish(world: &mut WorldLink, k: u64, last: &[Option<Vec<u8>>]) {
+    for i in 0..ROBOTS {
+        let other = (1 - i) as usize;
+        let (deliveries, messages): (Vec<DeliveryWire>, Vec<&[u8]>) = match &last[other] {
+            Some(m) => (
+                vec![DeliveryWire {
+                    from: other as u32,
+                    channel: Channel::Range as u8,
+                    index: 0,
+                }],
+                vec![m.as_slice()],
+            ),
+            None => (Vec::new(), Vec::new()),
+        };
+        let obs = ObservationRef {
+            time: k as f64 * 0.02,
+            group: 0,
+            position: [f64::from(i) + k as f64, 0.0, 0.0],
+            velocity: [0.0; 3],
+            deliveries: &deliveries,
+            messages: &messages,
+        };
+        world.send_observation(i, k, &obs).unwrap();
+    }
+}
+
+/// Every robot's action of tick `k`, checked against what `Echo` computes.
+fn collect(world: &mut WorldLink, k: u64, last: &mut [Option<Vec<u8>>]) {
+    let deadline = Instant::now() + WATCHDOG;
+    let mut got = [false; ROBOTS as usize];
+    while !got.iter().all(|g| *g) {
+        let now = Instant::now();
+        assert!(now < deadline, "watchdog: actions of tick {k} did not arrive");
+        world.wait(deadline - now).unwrap();
+        world
+            .receive(|inc| {
+                let Incoming::Action { robot, tick, action } = inc else {
+                    return;
+                };
+                assert_eq!(tick, k);
+                let i = robot as usize;
+                let heard = if k == 0 { 0 } else { 1000 * (1 - robot) + (k as u32 - 1) };
+                assert_eq!(action.accel, [2.0 * (f64::from(robot) + k as f64), f64::from(heard), 0.0]);
+                let out = action.outbox[Channel::Range.index()].clone().expect("a broadcast");
+                assert_eq!(wire::decode::<Stamp>(&out).unwrap().0, 1000 * robot + k as u32);
+                last[i] = Some(out);
+                got[i] = true;
+            })
+            .unwrap();
+    }
+}
+
+#[test]
+fn a_world_and_two_robots_exchange_ticks_in_one_process() {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos();
+    let run_id = format!("loop{}x{:x}", std::process::id(), nanos & 0xff_ffff);
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(&run_id);
+    std::fs::create_dir_all(&dir).unwrap();
+    // SAFETY: the only test of this binary sets it before any other thread starts.
+    unsafe { std::env::set_var("SWARMSEG_RUNTIME_DIR", dir.join("registry")) };
+    let info = RunInfo {
+        prefix: RunInfo::prefix_for(&run_id),
+        run_id: run_id.clone(),
+        run_dir: dir.clone(),
+        robots: ROBOTS,
+        launcher_pid: std::process::id(),
+        world_pid: Some(std::process::id()),
+        robot_timeout: 1.0,
+    };
+    info.write().unwrap();
+    let mut world = WorldLink::create(&info).unwrap();
+    let (tx, rx) = mpsc::channel();
+    for k in 0..ROBOTS {
+        robot(run_id.clone(), k, tx.clone());
+    }
+    let pids = world.wait_ready(WATCHDOG, &|| false).unwrap();
+    assert_eq!(pids, vec![std::process::id(); ROBOTS as usize]);
+    let mut last = vec![None; ROBOTS as usize];
+    for k in 0..TICKS {
+        publish(&mut world, k, &last);
+        collect(&mut world, k, &mut last);
+    }
+    world.stop_all(TICKS).unwrap();
+    for _ in 0..ROBOTS {
+        let (k, r) = rx.recv_timeout(WATCHDOG).expect("watchdog: a robot did not stop");
+        let stats = r.unwrap_or_else(|e| panic!("robot {k}: {e}"));
+        assert_eq!((stats.ticks, stats.rejected), (TICKS, 0), "robot {k}");
+    }
+    assert_eq!(world.rejected, 0);
+    drop(world);
+    let _ = swarmseg_ipc::services::clean_prefix(&info.prefix, true);
+    info.remove();
+    let left = swarmseg_ipc::services::files_with_prefix(&info.prefix);
+    assert!(left.is_empty(), "shared memory left behind: {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
