@@ -207,7 +207,8 @@ impl Bridge {
             .wait()
             .map_err(|e| anyhow!("subscriber {estop_key}: {e}"))?;
         let link = BridgeLink::connect(&run, &ids, &name)?;
-        let stats_path = stats.unwrap_or_else(|| link.info.run_dir.join(format!("bridge-{name}.json")));
+        let stats_path =
+            stats.unwrap_or_else(|| link.info.run_dir.join(format!("bridge-{name}.json")));
         // a hair under the wheel limit, so that the robot recomputing its wheel speeds from
         // (v, ω) never reads a rounding error as an actuator violation
         let mut limits = cfg.limits();
@@ -456,7 +457,9 @@ impl Bridge {
     fn command_robot(&mut self, k: usize, now: f64, sent_ns: Option<i64>) -> anyhow::Result<()> {
         let r = &mut self.robots[k];
         // never steer on a pose that stopped coming
-        let pose_fresh = r.last_pose.is_some_and(|t| t.elapsed() <= self.pose_timeout);
+        let pose_fresh = r
+            .last_pose
+            .is_some_and(|t| t.elapsed() <= self.pose_timeout);
         if !pose_fresh && r.pose_was_fresh {
             self.stats.pose_timeouts += 1;
         }
@@ -572,7 +575,10 @@ impl Bridge {
         if let Some(a) = att {
             match r.source {
                 Some(g) if g == a.gid => {}
-                Some(_) if r.last_pose.is_some_and(|t| t.elapsed() <= self.pose_timeout) => {
+                Some(_)
+                    if r.last_pose
+                        .is_some_and(|t| t.elapsed() <= self.pose_timeout) =>
+                {
                     self.stats.foreign_poses += 1;
                     return Ok(());
                 }
@@ -643,9 +649,9 @@ impl Bridge {
     pub fn shutdown(mut self, exit: Exit) -> anyhow::Result<()> {
         for k in 0..self.cfg.safety.stop_repeats {
             for r in self.robots.iter_mut() {
-                let _ = r
-                    .publisher
-                    .put(ros2::encode_command(r.spec.command, 0.0, 0.0, now_ns(), ""));
+                let _ =
+                    r.publisher
+                        .put(ros2::encode_command(r.spec.command, 0.0, 0.0, now_ns(), ""));
                 self.stats.zero_commands += 1;
             }
             if k + 1 < self.cfg.safety.stop_repeats {

@@ -1,9 +1,9 @@
 //! What `sim` and `run` share: the scenario flags, scenario loading, and the run directory.
 
 use anyhow::Context;
-use swarmseg_runtime::console;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use swarmseg_runtime::console;
 use swarmseg_world::scenario::{ScenarioFile, parse_groups};
 use swarmseg_world::{Scenario, WorldError};
 
@@ -51,11 +51,9 @@ pub fn render(dir: &Path, skip: bool) {
                 .collect();
             console::line(format_args!("pictures: {}", names.join(", ")));
         }
-        Err(e) => {
-            console::note(format_args!(
-                "warning: the run is complete, but its pictures could not be drawn: {e}"
-            ))
-        }
+        Err(e) => console::note(format_args!(
+            "warning: the run is complete, but its pictures could not be drawn: {e}"
+        )),
     }
 }
 

@@ -11,8 +11,8 @@ mod sim;
 mod sweep;
 
 use clap::{Parser, Subcommand};
-use swarmseg_runtime::console;
 use std::process::ExitCode;
+use swarmseg_runtime::console;
 
 #[derive(Parser, Debug)]
 #[command(

@@ -284,10 +284,14 @@ fn print_run_summary(dir: &Path, s: &serde_json::Value) {
         s["failed_robots"].as_array().map_or(0, |v| v.len()),
     ));
     if s["interrupted"].as_bool() == Some(true) {
-        console::line(format_args!("interrupted: the run directory holds the ticks run so far"));
+        console::line(format_args!(
+            "interrupted: the run directory holds the ticks run so far"
+        ));
     }
     if let Some(t) = s["diverged_tick"].as_u64() {
-        console::line(format_args!("DIVERGED at tick {t}: a robot's state stopped being finite"));
+        console::line(format_args!(
+            "DIVERGED at tick {t}: a robot's state stopped being finite"
+        ));
     }
     console::line(format_args!("run directory: {}", dir.display()));
 }

@@ -29,7 +29,12 @@ impl Controller for Echo {
     type Msg = Stamp;
     const COLUMNS: &'static [&'static str] = &[];
 
-    fn step(&mut self, ctx: &mut StepCtx<'_>, obs: &Observation<'_, Stamp>, out: &mut Action<Stamp>) {
+    fn step(
+        &mut self,
+        ctx: &mut StepCtx<'_>,
+        obs: &Observation<'_, Stamp>,
+        out: &mut Action<Stamp>,
+    ) {
         let heard: u32 = obs.inbox.on(Channel::Range).map(|(_, m)| m.0).sum();
         out.accel = swarmseg_core::Vec3::new(2.0 * obs.state.position.x, f64::from(heard), 0.0);
         out.broadcast(Channel::Range, Stamp(1000 * ctx.robot.0 + obs.tick as u32));
@@ -85,19 +90,39 @@ fn collect(world: &mut WorldLink, k: u64, last: &mut [Option<Vec<u8>>]) {
     let mut got = [false; ROBOTS as usize];
     while !got.iter().all(|g| *g) {
         let now = Instant::now();
-        assert!(now < deadline, "watchdog: actions of tick {k} did not arrive");
+        assert!(
+            now < deadline,
+            "watchdog: actions of tick {k} did not arrive"
+        );
         world.wait(deadline - now).unwrap();
         world
             .receive(|inc| {
-                let Incoming::Action { robot, tick, action } = inc else {
+                let Incoming::Action {
+                    robot,
+                    tick,
+                    action,
+                } = inc
+                else {
                     return;
                 };
                 assert_eq!(tick, k);
                 let i = robot as usize;
-                let heard = if k == 0 { 0 } else { 1000 * (1 - robot) + (k as u32 - 1) };
-                assert_eq!(action.accel, [2.0 * (f64::from(robot) + k as f64), f64::from(heard), 0.0]);
-                let out = action.outbox[Channel::Range.index()].clone().expect("a broadcast");
-                assert_eq!(wire::decode::<Stamp>(&out).unwrap().0, 1000 * robot + k as u32);
+                let heard = if k == 0 {
+                    0
+                } else {
+                    1000 * (1 - robot) + (k as u32 - 1)
+                };
+                assert_eq!(
+                    action.accel,
+                    [2.0 * (f64::from(robot) + k as f64), f64::from(heard), 0.0]
+                );
+                let out = action.outbox[Channel::Range.index()]
+                    .clone()
+                    .expect("a broadcast");
+                assert_eq!(
+                    wire::decode::<Stamp>(&out).unwrap().0,
+                    1000 * robot + k as u32
+                );
                 last[i] = Some(out);
                 got[i] = true;
             })
@@ -140,7 +165,9 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
     }
     world.stop_all(TICKS).unwrap();
     for _ in 0..ROBOTS {
-        let (k, r) = rx.recv_timeout(WATCHDOG).expect("watchdog: a robot did not stop");
+        let (k, r) = rx
+            .recv_timeout(WATCHDOG)
+            .expect("watchdog: a robot did not stop");
         let stats = r.unwrap_or_else(|e| panic!("robot {k}: {e}"));
         assert_eq!((stats.ticks, stats.rejected), (TICKS, 0), "robot {k}");
     }

@@ -123,8 +123,8 @@ mod tests {
     fn mode_and_fate_parse_and_print_back() {
         let a = Args::try_parse_from(["x"]).unwrap();
         assert_eq!((a.mode, a.failed_body), (Mode::Lockstep, BodyFate::Stop));
-        let a = Args::try_parse_from(["x", "--mode", "realtime", "--failed-body", "remove"])
-            .unwrap();
+        let a =
+            Args::try_parse_from(["x", "--mode", "realtime", "--failed-body", "remove"]).unwrap();
         assert_eq!((a.mode, a.failed_body), (Mode::Realtime, BodyFate::Remove));
         assert_eq!(a.mode.as_str(), "realtime");
         assert_eq!(fate_str(a.failed_body), "remove");

@@ -267,7 +267,10 @@ impl Supervisor {
         let mut running = 0;
         for (k, slot) in self.robots.iter_mut().enumerate() {
             let Some(c) = slot else { continue };
-            match c.try_wait().map_err(RuntimeError::io("waiting for a robot"))? {
+            match c
+                .try_wait()
+                .map_err(RuntimeError::io("waiting for a robot"))?
+            {
                 Some(st) => {
                     self.exit_codes[k] = st.code();
                     *slot = None;
@@ -349,7 +352,10 @@ impl Supervisor {
         }
         for (k, slot) in self.robots.iter_mut().enumerate() {
             if let Some(mut c) = slot.take() {
-                self.exit_codes[k] = c.wait().map_err(RuntimeError::io("reaping a robot"))?.code();
+                self.exit_codes[k] = c
+                    .wait()
+                    .map_err(RuntimeError::io("reaping a robot"))?
+                    .code();
             }
         }
         Ok(())

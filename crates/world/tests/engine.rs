@@ -75,6 +75,10 @@ fn a_state_that_stops_being_finite_ends_the_run_at_that_tick() {
     engine.finish_tick(None).unwrap();
     assert_eq!(engine.progress().diverged_tick, Some(3));
     assert!(engine.is_done(), "a diverged run stops");
-    assert_eq!(engine.progress().last, None, "and is not reported segregated");
+    assert_eq!(
+        engine.progress().last,
+        None,
+        "and is not reported segregated"
+    );
     assert_eq!(engine.progress().settled_tick, None);
 }

@@ -97,7 +97,11 @@ fn a_fixed_delay_holds_a_copy_for_exactly_its_ticks() {
     m.route(1, &pos, &alive, &mut silence());
     assert!(inbox(&m, 0).is_empty(), "tick 2: still in flight");
     m.route(2, &pos, &alive, &mut silence());
-    assert_eq!(inbox(&m, 0), vec![(Channel::Range, 1, 100)], "tick 3: delivered");
+    assert_eq!(
+        inbox(&m, 0),
+        vec![(Channel::Range, 1, 100)],
+        "tick 3: delivered"
+    );
     m.route(3, &pos, &alive, &mut silence());
     assert!(inbox(&m, 0).is_empty(), "delivered once");
     assert_eq!(m.total.delivered, 1);

@@ -35,13 +35,14 @@ use std::collections::{BTreeMap, VecDeque};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarmseg_bridge::config::ZenohFile;
 use swarmseg_bridge::node::{self, RosNode, RosPublisher, now_ns};
 use swarmseg_bridge::ros2::{self, Measured, MsgType};
 use swarmseg_bridge::safety::Watchdog;
 use swarmseg_core::unicycle::{self, UnicycleCommand, UnicycleLimits, UnicycleState};
+use swarmseg_runtime::cli::Interrupt;
+use swarmseg_runtime::console;
 
 const DEFAULT_CONNECT: &str = "tcp/127.0.0.1:7447";
 /// How often the command queues are drained while waiting for the next step.
@@ -431,23 +432,6 @@ fn setup(a: &Args) -> Result<Setup, String> {
     })
 }
 
-// ---------------------------------------------------------------- signals
-
-static QUIT: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_sig: libc::c_int) {
-    QUIT.store(true, Ordering::SeqCst);
-}
-
-fn install_signals() {
-    for s in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-        unsafe {
-            libc::signal(s, on_signal as *const () as libc::sighandler_t);
-        }
-    }
-}
-
 // ---------------------------------------------------------------- statistics
 
 /// Latency samples in ms: exact count, mean and max; percentiles over the most recent ones.
@@ -667,17 +651,12 @@ impl Robot {
 // ---------------------------------------------------------------- main
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    swarmseg_runtime::cli::init();
     let args = Args::parse();
     let s = match setup(&args) {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("swarmseg-hw-emulator: error: {e}");
+            console::error(Some("swarmseg-hw-emulator"), &e);
             if let Some(p) = &args.report {
                 let r = Report {
                     stopped_by: "error".into(),
@@ -689,7 +668,14 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    install_signals();
+    // SIGINT / SIGTERM end the run (the report says "signal")
+    let quit = match Interrupt::install() {
+        Ok(q) => q,
+        Err(e) => {
+            console::error(Some("swarmseg-hw-emulator"), e);
+            return ExitCode::from(1);
+        }
+    };
     let mut report = Report {
         names: s.robots.iter().map(|r| r.name.clone()).collect(),
         cmd_topics: s.robots.iter().map(|r| r.cmd_topic.clone()).collect(),
@@ -700,16 +686,16 @@ fn main() -> ExitCode {
         initial_poses: s.robots.iter().map(|r| r.pose).collect(),
         ..Report::default()
     };
-    let result = run(&s, &mut report);
+    let result = run(&s, &mut report, &quit);
     if let Err(e) = &result {
-        eprintln!("swarmseg-hw-emulator: error: {e:#}");
+        console::error(Some("swarmseg-hw-emulator"), format_args!("{e:#}"));
         report.stopped_by = "error".into();
         report.error = Some(format!("{e:#}"));
     }
     if let Some(p) = &args.report
         && let Err(e) = write_report(p, &report)
     {
-        eprintln!("swarmseg-hw-emulator: error: {e:#}");
+        console::error(Some("swarmseg-hw-emulator"), format_args!("{e:#}"));
         return ExitCode::from(1);
     }
     match result {
@@ -718,7 +704,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(s: &Setup, report: &mut Report) -> anyhow::Result<()> {
+fn run(s: &Setup, report: &mut Report, quit: &Interrupt) -> anyhow::Result<()> {
     let mut ros = RosNode::open(&s.zenoh)?;
     let mut robots = Vec::with_capacity(s.robots.len());
     for (k, r) in s.robots.iter().enumerate() {
@@ -771,7 +757,7 @@ fn run(s: &Setup, report: &mut Report) -> anyhow::Result<()> {
             for r in robots.iter_mut() {
                 r.drain(s, &mut lat);
             }
-            if QUIT.load(Ordering::SeqCst) {
+            if quit.is_set() {
                 break 'run "signal";
             }
             let now = Instant::now();

@@ -107,7 +107,11 @@ impl WorldStart {
             Err(e) => return Err(e.into()),
         };
         let ready_seconds = t_ready.elapsed().as_secs_f64();
-        let stale_after = self.scenario.bridge.as_ref().map_or(0.25, |b| b.stale_after);
+        let stale_after = self
+            .scenario
+            .bridge
+            .as_ref()
+            .map_or(0.25, |b| b.stale_after);
         let mut bridges = Bridges::new(n, stale_after);
         for c in std::mem::take(&mut self.link.early_claims) {
             bridges.claim(c, 0);
