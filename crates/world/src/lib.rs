@@ -4,7 +4,8 @@
 //! record) in one place, [`engine::Engine`], and is driven two ways: by the in-process
 //! [`sim::Sim`], which calls controllers directly, and by the world process of `swarmseg run`,
 //! which reaches controllers over IPC. Both drivers call the same `Engine` methods, so they
-//! cannot drift apart; `tests/run_vs_sim.rs` holds them to identical bits.
+//! cannot drift apart; `tests/runtime.rs` holds them to identical bits. The world process's
+//! driver is `swarmseg_runtime::world`.
 //!
 //! Design decision: the engine is generic over the message type `M`. `Sim` instantiates it with
 //! the controller's own message (no serialisation on the hot path); the world process
