@@ -101,6 +101,7 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
         topology: false,
         marker: 4,
         circle_labels: false,
+        discs: run.scenario.group_discs,
     };
     let bounds = scene_bounds(run, &frames, &opts);
     let groups = run.trajectory.group_count.max(1);

@@ -78,6 +78,8 @@ pub struct Robot {
     pub group: u16,
     pub x: f32,
     pub y: f32,
+    /// The `z` column (0 when the file has none); only the abstraction discs use it.
+    pub z: f32,
     /// The controller's `radius` column (virtual-circle radius r_i); NaN if not recorded.
     pub r: f32,
 }
@@ -304,6 +306,7 @@ pub fn read_trajectory(
         c("y")?,
     );
     let cr = header.iter().position(|h| h == "radius");
+    let cz = header.iter().position(|h| h == "z");
     let mut frames: Vec<Frame> = Vec::with_capacity(keep.len());
     let mut frame_index: Option<usize> = None;
     let mut last_tick: Option<u64> = None;
@@ -348,6 +351,10 @@ pub fn read_trajectory(
         let group: u16 = parse_field(&fields, cgroup, "group", "a group number", path, line_no)?;
         let x: f64 = parse_field(&fields, cx, "x", "a number", path, line_no)?;
         let y: f64 = parse_field(&fields, cy, "y", "a number", path, line_no)?;
+        let z: f64 = match cz {
+            Some(cz) => parse_field(&fields, cz, "z", "a number", path, line_no)?,
+            None => 0.0,
+        };
         let r: f64 = match cr {
             Some(cr) => parse_field(&fields, cr, "radius", "a number", path, line_no)?,
             None => f64::NAN,
@@ -359,6 +366,7 @@ pub fn read_trajectory(
             group,
             x: x as f32,
             y: y as f32,
+            z: z as f32,
             r: r as f32,
         });
     }
@@ -376,6 +384,64 @@ pub fn read_trajectory(
         group_count,
         has_radius: cr.is_some(),
     })
+}
+
+/// One group's abstraction φ_j = (μ_j, σ_j) and its disc C_φj (thesis Sec. 3.2, eqs.
+/// 3.3–3.5 and 3.7): μ_j the centroid of the group's robots, σ_j their mean squared distance
+/// to it, and the disc (a ball in 3D) of centre μ_j and radius √(N_j σ_j). The pictures draw
+/// its projection on the x–y plane: the circle of that radius about (μ_x, μ_y).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Disc {
+    pub group: u16,
+    /// N_j: robots of the group in the frame.
+    pub count: usize,
+    /// μ_j (z is 0 in 2D).
+    pub centre: [f64; 3],
+    /// σ_j, m².
+    pub sigma: f64,
+    /// √(N_j σ_j), m.
+    pub radius: f64,
+}
+
+/// The abstraction disc of every group present in `robots` (robots with a non-finite
+/// position are left out), in group order. Pure: the same robots give the same discs.
+pub fn group_discs(robots: &[Robot]) -> Vec<Disc> {
+    let ok = |r: &&Robot| r.x.is_finite() && r.y.is_finite() && r.z.is_finite();
+    let groups = robots.iter().filter(ok).map(|r| r.group as usize + 1).max();
+    let mut sum = vec![([0.0f64; 3], 0usize); groups.unwrap_or(0)];
+    for r in robots.iter().filter(ok) {
+        let s = &mut sum[r.group as usize];
+        s.0[0] += f64::from(r.x);
+        s.0[1] += f64::from(r.y);
+        s.0[2] += f64::from(r.z);
+        s.1 += 1;
+    }
+    let mut sq = vec![0.0f64; sum.len()];
+    let mu = |g: usize| sum[g].0.map(|v| v / sum[g].1 as f64);
+    for r in robots.iter().filter(ok) {
+        let g = r.group as usize;
+        let m = mu(g);
+        let d = [
+            f64::from(r.x) - m[0],
+            f64::from(r.y) - m[1],
+            f64::from(r.z) - m[2],
+        ];
+        sq[g] += d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    }
+    (0..sum.len())
+        .filter(|&g| sum[g].1 > 0)
+        .map(|g| {
+            let n = sum[g].1;
+            let sigma = sq[g] / n as f64;
+            Disc {
+                group: g as u16,
+                count: n,
+                centre: mu(g),
+                sigma,
+                radius: (n as f64 * sigma).sqrt(),
+            }
+        })
+        .collect()
 }
 
 /// A numeric CSV read by header name (`metrics.csv`, `fig-5-18-series.csv`).
@@ -785,6 +851,48 @@ mod tests {
         );
     }
 
+    fn robot(id: u32, group: u16, x: f32, y: f32, z: f32) -> Robot {
+        Robot {
+            id,
+            group,
+            x,
+            y,
+            z,
+            r: f32::NAN,
+        }
+    }
+
+    #[test]
+    fn group_disc_of_two_robots_by_hand() {
+        // (0,0) and (2,0): μ = (1,0), σ = (1 + 1)/2 = 1, radius √(2·1) = √2.
+        let discs = group_discs(&[robot(0, 0, 0.0, 0.0, 0.0), robot(1, 0, 2.0, 0.0, 0.0)]);
+        assert_eq!(discs.len(), 1);
+        let d = discs[0];
+        assert_eq!((d.group, d.count), (0, 2));
+        assert_eq!(d.centre, [1.0, 0.0, 0.0]);
+        assert!((d.sigma - 1.0).abs() < 1e-12, "{d:?}");
+        assert!((d.radius - 2f64.sqrt()).abs() < 1e-12, "{d:?}");
+    }
+
+    #[test]
+    fn group_discs_per_group_skip_empty_groups_and_use_z() {
+        let robots = [
+            robot(0, 2, 1.0, 1.0, 0.0),
+            robot(1, 0, 5.0, 5.0, 0.0),
+            robot(2, 2, 1.0, 1.0, 2.0),
+            robot(3, 0, f32::NAN, 0.0, 0.0),
+            robot(4, 2, 1.0, 1.0, 4.0),
+        ];
+        let discs = group_discs(&robots);
+        assert_eq!(discs.iter().map(|d| d.group).collect::<Vec<_>>(), [0, 2]);
+        // group 0: one robot (the NaN one is left out), a point
+        assert_eq!((discs[0].count, discs[0].radius), (1, 0.0));
+        // group 2 along z: μ_z = 2, σ = (4 + 0 + 4)/3, radius √(3σ) = √8
+        assert_eq!(discs[1].centre, [1.0, 1.0, 2.0]);
+        assert!((discs[1].radius - 8f64.sqrt()).abs() < 1e-12);
+        assert!(group_discs(&[]).is_empty());
+    }
+
     #[test]
     fn circle_fit_finds_centre() {
         let robots: Vec<Robot> = (0..12)
@@ -796,6 +904,7 @@ mod tests {
                     group: (i % 3) as u16,
                     x: (3.0 + r * a.cos()) as f32,
                     y: (-1.0 + r * a.sin()) as f32,
+                    z: 0.0,
                     r: r as f32,
                 }
             })

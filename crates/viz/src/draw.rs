@@ -1,7 +1,7 @@
 //! The swarm as seen from above: `snapshot.png`/`.svg` and `strip.png`, and the scene drawing
 //! the GIF shares. Everything is drawn to scale (one metre is as many pixels in x as in y).
 
-use crate::data::{Frame, Run};
+use crate::data::{Frame, Run, group_discs};
 use crate::error::draw_err;
 use crate::palette::{self, group_rgb};
 use crate::{VizError, font};
@@ -76,6 +76,8 @@ pub(crate) struct SceneOpts {
     pub marker: u32,
     /// Label circles with λd.
     pub circle_labels: bool,
+    /// Each group's abstraction disc C_φj (Sec. 3.2, eq. 3.7), outlined in its colour.
+    pub discs: bool,
 }
 
 /// Most robots for which all pairwise links are drawn.
@@ -118,6 +120,11 @@ pub(crate) fn scene_bounds(run: &Run, frames: &[&Frame], opts: &SceneOpts) -> [f
             && let Some(r) = f.robots.iter().find(|r| r.id == h && finite(r))
         {
             add(r.x as f64, r.y as f64, rc);
+        }
+        if opts.discs {
+            for d in group_discs(&f.robots) {
+                add(d.centre[0], d.centre[1], d.radius);
+            }
         }
     }
     if !b[0].is_finite() {
@@ -261,6 +268,15 @@ pub(crate) fn draw_scene<DB: DrawingBackend>(
             }
         }
     }
+    if opts.discs {
+        // the projection on x–y of the ball in 3D: the same circle
+        chart.draw_series(group_discs(&frame.robots).iter().map(|d| {
+            PathElement::new(
+                circle_points([d.centre[0], d.centre[1]], d.radius),
+                rgb(group_rgb(d.group as usize)).stroke_width(2),
+            )
+        }))?;
+    }
     if let (Some(h), Some(rc)) = (opts.highlight, rc)
         && let Some(me) = robots.iter().find(|r| r.id == h)
     {
@@ -329,6 +345,11 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let (w, h) = area.dim_in_pixel();
     let counts = group_counts(run, frame);
+    let discs = if opts.discs {
+        group_discs(&frame.robots)
+    } else {
+        Vec::new()
+    };
     let scenery = [
         opts.circles && run.trajectory.has_radius,
         opts.links && run.scenario.comm_radius.is_some(),
@@ -336,6 +357,7 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
         opts.topology && !run.scenario.topology.is_empty(),
         run.scenario.reference_point.is_some(),
         !run.bridged().is_empty(),
+        opts.discs,
     ];
     let rows = counts.len() + 1 + scenery.iter().filter(|s| **s).count();
     let row = ((h as i32 - 24) / rows.max(1) as i32).clamp(8, text_px as i32 + 10);
@@ -349,14 +371,19 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
             (row / 3).clamp(3, 7) as u32,
             rgb(group_rgb(k)).filled(),
         ))?;
-        let radius = run
-            .scenario
-            .d
-            .map(|_| match k {
+        // radial segregation: the group's target circle; abstraction: its disc's radius
+        let radius = match (run.scenario.d, opts.discs) {
+            (Some(_), _) => match k {
                 0 => ", r = d".to_string(),
                 k => format!(", r = {}d", k + 1),
-            })
-            .unwrap_or_default();
+            },
+            (None, true) => discs
+                .iter()
+                .find(|d| d.group as usize == k)
+                .map(|d| format!(", disc {:.2} m", d.radius))
+                .unwrap_or_default(),
+            (None, false) => String::new(),
+        };
         area.draw(&Text::new(
             format!("group {} ({n}){radius}", k + 1),
             (x + 24, y - text_px as i32 / 2),
@@ -426,6 +453,15 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
     if scenery[5] {
         area.draw(&Circle::new((x + 16, y), 7, BLACK.stroke_width(2)))?;
         area.draw(&entry(y, "bridged robot (real body)"))?;
+        y += row;
+    }
+    if scenery[6] {
+        area.draw(&Circle::new(
+            (x + 16, y),
+            (row / 2 - 1).clamp(4, 10) as u32,
+            rgb(group_rgb(0)).stroke_width(2),
+        ))?;
+        area.draw(&entry(y, "disc C_φ, r = (Nσ)^½"))?;
     }
     let _ = w;
     Ok(())
@@ -449,6 +485,7 @@ fn snapshot_opts(run: &Run, frame: &Frame) -> SceneOpts {
         topology: false,
         marker: 7,
         circle_labels: true,
+        discs: run.scenario.group_discs,
     }
 }
 
@@ -561,6 +598,7 @@ fn draw_strip<DB: DrawingBackend>(
         topology: false,
         marker: 5,
         circle_labels: false,
+        discs: run.scenario.group_discs,
     };
     for (area, (label, frame)) in panels.split_evenly((1, 3)).iter().zip(frames) {
         let opts = match label {

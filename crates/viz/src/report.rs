@@ -6,7 +6,7 @@
 //! about a million robot-positions, which keeps the file well under 20 MB).
 
 use crate::VizError;
-use crate::data::{Run, spread};
+use crate::data::{Run, group_discs, spread};
 use crate::draw::{SceneOpts, scene_bounds};
 use crate::metrics_plot::metrics_svg;
 use crate::palette::{self, group_hex};
@@ -145,6 +145,12 @@ fn legend(run: &Run) -> String {
     if run.trajectory.has_radius {
         html.push_str("<div><span class=\"dash\"></span>virtual circles r = λd</div>\n");
     }
+    if run.scenario.group_discs {
+        html.push_str(
+            "<div><span class=\"ring\"></span>group disc C<sub>φj</sub>: centre μ<sub>j</sub>, \
+             radius √(N<sub>j</sub> σ<sub>j</sub>) (Sec. 3.2, eq. 3.7)</div>\n",
+        );
+    }
     if run.scenario.reference_point.is_some() {
         html.push_str("<div><span style=\"font-weight:bold;width:12px;text-align:center\">+</span>reference point o</div>\n");
     }
@@ -163,6 +169,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
         topology: false,
         marker: 0,
         circle_labels: false,
+        discs: run.scenario.group_discs,
     };
     let bounds = scene_bounds(run, &frames, &opts);
     let extent = (bounds[1] - bounds[0]).max(bounds[3] - bounds[2]).max(1e-9);
@@ -189,6 +196,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
     let mut pos = Vec::with_capacity(frames.len());
     let mut lvl = Vec::with_capacity(frames.len());
     let mut centers = Vec::with_capacity(frames.len());
+    let mut discs = Vec::with_capacity(frames.len());
     for f in &frames {
         let mut p = vec![Value::Null; 2 * n];
         let mut l = vec![0i64; n];
@@ -201,6 +209,15 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
             }
         }
         pos.push(Value::Array(p));
+        if run.scenario.group_discs {
+            // [group, μx, μy, √(N σ)], lengths in `unit`
+            discs.push(Value::Array(
+                group_discs(&f.robots)
+                    .iter()
+                    .map(|d| json!([d.group, q(d.centre[0]), q(d.centre[1]), q(d.radius)]))
+                    .collect(),
+            ));
+        }
         lvl.push(json!(l));
         if run.scenario.reference_point.is_none() && t.has_radius {
             centers.push(match run.circle_center(f) {
@@ -252,6 +269,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
         "lvl": if t.has_radius { Value::Array(lvl) } else { Value::Null },
         "lvl_unit": lvl_unit,
         "center": if centers.is_empty() { Value::Null } else { Value::Array(centers) },
+        "discs": if run.scenario.group_discs { Value::Array(discs) } else { Value::Null },
         "metrics": metrics,
         "metric_names": names,
         "cursor": {
