@@ -392,3 +392,143 @@ fn sweep_heatmap_colours_each_cell_by_its_segregation_rate() {
     assert!(!p.exists(), "nothing is drawn from a bad file");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The abstraction disc C_φj of each group (thesis Sec. 3.2, eqs. 3.3–3.5, 3.7), computed
+/// here from the last frame of `trajectory.csv`: (group, μx, μy, √(N_j σ_j)).
+fn discs_of_last_frame(dir: &Path) -> Vec<(usize, f64, f64, f64)> {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("trajectory");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).expect(n);
+    let (ct, cg, cx, cy, cz) = (col("tick"), col("group"), col("x"), col("y"), col("z"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().expect("number")).collect())
+        .collect();
+    let last_tick = rows.last().expect("rows")[ct];
+    let last: Vec<&Vec<f64>> = rows.iter().filter(|r| r[ct] == last_tick).collect();
+    let groups = last.iter().map(|r| r[cg] as usize + 1).max().unwrap_or(0);
+    (0..groups)
+        .map(|g| {
+            let mine: Vec<_> = last.iter().filter(|r| r[cg] as usize == g).collect();
+            let n = mine.len() as f64;
+            let mu = [cx, cy, cz].map(|c| mine.iter().map(|r| r[c]).sum::<f64>() / n);
+            let sigma = mine
+                .iter()
+                .map(|r| {
+                    (0..3)
+                        .map(|i| (r[[cx, cy, cz][i]] - mu[i]).powi(2))
+                        .sum::<f64>()
+                })
+                .sum::<f64>()
+                / n;
+            (g, mu[0], mu[1], (n * sigma).sqrt())
+        })
+        .collect()
+}
+
+/// `swarmseg sim examples/abstraction-4x5.toml` draws each group's abstraction disc: the
+/// report embeds one disc per group per frame (the last frame's matching the formula on the
+/// recorded positions), and the snapshot has each group's colour along its disc's outline
+/// away from every robot.
+#[test]
+fn abstraction_run_draws_each_groups_disc() {
+    let dir = unique_dir("discs");
+    let runtime = common::unique_dir("discs-runtime");
+    let scenario =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/abstraction-4x5.toml");
+    let out = dir.to_str().expect("utf-8 dir");
+    let c = common::cmd(
+        &runtime,
+        &[
+            "sim",
+            scenario.to_str().expect("utf-8"),
+            "--steps",
+            "300",
+            "--out",
+            out,
+            "-q",
+        ],
+    );
+    let (st, _, err) = common::run_ok(c, 300);
+    assert!(st.success(), "swarmseg sim failed: {err}");
+    let expected = discs_of_last_frame(&dir);
+    assert_eq!(expected.len(), 4, "4 groups");
+
+    // report.html: `discs` per frame, [group, μx, μy, radius] in units of `unit`.
+    let html = std::fs::read_to_string(dir.join("report.html")).expect("report");
+    let tag = "<script type=\"application/json\" id=\"swarmseg-data\">";
+    let start = html.find(tag).expect("embedded data") + tag.len();
+    let end = start + html[start..].find("</script>").expect("end of data");
+    let data: serde_json::Value = serde_json::from_str(&html[start..end]).expect("JSON");
+    assert!(
+        html.contains("id=\"discs\" checked"),
+        "no discs toggle, on by default"
+    );
+    let unit = data["unit"].as_f64().expect("unit");
+    let discs = data["discs"].as_array().expect("discs array");
+    assert_eq!(discs.len(), data["ticks"].as_array().expect("ticks").len());
+    for f in discs {
+        assert_eq!(f.as_array().expect("frame discs").len(), 4, "{f}");
+    }
+    let last = discs.last().and_then(|f| f.as_array()).expect("last frame");
+    for (d, &(g, x, y, r)) in last.iter().zip(&expected) {
+        let v: Vec<f64> = (0..4).map(|i| d[i].as_f64().expect("number")).collect();
+        assert_eq!(v[0] as usize, g);
+        assert!(r > 0.05, "group {g}: a degenerate disc ({r} m)");
+        for (got, want, what) in [
+            (v[1] * unit, x, "μx"),
+            (v[2] * unit, y, "μy"),
+            (v[3] * unit, r, "radius"),
+        ] {
+            assert!(
+                (got - want).abs() <= unit,
+                "group {g}: {what} {got} embedded vs {want} from the trajectory"
+            );
+        }
+    }
+
+    // snapshot.png: each group's colour on its disc's outline, sampled away from robots.
+    let img = Image::open(&dir.join("snapshot.png"));
+    let layout = swarmseg_viz::snapshot_layout(&dir).expect("layout");
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).expect("trajectory");
+    let robots: Vec<(f64, f64)> = {
+        let rows: Vec<Vec<&str>> = text
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect())
+            .collect();
+        let last_tick = rows.last().expect("rows")[0];
+        rows.iter()
+            .filter(|r| r[0] == last_tick)
+            .map(|r| layout.to_pixel(r[4].parse().expect("x"), r[5].parse().expect("y")))
+            .collect()
+    };
+    for &(g, x, y, r) in &expected {
+        let (mut sampled, mut hit) = (0, 0);
+        for i in 0..360 {
+            let a = (i as f64).to_radians();
+            let (px, py) = layout.to_pixel(x + r * a.cos(), y + r * a.sin());
+            if robots
+                .iter()
+                .any(|&(rx, ry)| (rx - px).hypot(ry - py) < 14.0)
+            {
+                continue;
+            }
+            sampled += 1;
+            let (px, py) = (px.round() as i64, py.round() as i64);
+            if img.count(group_rgb(g), px - 2, py - 2, px + 3, py + 3) > 0 {
+                hit += 1;
+            }
+        }
+        assert!(
+            sampled > 180,
+            "group {g}: only {sampled} samples away from robots"
+        );
+        assert!(
+            hit * 10 >= sampled * 9,
+            "group {g}: its colour on only {hit} of {sampled} points of its disc outline"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&runtime);
+}
