@@ -147,7 +147,7 @@ impl BridgeLink {
             robot,
             kind: kind as u32,
             body_len: self.buf.len() as u32,
-            _reserved: 0,
+            round: 0,
         };
         self.seq += 1;
         ice!(s.write_from_slice(&self.buf).send(), "send report")?;

@@ -105,7 +105,7 @@ impl RobotLink {
             },
             &mut link.buf,
         );
-        link.publish(u64::MAX, Kind::Hello)?;
+        link.publish(u64::MAX, 0, Kind::Hello)?;
         ice!(
             link.done_notifier
                 .notify_with_custom_event_id(EventId::new(EVENT_HELLO)),
@@ -114,7 +114,7 @@ impl RobotLink {
         Ok(link)
     }
 
-    fn publish(&mut self, tick: u64, kind: Kind) -> Result<(), IpcError> {
+    fn publish(&mut self, tick: u64, round: u32, kind: Kind) -> Result<(), IpcError> {
         let mut s = ice!(
             self.act_pub.loan_slice_uninit(self.buf.len()),
             "loan action"
@@ -126,7 +126,7 @@ impl RobotLink {
             robot: self.robot,
             kind: kind as u32,
             body_len: self.buf.len() as u32,
-            _reserved: 0,
+            round,
         };
         self.seq += 1;
         ice!(s.write_from_slice(&self.buf).send(), "send action")?;
@@ -150,7 +150,7 @@ impl RobotLink {
             robot: self.robot,
             kind,
             body_len: claimed_len,
-            _reserved: 0,
+            round: 0,
         };
         self.seq += 1;
         ice!(s.write_from_slice(body).send(), "send raw")?;
@@ -209,14 +209,15 @@ pub fn run_robot<C: Controller>(
                 stats.rejected += 1;
                 continue;
             }
-            match Kind::from_u32(h.kind) {
+            let round = match Kind::from_u32(h.kind) {
                 Some(Kind::Stop) => return Ok(stats),
-                Some(Kind::Observation) => {}
+                Some(Kind::Observation) => None,
+                Some(Kind::RoundObservation) => Some(h.round),
                 _ => {
                     stats.rejected += 1;
                     continue;
                 }
-            }
+            };
             let Ok(obs) = wire::decode::<ObservationWire>(body) else {
                 stats.rejected += 1;
                 continue;
@@ -259,7 +260,10 @@ pub fn run_robot<C: Controller>(
                     messages: &messages,
                 },
             };
-            brain.step(dt, &observation, &mut action);
+            match round {
+                None => brain.step(dt, &observation, &mut action),
+                Some(r) => brain.round(dt, r, &observation, &mut action),
+            }
             let mut outbox: [Option<Vec<u8>>; Channel::COUNT] = [None, None, None, None];
             for (c, slot) in action.outbox.iter_mut().enumerate() {
                 if let Some(m) = slot.take() {
@@ -275,13 +279,18 @@ pub fn run_robot<C: Controller>(
                 outbox,
             };
             wire::encode(&a, &mut link.buf);
-            link.publish(h.tick, Kind::Action)?;
+            match round {
+                None => link.publish(h.tick, 0, Kind::Action)?,
+                Some(r) => link.publish(h.tick, r, Kind::RoundAction)?,
+            }
             ice!(
                 link.done_notifier
                     .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
                 "notify action"
             )?;
-            stats.ticks += 1;
+            if round.is_none() {
+                stats.ticks += 1;
+            }
         }
         if stop {
             return Ok(stats);

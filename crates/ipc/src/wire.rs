@@ -23,6 +23,12 @@ pub enum Kind {
     BridgeReport = 6,
     /// world → bridge: the actions of tick k for the bridged robots, body = [`BridgeCommand`].
     BridgeCommand = 7,
+    /// world → robot: communication round `Header::round` of tick k (the messages of the
+    /// previous round), body = [`ObservationWire`].
+    RoundObservation = 8,
+    /// robot → world: the broadcasts of one round, body = [`ActionWire`] (only its outbox
+    /// counts).
+    RoundAction = 9,
 }
 
 impl Kind {
@@ -35,6 +41,8 @@ impl Kind {
             5 => Kind::BridgeClaim,
             6 => Kind::BridgeReport,
             7 => Kind::BridgeCommand,
+            8 => Kind::RoundObservation,
+            9 => Kind::RoundAction,
             _ => return None,
         })
     }
@@ -54,7 +62,8 @@ pub struct Header {
     pub kind: u32,
     /// Length of the body in bytes; must equal the slice length.
     pub body_len: u32,
-    pub _reserved: u32,
+    /// The communication round within the tick of a round sample (Kind 8, 9); 0 otherwise.
+    pub round: u32,
 }
 
 pub fn bincode_config() -> bincode::config::Configuration {
@@ -63,7 +72,7 @@ pub fn bincode_config() -> bincode::config::Configuration {
 
 /// Version of the tick protocol (services, bodies). A robot binary built from another version
 /// is refused at hello, with an error that says so, instead of half-working.
-pub const PROTOCOL_VERSION: u32 = 3;
+pub const PROTOCOL_VERSION: u32 = 4;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hello {

@@ -35,6 +35,13 @@ pub enum Incoming {
         tick: u64,
         report: BridgeReport,
     },
+    /// A robot's broadcasts of communication round `round` of `tick`.
+    RoundAction {
+        robot: u32,
+        tick: u64,
+        round: u32,
+        action: ActionWire,
+    },
 }
 
 pub struct WorldLink {
@@ -140,13 +147,26 @@ impl WorldLink {
         obs: &ObservationRef<'_>,
     ) -> Result<(), IpcError> {
         wire::encode(obs, &mut self.buf);
-        self.send(robot, tick, Kind::Observation)?;
+        self.send(robot, tick, 0, Kind::Observation)?;
         self.wake(robot, EVENT_TICK)
     }
 
-    fn send(&mut self, robot: u32, tick: u64, kind: Kind) -> Result<(), IpcError> {
+    /// Publish robot i's observation of communication round `round` of `tick`.
+    pub fn send_round_observation(
+        &mut self,
+        robot: u32,
+        tick: u64,
+        round: u32,
+        obs: &ObservationRef<'_>,
+    ) -> Result<(), IpcError> {
+        wire::encode(obs, &mut self.buf);
+        self.send(robot, tick, round, Kind::RoundObservation)?;
+        self.wake(robot, EVENT_TICK)
+    }
+
+    fn send(&mut self, robot: u32, tick: u64, round: u32, kind: Kind) -> Result<(), IpcError> {
         let p = &self.obs_pubs[robot as usize];
-        let body = if kind == Kind::Observation {
+        let body = if matches!(kind, Kind::Observation | Kind::RoundObservation) {
             &self.buf[..]
         } else {
             &[][..]
@@ -159,7 +179,7 @@ impl WorldLink {
             robot,
             kind: kind as u32,
             body_len: body.len() as u32,
-            _reserved: 0,
+            round,
         };
         self.seq += 1;
         ice!(s.write_from_slice(body).send(), "send observation")?;
@@ -177,7 +197,7 @@ impl WorldLink {
     /// Tell every robot and every bridge to exit (a Stop sample and a Stop event).
     pub fn stop_all(&mut self, tick: u64) -> Result<(), IpcError> {
         for r in 0..self.robots {
-            let _ = self.send(r, tick, Kind::Stop);
+            let _ = self.send(r, tick, 0, Kind::Stop);
             let _ = self.wake(r, EVENT_STOP);
         }
         self.buf.clear();
@@ -205,7 +225,7 @@ impl WorldLink {
             robot: 0,
             kind: kind as u32,
             body_len: body.len() as u32,
-            _reserved: 0,
+            round: 0,
         };
         self.seq += 1;
         ice!(s.write_from_slice(body).send(), "send bridge")?;
@@ -269,6 +289,15 @@ impl WorldLink {
                     Ok(a) if a.accel.iter().all(|x| x.is_finite()) => f(Incoming::Action {
                         robot: h.robot,
                         tick: h.tick,
+                        action: a,
+                    }),
+                    _ => self.rejected += 1,
+                },
+                Some(Kind::RoundAction) => match wire::decode::<ActionWire>(body) {
+                    Ok(a) => f(Incoming::RoundAction {
+                        robot: h.robot,
+                        tick: h.tick,
+                        round: h.round,
                         action: a,
                     }),
                     _ => self.rejected += 1,

@@ -231,10 +231,13 @@ impl WorldDriver {
         self.apply_robot_faults(k);
         self.fail_lost_bridges(k, false);
         self.sync_bridged_bodies();
+        let deadline = self.deadline(k, tick_start);
+        // 0. communication rounds within the tick (controllers with rounds_per_tick > 0)
+        self.exchange_rounds(k, deadline)?;
         // 1. sense
-        self.publish_observations(k)?;
+        self.publish_observations(k, None)?;
         // 2. control happens in the robot processes
-        self.collect_actions(k, self.deadline(k, tick_start))?;
+        self.collect_actions(k, deadline)?;
         self.settle_missing_actions(k);
         self.command_bridges(k)?;
         // 3–5. medium, record, act
@@ -304,8 +307,83 @@ impl WorldDriver {
         }
     }
 
-    /// One observation per active robot; an inactive robot's action is not expected.
-    fn publish_observations(&mut self, k: u64) -> Result<(), RuntimeError> {
+    /// Communication rounds within tick `k` (the estimators' consensus, thesis Sec. 3.3): in
+    /// round r every active robot gets the messages of round r − 1 and answers with its round
+    /// broadcasts, which the engine routes (through the fault medium) into round r + 1. The
+    /// rounds share the tick's deadline; a robot whose round answer is missing sends nothing
+    /// in that round.
+    fn exchange_rounds(&mut self, k: u64, deadline: Instant) -> Result<(), RuntimeError> {
+        let rounds = self.engine.rounds();
+        for r in 0..rounds {
+            self.publish_observations(k, Some(r))?;
+            loop {
+                let pending = self.got.iter().any(|g| !g);
+                let now = Instant::now();
+                if !pending || now >= deadline {
+                    break;
+                }
+                self.link.wait(deadline - now)?;
+                self.receive_round(k, r)?;
+            }
+            if r + 1 < rounds {
+                self.engine.route_round();
+            }
+        }
+        Ok(())
+    }
+
+    /// Drain the action service during round `r` of tick `k`: that round's answers fill the
+    /// round outboxes; late tick actions and bridge traffic are handled as in
+    /// [`WorldDriver::receive_actions`].
+    fn receive_round(&mut self, k: u64, r: u32) -> Result<(), RuntimeError> {
+        let Self {
+            engine,
+            link,
+            bridges,
+            got,
+            ..
+        } = self;
+        let mut claims = Vec::new();
+        link.receive(|inc| match inc {
+            Incoming::RoundAction {
+                robot,
+                tick,
+                round,
+                action,
+            } => {
+                let i = robot as usize;
+                if tick == k && round == r && !got[i] {
+                    got[i] = true;
+                    engine.round_actions_mut()[i].outbox = action.outbox;
+                }
+            }
+            Incoming::Action {
+                robot,
+                tick,
+                action,
+            } => {
+                let i = robot as usize;
+                if tick < k && engine.active()[i] {
+                    apply(&mut engine.actions_mut()[i], action);
+                }
+            }
+            Incoming::BridgeClaim(c) => claims.push(c),
+            Incoming::BridgeReport {
+                robot,
+                tick,
+                report,
+            } => bridges.report(robot, tick, report),
+            Incoming::Hello { .. } => {}
+        })?;
+        for c in claims {
+            bridges.claim(c, k + 1);
+        }
+        Ok(())
+    }
+
+    /// One observation per active robot (of the tick, or of communication round `round`); an
+    /// inactive robot's answer is not expected.
+    fn publish_observations(&mut self, k: u64, round: Option<u32>) -> Result<(), RuntimeError> {
         let mut bodies: Vec<&[u8]> = Vec::new();
         for i in 0..self.got.len() {
             let active = self.engine.active()[i];
@@ -313,7 +391,10 @@ impl WorldDriver {
             if !active {
                 continue;
             }
-            let obs = self.engine.observation(i);
+            let obs = match round {
+                None => self.engine.observation(i),
+                Some(r) => self.engine.round_observation(i, r),
+            };
             self.deliveries.clear();
             bodies.clear();
             for (d, m) in obs.inbox.iter() {
@@ -332,7 +413,10 @@ impl WorldDriver {
                 deliveries: &self.deliveries,
                 messages: &bodies,
             };
-            self.link.send_observation(i as u32, k, &wire)?;
+            match round {
+                None => self.link.send_observation(i as u32, k, &wire)?,
+                Some(r) => self.link.send_round_observation(i as u32, k, r, &wire)?,
+            }
         }
         Ok(())
     }
@@ -389,7 +473,7 @@ impl WorldDriver {
                 tick,
                 report,
             } => bridges.report(robot, tick, report),
-            Incoming::Hello { .. } => {}
+            Incoming::Hello { .. } | Incoming::RoundAction { .. } => {}
             Incoming::Action {
                 robot,
                 tick,
