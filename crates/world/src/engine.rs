@@ -31,6 +31,10 @@ pub fn initial_heading(seed: u64, robot: u32) -> f64 {
     ((w >> 11) as f64 / (1u64 << 53) as f64) * std::f64::consts::TAU - std::f64::consts::PI
 }
 
+/// A body farther than this from the origin (metres, any coordinate) has diverged: no
+/// scenario of the thesis spans more than kilometres, and the range grid cannot index it.
+pub const DIVERGED_BEYOND: f64 = 1e9;
+
 /// What happens to the body of a failed robot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -489,7 +493,12 @@ impl<M: Clone> Engine<M> {
         let clock = self.round_clock;
         self.round_clock += 1;
         if let Some(m) = self.round_medium.as_mut() {
-            m.route(clock, &self.positions, &self.roster.alive, &mut self.round_actions);
+            m.route(
+                clock,
+                &self.positions,
+                &self.roster.alive,
+                &mut self.round_actions,
+            );
         }
     }
 
@@ -709,7 +718,8 @@ impl<M: Clone> Engine<M> {
                 // one sum per body: any NaN or infinity makes it non-finite (bridged bodies
                 // come from reports the link already checked)
                 let st = &self.states[i];
-                diverged |= !(st.position.sum() + st.velocity.sum()).is_finite();
+                diverged |= !(st.position.sum() + st.velocity.sum()).is_finite()
+                    || st.position.amax() > DIVERGED_BEYOND;
             }
         }
         if diverged {

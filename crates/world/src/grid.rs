@@ -85,7 +85,10 @@ impl Grid {
         }
         let extent = |k: usize| {
             if hi[k] >= lo[k] {
-                (hi[k] - lo[k]).saturating_add(1)
+                // cell coordinates saturate for huge positions: never overflow the extent
+                hi[k]
+                    .checked_sub(lo[k])
+                    .map_or(i64::MAX, |e| e.saturating_add(1))
             } else {
                 1
             }

@@ -82,3 +82,50 @@ fn a_state_that_stops_being_finite_ends_the_run_at_that_tick() {
     );
     assert_eq!(engine.progress().settled_tick, None);
 }
+
+/// Issue 14's case: radial Scenario 2 with γ = 1e308 validates, and its positions grow huge
+/// but stay finite. The run must end DIVERGED, not panic in the range grid.
+#[test]
+fn huge_but_finite_positions_end_the_run_diverged_not_in_a_panic() {
+    let mut f = ScenarioFile::default_scenario();
+    f.steps = 2_000;
+    if let swarmseg_world::scenario::ControllerFile::Radial(r) = &mut f.controller {
+        r.gamma = 1e308;
+    }
+    let mut sim = swarmseg_world::sim::AnySim::new(f.validate().unwrap());
+    while !sim.is_done() {
+        sim.step(None).unwrap();
+    }
+    let p = sim.progress();
+    assert!(p.diverged_tick.is_some(), "γ = 1e308 must diverge");
+    assert!(p.ticks_run < 2_000);
+    let s = sim.summary("sim", 0.0, false);
+    assert!(!s.segregated);
+}
+
+/// A body far beyond any arena (> `DIVERGED_BEYOND`) ends the run too, and the grid indexes
+/// such positions without overflowing.
+#[test]
+fn a_body_beyond_the_divergence_bound_ends_the_run() {
+    let mut f = ScenarioFile::default_scenario();
+    f.steps = 100;
+    let mut engine: Engine<()> = Engine::new(f.validate().unwrap());
+    engine.begin_tick();
+    let far = swarmseg_world::engine::DIVERGED_BEYOND * 10.0;
+    engine.set_body(
+        2,
+        swarmseg_core::dynamics::BodyState {
+            position: Vec3::new(far, -far, 0.0),
+            velocity: Vec3::zeros(),
+        },
+    );
+    engine.set_body(
+        3,
+        swarmseg_core::dynamics::BodyState {
+            position: Vec3::new(-1e300, 1e300, 0.0),
+            velocity: Vec3::zeros(),
+        },
+    );
+    engine.finish_tick(None).unwrap();
+    assert_eq!(engine.progress().diverged_tick, Some(0));
+}
