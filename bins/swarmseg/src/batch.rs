@@ -1,6 +1,7 @@
 //! `swarmseg batch fig-5-18`: the thesis's 90-simulation table of radial Scenario 2
 //! (Sec. 5.2.2.1, Fig. 5.18): 2–10 groups × 1–10 robots per group, 50,000 steps, dt 0.02, on
-//! all cores.
+//! all cores. `fig-5-14` (curves) is in `batch_curves.rs`, `fig-5-1` (abstraction) in
+//! `batch_abstraction.rs`.
 
 use rayon::prelude::*;
 use std::io::Write;
@@ -12,7 +13,8 @@ use swarmseg_world::sim::AnySim;
 
 #[derive(clap::Args, Debug)]
 pub struct BatchArgs {
-    /// Which table: fig-5-18 (radial, 90 runs) or fig-5-14 (curves, 150 runs).
+    /// Which table: fig-5-18 (radial, 90 runs), fig-5-14 (curves, 150 runs) or fig-5-1
+    /// (abstraction, 4×5, 8×5, 12×5 in 2D and 5×5, 20×7 in 3D, `--runs` seeds each).
     pub table: String,
     /// Output directory (default: runs/<table>-seed<seed>-<n>).
     #[arg(long)]
@@ -22,9 +24,13 @@ pub struct BatchArgs {
     /// Base seed; simulation (M groups, n per group) uses seed + 100·M + n.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Override the 50,000 steps of the thesis.
+    /// Override the steps of each run (fig-5-18: the thesis's 50,000; fig-5-14: 20,000;
+    /// fig-5-1: 5,000).
     #[arg(long)]
     pub steps: Option<u64>,
+    /// fig-5-1 only: seeds per size (default 10).
+    #[arg(long)]
+    pub runs: Option<usize>,
     /// Keep one value of the error series every K ticks in the series CSV.
     #[arg(long, default_value_t = 50)]
     pub series_every: u64,
@@ -54,11 +60,14 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
     if a.table == "fig-5-14" {
         return crate::batch_curves::run(&a);
     }
+    if a.table == "fig-5-1" {
+        return crate::batch_abstraction::run(&a);
+    }
     if a.table != "fig-5-18" {
         return Err(swarmseg_world::WorldError::invalid(
             "TABLE",
             &a.table,
-            "must be fig-5-18 or fig-5-14",
+            "must be fig-5-18, fig-5-14 or fig-5-1",
         )
         .into());
     }

@@ -4,6 +4,7 @@
 //! 130 interrupted.
 
 mod batch;
+mod batch_abstraction;
 mod batch_curves;
 mod common;
 mod run;
@@ -34,8 +35,9 @@ enum Command {
     Batch(batch::BatchArgs),
     /// Run one scenario over a grid of fault settings (or of any key) on all cores.
     Sweep(sweep::SweepArgs),
-    /// Draw the pictures and report.html of run directories again (or Fig. 5.18 of a
-    /// `batch fig-5-18` directory, or the heatmap of a `sweep` directory).
+    /// Draw the pictures and report.html of run directories again (or the figure of a
+    /// `batch fig-5-18`, `fig-5-14` or `fig-5-1` directory, or the heatmap of a `sweep`
+    /// directory).
     Report {
         /// Run directories (or batch directories).
         #[arg(required = true)]
@@ -95,6 +97,8 @@ fn report(dirs: &[std::path::PathBuf]) -> anyhow::Result<ExitCode> {
             vec![swarmseg_viz::render_fig_5_18(d)?]
         } else if d.join("fig-5-14-series.csv").exists() {
             vec![swarmseg_viz::render_fig_5_14(d)?]
+        } else if d.join("fig-5-1-series.csv").exists() {
+            vec![swarmseg_viz::render_fig_5_1(d)?]
         } else if d.join("sweep.csv").exists() {
             vec![swarmseg_viz::render_sweep(d)?]
         } else {

@@ -20,6 +20,7 @@ mod anim;
 pub mod data;
 mod draw;
 mod error;
+mod fig_5_1;
 mod metrics_plot;
 pub mod palette;
 mod report;
@@ -29,6 +30,7 @@ pub use anim::GIF_SIZE;
 pub use data::Run;
 pub use draw::{SNAPSHOT_SIZE, STRIP_SIZE, SnapshotLayout};
 pub use error::VizError;
+pub use fig_5_1::FIG_5_1_SIZE;
 pub use metrics_plot::{FIG_5_18_SIZE, METRICS_SIZE};
 pub use sweep_plot::{SWEEP_SIZE, SweepLayout};
 
@@ -99,6 +101,14 @@ pub fn render_fig_5_18(batch_dir: &Path) -> Result<PathBuf, VizError> {
 pub fn render_fig_5_14(batch_dir: &Path) -> Result<PathBuf, VizError> {
     ensure_font()?;
     metrics_plot::render_fig_5_14(batch_dir)
+}
+
+/// Write `fig-5-1-overlap.png` into `batch_dir` from its `fig-5-1-series.csv` (written by
+/// `swarmseg batch fig-5-1`): the mean disc (2D) and ball (3D) intersection (3.10) per
+/// iteration, one line per size, 2D and 3D in two panels.
+pub fn render_fig_5_1(batch_dir: &Path) -> Result<PathBuf, VizError> {
+    ensure_font()?;
+    fig_5_1::render_fig_5_1(batch_dir)
 }
 
 /// Write `sweep.png` into `sweep_dir` from its `sweep.csv` (written by `swarmseg sweep`): a
