@@ -155,3 +155,58 @@ fn sim_writes_the_run_directory_the_blueprint_names() {
         traj.as_bytes()
     );
 }
+
+#[test]
+fn batch_fig_5_1_writes_one_row_per_run_and_the_overlap_series() {
+    let dir = unique_dir("cli-fig51");
+    let out = dir.join("t");
+    let (code, stdout, err) = sim(&[
+        "batch",
+        "fig-5-1",
+        "-q",
+        "--runs",
+        "1",
+        "--steps",
+        "6",
+        "--series-every",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("3d-20x7"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("batch.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "size,dims,groups,per_group,seed,box_side,initial_min_distance,segregated,\
+         first_segregated_tick,settled_tick,collisions,first_collision_tick,min_distance,\
+         qp_fallbacks_sum,qp_fallbacks_max,mean_n_neighbour_groups,final_disc_intersection,\
+         diverged_tick,wall_seconds"
+    );
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 5, "one run for each of the five sizes: {csv}");
+    // 2D starts are redrawn at least 3 R_b = 0.06 apart
+    for r in rows.iter().filter(|r| r.starts_with("2d-")) {
+        let init: f64 = r.split(',').nth(6).unwrap().parse().unwrap();
+        assert!(init >= 0.06, "{r}");
+    }
+    let series = std::fs::read_to_string(out.join("fig-5-1-series.csv")).unwrap();
+    let mut s = series.lines();
+    assert_eq!(
+        s.next().unwrap(),
+        "tick,2d-4x5,2d-8x5,2d-12x5,3d-5x5,3d-20x7"
+    );
+    assert_eq!(s.count(), 3, "ticks 0, 2, 4: {series}");
+    assert!(out.join("fig-5-1-overlap.png").is_file(), "{stdout}");
+    let (code, _, err) = sim(&[
+        "batch",
+        "fig-5-1",
+        "--runs",
+        "0",
+        "--out",
+        dir.join("z").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--runs"), "{err}");
+}

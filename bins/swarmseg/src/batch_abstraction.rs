@@ -32,8 +32,10 @@ const SIZES: [(&str, u8, usize, u32); 5] = [
 
 /// Seeds per size when `--runs` is not given.
 const DEFAULT_RUNS: usize = 10;
-/// Steps when `--steps` is not given (dt = 0.02 s: 100 s).
-const DEFAULT_STEPS: u64 = 5000;
+/// Steps when `--steps` is not given (dt = 0.02 s: 40 s). The 4×5 and 3D 5×5 runs reach zero
+/// overlap at ticks ≈ 600–750; the larger sizes need more, but the whole batch is kept near
+/// three minutes on two cores (about 50 s per seed of the five sizes at 3000 steps).
+const DEFAULT_STEPS: u64 = 2000;
 
 struct Row {
     size: &'static str,
@@ -111,7 +113,11 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     for (k, &(label, dims, groups, per)) in SIZES.iter().enumerate() {
         for r in 0..runs as u64 {
             let seed = a.seed + 1000 * k as u64 + r;
-            let mut f = if dims == 3 { base3.clone() } else { base2.clone() };
+            let mut f = if dims == 3 {
+                base3.clone()
+            } else {
+                base2.clone()
+            };
             let ControllerFile::Abstraction(c) = &f.controller else {
                 anyhow::bail!("the fig-5-1 base scenarios must use the abstraction controller");
             };
@@ -261,8 +267,14 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
         let seg = sel.iter().filter(|r| r.segregated).count();
         let med = median(sel.iter().filter_map(|r| r.first).collect());
         let hit = sel.iter().filter(|r| r.collisions > 0).count();
-        let dmin = sel.iter().map(|r| r.min_distance).fold(f64::INFINITY, f64::min);
-        let imin = sel.iter().map(|r| r.initial_min).fold(f64::INFINITY, f64::min);
+        let dmin = sel
+            .iter()
+            .map(|r| r.min_distance)
+            .fold(f64::INFINITY, f64::min);
+        let imin = sel
+            .iter()
+            .map(|r| r.initial_min)
+            .fold(f64::INFINITY, f64::min);
         let fsum: u64 = sel.iter().map(|r| r.fallbacks_sum).sum();
         let fmax = sel.iter().map(|r| r.fallbacks_max).max().unwrap_or(0);
         let nbrs = sel.iter().map(|r| r.mean_nbrs).sum::<f64>() / n as f64;
@@ -298,7 +310,9 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     match swarmseg_viz::render_fig_5_1(&dir) {
         Ok(p) => println!("figure: {}", p.display()),
         Err(e) => {
-            eprintln!("warning: the table is complete, but the overlap figure could not be drawn: {e}")
+            eprintln!(
+                "warning: the table is complete, but the overlap figure could not be drawn: {e}"
+            )
         }
     }
     println!("tables: {}", dir.display());
