@@ -25,7 +25,7 @@ pub struct BatchArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Override the steps of each run (fig-5-18: the thesis's 50,000; fig-5-14: 20,000;
-    /// fig-5-1: 2,000).
+    /// fig-5-1: 1,200).
     #[arg(long)]
     pub steps: Option<u64>,
     /// fig-5-1 only: seeds per size (default 10).

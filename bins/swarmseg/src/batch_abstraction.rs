@@ -32,10 +32,13 @@ const SIZES: [(&str, u8, usize, u32); 5] = [
 
 /// Seeds per size when `--runs` is not given.
 const DEFAULT_RUNS: usize = 10;
-/// Steps when `--steps` is not given (dt = 0.02 s: 40 s). The 4×5 and 3D 5×5 runs reach zero
+/// Steps when `--steps` is not given (dt = 0.02 s: 24 s). The 4×5 and 3D 5×5 runs reach zero
 /// overlap at ticks ≈ 600–750; the larger sizes need more, but the whole batch is kept near
-/// three minutes on two cores (about 50 s per seed of the five sizes at 3000 steps).
-const DEFAULT_STEPS: u64 = 2000;
+/// three minutes on two shared cores (2000 steps took 5 min).
+const DEFAULT_STEPS: u64 = 1200;
+/// A robot this far from the origin (m; the initial boxes are < 4 m wide) ends its run as
+/// diverged.
+const BLOWN_UP: f64 = 1e4;
 
 struct Row {
     size: &'static str,
@@ -163,6 +166,7 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             let mut dmin = initial_min;
             let mut series = Vec::with_capacity((steps / every + 1) as usize);
             let (mut nbr_sum, mut ticks) = (0.0, 0u64);
+            let mut blown_up = None;
             while !sim.engine.is_done() {
                 let m = sim.step(None).expect("no recorder, no I/O");
                 // |B_i|: `mean_n_neighbour_groups`, the first metric column of the kind
@@ -172,6 +176,17 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
                     series.push(m.segregation.value());
                 }
                 dmin = dmin.min(min_distance(&sim));
+                // a run whose accelerations blew up (finite but huge positions) would overflow
+                // the engine's spatial grid at the next tick: stop it and call it diverged
+                if sim
+                    .engine
+                    .states()
+                    .iter()
+                    .any(|s| !(s.position.norm() < BLOWN_UP))
+                {
+                    blown_up.get_or_insert(m.tick);
+                    break;
+                }
             }
             let p = *sim.engine.progress();
             let fb: Vec<u64> = sim
@@ -198,7 +213,7 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
                 fallbacks_max: fb.iter().copied().max().unwrap_or(0),
                 mean_nbrs: nbr_sum / ticks.max(1) as f64,
                 final_overlap: p.last.map_or(f64::NAN, |(e, _)| e.value()),
-                diverged: p.diverged_tick,
+                diverged: p.diverged_tick.or(blown_up),
                 wall: t.elapsed().as_secs_f64(),
                 series,
             }
