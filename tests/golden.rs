@@ -128,11 +128,11 @@ fn summary_hash(path: &Path) -> String {
             let key = old_name(key).to_string();
             fields.insert(key.clone(), value.trim_end_matches(',').to_string());
             current = Some(key);
-        } else if line.starts_with("    ") || line.starts_with("  ]") || line.starts_with("  }") {
-            if let Some(k) = &current {
-                let v = fields.get_mut(k).unwrap();
-                v.push_str(line.trim().trim_end_matches(','));
-            }
+        } else if (line.starts_with("    ") || line.starts_with("  ]") || line.starts_with("  }"))
+            && let Some(k) = &current
+        {
+            let v = fields.get_mut(k).unwrap();
+            v.push_str(line.trim().trim_end_matches(','));
         }
     }
     let mut h = Sha256::new();
