@@ -118,7 +118,7 @@ pub use geometry::{
 pub use qp::QpOutcome;
 
 use crate::contract::{Action, Channel, Controller, Observation, StepCtx};
-use geometry::{GroupAccumulator, flatten};
+pub(crate) use geometry::{GroupAccumulator, flatten};
 use serde::{Deserialize, Serialize};
 use swarmseg_core::dynamics::{BodyState, Integrator};
 use swarmseg_core::{GroupId, RobotId, Vec3};
@@ -998,6 +998,7 @@ impl AbstractionParams {
             needs_topology: false,
             overlay: crate::registry::Overlay::GroupDiscs,
             metric_columns: &["n_neighbour_groups", "sigma_error", "qp_fallbacks"],
+            rounds_per_tick: 0,
         }
     }
 }

@@ -1100,6 +1100,7 @@ impl CurveSpec {
             needs_topology: true,
             overlay: Overlay::None,
             metric_columns: &[],
+            rounds_per_tick: 0,
         }
     }
 }

@@ -15,6 +15,7 @@
 pub mod abstraction;
 pub mod contract;
 pub mod curve;
+pub mod estimator;
 pub mod radial;
 pub mod registry;
 

@@ -740,6 +740,7 @@ impl RadialParams {
                 centre: point,
             },
             metric_columns: &[],
+            rounds_per_tick: 0,
         }
     }
 }

@@ -16,6 +16,7 @@
 use crate::Controller;
 use crate::abstraction::{AbstractionController, AbstractionFile, AbstractionParams};
 use crate::curve::{CurveController, CurveFile, CurveSpec};
+use crate::estimator::{EstimatorController, EstimatorFile, EstimatorParams};
 use crate::radial::{Radial, RadialFile, RadialParams};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -158,6 +159,8 @@ pub enum ControllerFile {
     Curve(CurveFile),
     /// Thesis Sec. 3.2 (abstraction-based segregation with null-space collision avoidance).
     Abstraction(AbstractionFile),
+    /// Thesis Sec. 3.3 (segregation with fixed-time consensus estimators).
+    Estimator(EstimatorFile),
 }
 
 /// A validated `[controller]`: the spec of the kind every robot runs.
@@ -166,6 +169,7 @@ pub enum ControllerSpec {
     Radial(RadialParams),
     Curve(CurveSpec),
     Abstraction(AbstractionParams),
+    Estimator(EstimatorParams),
 }
 
 /// Called back by [`ControllerSpec::visit`] with the concrete controller type.
@@ -189,6 +193,9 @@ pub struct KindInfo {
     /// Controller columns (of [`Self::columns`]) whose mean over the alive robots the engine
     /// writes to `metrics.csv` as `mean_<name>`.
     pub metric_columns: &'static [&'static str],
+    /// Communication rounds per tick ([`crate::Controller::round`]); 0 for every kind but
+    /// the estimator.
+    pub rounds_per_tick: u32,
 }
 
 impl ControllerFile {
@@ -198,6 +205,7 @@ impl ControllerFile {
             ControllerFile::Radial(f) => ControllerSpec::Radial(f.validate(ctx)?),
             ControllerFile::Curve(f) => ControllerSpec::Curve(f.validate(ctx)?),
             ControllerFile::Abstraction(f) => ControllerSpec::Abstraction(f.validate(ctx)?),
+            ControllerFile::Estimator(f) => ControllerSpec::Estimator(f.validate(ctx)?),
         })
     }
 }
@@ -209,6 +217,7 @@ impl ControllerSpec {
             ControllerSpec::Radial(s) => v.visit::<Radial>(s),
             ControllerSpec::Curve(s) => v.visit::<CurveController>(s),
             ControllerSpec::Abstraction(s) => v.visit::<AbstractionController>(s),
+            ControllerSpec::Estimator(s) => v.visit::<EstimatorController>(s),
         }
     }
 
@@ -218,6 +227,7 @@ impl ControllerSpec {
             ControllerSpec::Radial(p) => p.info(),
             ControllerSpec::Curve(s) => s.info(),
             ControllerSpec::Abstraction(s) => s.info(),
+            ControllerSpec::Estimator(s) => s.info(),
         }
     }
 
@@ -239,6 +249,7 @@ pub const KINDS: &[&str] = &[
     Radial::NAME,
     CurveController::NAME,
     AbstractionController::NAME,
+    EstimatorController::NAME,
 ];
 
 #[cfg(test)]
