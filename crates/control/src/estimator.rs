@@ -367,7 +367,8 @@ impl EstimatorController {
     }
 
     /// The exact abstraction of the own group from the `Group` broadcasts of tick k−1
-    /// (advanced by the integrator) and the own measurement, in robot id order.
+    /// (advanced by the integrator) and the own measurement, in robot id order; None unless
+    /// all N_j members were heard (e.g. at tick 0).
     fn exact_state(&mut self, obs: &Observation<'_, EstimatorMsg>, q: Vec3, v: Vec3, dt: f64) {
         let me = self.robot.0;
         let dims = self.params.dims;
@@ -404,7 +405,8 @@ impl EstimatorController {
             a.add_second(q, v);
         }
         a.finish_second();
-        self.exact = Some(a.state);
+        // exact only when every member was heard (N_j as the scenario gives it)
+        self.exact = (a.count == self.own_size()).then_some(a.state);
     }
 
     /// (3.52): the nearest heard robot of every other group and its held estimate.
@@ -581,7 +583,8 @@ impl Controller for EstimatorController {
             sigma_prime: s.sigma_prime,
             tick,
         });
-        self.used = if p.oracle { exact } else { consensus };
+        // oracle: exact when every member was heard (not at tick 0), else the estimate
+        self.used = if p.oracle { exact.or(consensus) } else { consensus };
         let mut u = match self.used {
             Some(e) => self.control(&e, q),
             None => {
@@ -621,7 +624,7 @@ impl Controller for EstimatorController {
         msg.u = u.into();
         // what (3.52) needs from this robot: its held estimate (exact in oracle mode)
         let held = if p.oracle {
-            exact
+            exact.or(self.proto.estimate())
         } else {
             self.proto.estimate()
         };
