@@ -324,3 +324,88 @@ fn large_k_matches_the_oracle_and_segregates_2x3() {
     assert!(gap < 1e-3, "{gap}");
     assert!(est.segregated_at.is_some() && ora.segregated_at.is_some());
 }
+
+/// Zero-order hold: fewer rounds per tick than one epoch needs; the protocol state is kept
+/// across ticks and the estimate latched once per epoch.
+fn zoh_case(k: u32, extrapolate: bool, k2: f64, ticks: u64, seed: u64) -> Outcome {
+    let p = fig_5_11(|f| {
+        f.rounds_per_tick = Some(k);
+        f.extrapolate = extrapolate;
+        f.k2 = k2;
+    });
+    run(p, 2, 3, 1.5, 2.5, seed, ticks)
+}
+
+#[test]
+fn zero_order_hold_k1_and_k10_2x3() {
+    for (k, ex) in [(1, false), (10, false), (10, true)] {
+        let o = zoh_case(k, ex, DEFAULT_K2, 3000, 1);
+        let est = o.driver.ctrls[0].stats().estimates;
+        eprintln!(
+            "K = {k}, extrapolate {ex}: segregated at {:?}, estimates latched {est}, max |mu err| {:.2e}, |sigma err| {:.2e}, disconnected ticks {}, min dist {:.3}",
+            o.segregated_at,
+            o.driver.max_mu_err,
+            o.driver.max_sigma_err,
+            o.driver.disconnected_ticks,
+            o.driver.min_dist
+        );
+        // an epoch is 1 + 2 n_s slots: K = 1 takes one slot per tick, K ≥ 2 takes K − 1
+        let p = o.driver.ctrls[0].params;
+        let per_tick = if k == 1 { 1 } else { k - 1 };
+        let slots = 3000 * u64::from(per_tick);
+        assert!(est >= slots / u64::from(p.slots_per_epoch() + 1) - 1, "{est}");
+        if k == 10 {
+            // estimates 14 ticks old at most: still segregates (without collision avoidance)
+            assert!(o.segregated_at.is_some());
+        }
+        // K = 1 (one protocol step per tick, estimates up to 137 ticks = 1.37 s old) does not
+        // segregate: the held estimates drift from the group and the inputs grow without
+        // bound (measured: errors 1e11, graphs disconnected most of the run).
+    }
+}
+
+#[test]
+fn validation_names_field_value_and_constraint() {
+    let c = ctx(2.5, &[3, 3], 0.01);
+    let err = |f: &dyn Fn(&mut EstimatorFile)| {
+        let mut file = EstimatorFile::new(0.1);
+        f(&mut file);
+        file.validate(&c).unwrap_err()
+    };
+    let e = err(&|f| f.rounds_per_tick = Some(0));
+    assert_eq!((e.field.as_str(), e.value.as_str()), ("controller.rounds_per_tick", "0"));
+    let e = err(&|f| f.t_max = Some(0.1));
+    assert_eq!(e.field, "controller.t_max");
+    assert!(e.constraint.contains("3.57"), "{e}");
+    let e = err(&|f| f.group_size_bound = Some(2));
+    assert_eq!((e.field.as_str(), e.value.as_str()), ("controller.group_size_bound", "2"));
+    assert!(e.constraint.contains('3'), "{e}");
+    let e = err(&|f| f.m = 4);
+    assert_eq!((e.field.as_str(), e.value.as_str()), ("controller.m", "4"));
+    let e = err(&|f| f.p = 5);
+    assert_eq!(e.field, "controller.p");
+    let e = err(&|f| f.lambda2 = Some(4.0));
+    assert_eq!(e.field, "controller.lambda2");
+    let e = err(&|f| f.consensus_step = 0.0);
+    assert_eq!(e.field, "controller.consensus_step");
+    let e = err(&|f| f.r = Some(1.0));
+    assert_eq!(e.field, "controller.r");
+    let e = err(&|f| f.sigma_des = Some(1.0));
+    assert_eq!(e.field, "controller.sigma_des");
+    let e = EstimatorFile::new(0.1).validate(&ctx(2.5, &[3, 1], 0.01)).unwrap_err();
+    assert_eq!(e.field, "group_sizes");
+    // a longer T_max and a larger bound are fine; K follows T_max
+    let mut f = EstimatorFile::new(0.1);
+    f.t_max = Some(3.0);
+    f.group_size_bound = Some(5);
+    let p = f.validate(&c).unwrap();
+    assert_eq!(p.steps_per_stage, 300);
+    assert_eq!(p.rounds_per_tick, 601);
+    assert!(p.t_max >= p.consensus.t_max(5, fiedler_lower_bound(5)));
+    // the section is tagged by kind in a scenario
+    let f: crate::ControllerFile =
+        toml::from_str("kind = \"estimator\"\nrobot_radius = 0.1\noracle = true\n").unwrap();
+    let spec = f.validate(&c).unwrap();
+    assert_eq!(spec.name(), "estimator");
+    assert_eq!(spec.info().rounds_per_tick, fig_5_11(|_| {}).rounds_per_tick);
+}
