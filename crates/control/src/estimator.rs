@@ -100,6 +100,38 @@
 //! leave the `Group` channel out (or run with `telemetry = false`, then the error columns
 //! are NaN and the engine can compare [`EstimatorController::estimate`] with the truth).
 //!
+//! # Gains
+//!
+//! Default k1 = 3, k2 = 5 (Sec. 5.1.2, literal; [`DEFAULT_K2`]). On Fig. 5.11 (2 × 3,
+//! R_com = 2.5, d = 2, dt = 0.01, 5 seeds) k2 = 5 and k2 = 1 both segregate 5/5 (ticks 66–83
+//! and 66–82), no non-finite input; no tuned default was needed there. The (3.56) gains
+//! α = β = 5, m/n = 5/3, p/q = 1/3 are this crate's choice (the thesis gives none).
+//!
+//! # Measured
+//!
+//! `cargo test -p swarmseg-control estimator -- --nocapture` and
+//! `cargo test --release -p swarmseg-control measure_estimator -- --ignored --nocapture`:
+//! * discrete protocol, ⌈T_max/h⌉ steps with Fiedler's λ₂: residual ≤ 6e-9 from disagreements
+//!   of ~10–70 on path3/6, ring8, star5, complete4; the continuous protocol settles within
+//!   (3.57) with the graphs' own λ₂ from disagreements of 1 and 1e3.
+//! * Fig. 5.11 with the default K = 137 (T_max = 0.68 s, n_s = 68): ‖μ̂ − μ‖, |σ̂ − σ| ≤ 1e-15
+//!   every tick, positions within 3e-15 of the oracle run after 300 ticks, segregated at tick
+//!   83 (both). K = 10 (estimates ≤ 14 ticks old): segregates (tick 106; 96 with
+//!   `extrapolate`), errors up to 0.9 (0.23). K = 1: does not segregate (diverges).
+//!   Collisions happen (no avoidance, as in the thesis): closest pair 0.000–0.33 for
+//!   2R_b = 0.2.
+//!
+//! # What does not work
+//!
+//! * Fig. 5.12 (a) (5 × 10, R_b = 0.5, R_com = 35, d = 28, robots uniform in a 60 m box,
+//!   seeds 0, 1, 3000 ticks): not segregated, neither with the estimator (K = 2077, 70 s per
+//!   run in release) nor with the oracle: the groups' graphs are disconnected in ~2800 of
+//!   3000 ticks, and with disconnected groups the estimates are those of components and the
+//!   inputs grow without bound (Sec. 5.1.2.2: "if the graph is disconnected at any time, the
+//!   entire proposal is invalid"). The thesis's initial distribution is not given.
+//! * The zero-order hold with few rounds (K = 1) diverges; nothing bounds the inputs.
+//! * No collision avoidance (Sec. 3.3 leaves a local one to future work).
+//!
 //! # Columns
 //!
 //! `mu_error` = ‖μ̂ − μ‖ and `sigma_error` = |σ̂ − σ| of the robot's own group at this tick
@@ -122,7 +154,7 @@ use serde::{Deserialize, Serialize};
 use swarmseg_core::dynamics::{BodyState, Integrator};
 use swarmseg_core::{GroupId, RobotId, Vec3};
 
-/// Default k2: see the module docs, "Gains".
+/// Default k2 (Sec. 5.1.2's literal value): see the module docs, "Gains".
 pub const DEFAULT_K2: f64 = 5.0;
 
 /// Parameters of the estimator controller (validated from [`EstimatorFile`]).
@@ -391,8 +423,11 @@ impl EstimatorController {
             for _ in 0..age {
                 integ.step(&mut st, &u);
             }
-            self.members
-                .push((from.0, flatten(st.position, dims), flatten(st.velocity, dims)));
+            self.members.push((
+                from.0,
+                flatten(st.position, dims),
+                flatten(st.velocity, dims),
+            ));
         }
         self.members.sort_unstable_by_key(|x| x.0);
         self.members.dedup_by_key(|x| x.0);
@@ -584,7 +619,11 @@ impl Controller for EstimatorController {
             tick,
         });
         // oracle: exact when every member was heard (not at tick 0), else the estimate
-        self.used = if p.oracle { exact.or(consensus) } else { consensus };
+        self.used = if p.oracle {
+            exact.or(consensus)
+        } else {
+            consensus
+        };
         let mut u = match self.used {
             Some(e) => self.control(&e, q),
             None => {

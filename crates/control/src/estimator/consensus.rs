@@ -191,7 +191,10 @@ mod tests {
         for x in [1e-9, 0.37, 2.5, 1e6] {
             assert_eq!(sig_pow(-x, 0.6), -sig_pow(x, 0.6));
             let f = FixedTime::default();
-            assert_eq!(f.edge_step(-x, 0.01, Some(0.25)), -f.edge_step(x, 0.01, Some(0.25)));
+            assert_eq!(
+                f.edge_step(-x, 0.01, Some(0.25)),
+                -f.edge_step(x, 0.01, Some(0.25))
+            );
         }
     }
 
@@ -202,7 +205,13 @@ mod tests {
         // π q N^{(q−p)/2q} / (2 λ₂ (q−p) √(αβ)), N = 3, λ₂ = 1: 3π·3^{1/3}/(2·2·5)
         let want = 3.0 * std::f64::consts::PI * 3f64.powf(1.0 / 3.0) / 20.0;
         assert!((f.t_max(3, 1.0) - want).abs() < 1e-12);
-        let g = FixedTime { m: 7, n: 5, p: 1, q: 3, ..f };
+        let g = FixedTime {
+            m: 7,
+            n: 5,
+            p: 1,
+            q: 3,
+            ..f
+        };
         assert!(!g.is_symmetric());
         assert!(g.t_max(5, 0.5).is_finite() && g.t_max(5, 0.5) > 0.0);
         assert!((fiedler_lower_bound(3) - 1.0).abs() < 1e-12);
@@ -238,8 +247,11 @@ mod tests {
 
     fn graphs() -> Vec<(&'static str, Graph)> {
         let path = |n: usize| {
-            Graph::from_edges(n, &(0..n as u32 - 1).map(|i| (i, i + 1)).collect::<Vec<_>>())
-                .unwrap()
+            Graph::from_edges(
+                n,
+                &(0..n as u32 - 1).map(|i| (i, i + 1)).collect::<Vec<_>>(),
+            )
+            .unwrap()
         };
         let complete = |n: usize| {
             let mut e = Vec::new();
@@ -281,7 +293,10 @@ mod tests {
                 // the fast term at the largest disagreement must be stable for the fine step
                 run(&g, &f, &mut z, h, true, steps);
                 let e = spread(&z, mean);
-                assert!(e < 1e-4 * scale.max(1.0).sqrt(), "{name} scale {scale}: {e} after {t_bound}");
+                assert!(
+                    e < 1e-4 * scale.max(1.0).sqrt(),
+                    "{name} scale {scale}: {e} after {t_bound}"
+                );
                 let m2 = z.iter().sum::<f64>() / n as f64;
                 assert!((m2 - mean).abs() < 1e-9 * scale, "{name}: mean moved");
             }
@@ -315,13 +330,29 @@ mod tests {
     #[test]
     fn group_graphs_connected_per_group() {
         let p = |x: f64, y: f64| Vec3::new(x, y, 0.0);
-        let pos = [p(0.0, 0.0), p(1.0, 0.0), p(2.0, 0.0), p(10.0, 0.0), p(0.5, 0.0), p(20.0, 0.0)];
+        let pos = [
+            p(0.0, 0.0),
+            p(1.0, 0.0),
+            p(2.0, 0.0),
+            p(10.0, 0.0),
+            p(0.5, 0.0),
+            p(20.0, 0.0),
+        ];
         let g = [0, 0, 0, 1, 1, 2].map(GroupId);
         let mut alive = [true; 6];
-        assert_eq!(group_graph_connected(&pos, &g, &alive, 1.0), vec![true, false, true]);
+        assert_eq!(
+            group_graph_connected(&pos, &g, &alive, 1.0),
+            vec![true, false, true]
+        );
         // robot 1 gone: group 0 splits
         alive[1] = false;
-        assert_eq!(group_graph_connected(&pos, &g, &alive, 1.0), vec![false, false, true]);
-        assert_eq!(group_graph_connected(&pos, &g, &alive, 10.0), vec![true, true, true]);
+        assert_eq!(
+            group_graph_connected(&pos, &g, &alive, 1.0),
+            vec![false, false, true]
+        );
+        assert_eq!(
+            group_graph_connected(&pos, &g, &alive, 10.0),
+            vec![true, true, true]
+        );
     }
 }

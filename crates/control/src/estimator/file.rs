@@ -201,7 +201,11 @@ impl EstimatorFile {
         finite_pos("controller.d", d)?;
         let r = f.r.unwrap_or(1.4 * d);
         if !r.is_finite() || r <= d {
-            return Err(bad("controller.r", r, format!("must be finite and > d = {d}")));
+            return Err(bad(
+                "controller.r",
+                r,
+                format!("must be finite and > d = {d}"),
+            ));
         }
         if !f.h.is_finite() || f.h <= 0.0 || f.h >= 1.0 {
             return Err(bad("controller.h", f.h, "must be in (0, 1) (eq. 3.15)"));
@@ -284,7 +288,9 @@ impl EstimatorFile {
             return Err(bad(
                 "controller.lambda2",
                 lambda2,
-                format!("must be in (0, N̄_j = {n_bound}] (a lower bound on λ₂ of a connected graph)"),
+                format!(
+                    "must be in (0, N̄_j = {n_bound}] (a lower bound on λ₂ of a connected graph)"
+                ),
             ));
         }
         let need = gains.t_max(n_bound, lambda2);

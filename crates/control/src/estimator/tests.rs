@@ -32,7 +32,13 @@ struct Driver {
 }
 
 impl Driver {
-    fn new(params: EstimatorParams, positions: &[Vec3], groups: &[GroupId], comm: f64, dt: f64) -> Self {
+    fn new(
+        params: EstimatorParams,
+        positions: &[Vec3],
+        groups: &[GroupId],
+        comm: f64,
+        dt: f64,
+    ) -> Self {
         let m = groups.iter().map(|g| g.index() + 1).max().unwrap_or(0);
         let mut sizes = vec![0u32; m];
         for g in groups {
@@ -266,7 +272,15 @@ struct Outcome {
     driver: Driver,
 }
 
-fn run(params: EstimatorParams, m: usize, n: usize, side: f64, comm: f64, seed: u64, ticks: u64) -> Outcome {
+fn run(
+    params: EstimatorParams,
+    m: usize,
+    n: usize,
+    side: f64,
+    comm: f64,
+    seed: u64,
+    ticks: u64,
+) -> Outcome {
     let (pos, groups) = mixed(m, n, side, 3.0 * params.robot_radius, seed);
     let mut d = Driver::new(params, &pos, &groups, comm, 0.01);
     let mut segregated_at = None;
@@ -353,7 +367,10 @@ fn zero_order_hold_k1_and_k10_2x3() {
         let p = o.driver.ctrls[0].params;
         let per_tick = if k == 1 { 1 } else { k - 1 };
         let slots = 3000 * u64::from(per_tick);
-        assert!(est >= slots / u64::from(p.slots_per_epoch() + 1) - 1, "{est}");
+        assert!(
+            est >= slots / u64::from(p.slots_per_epoch() + 1) - 1,
+            "{est}"
+        );
         if k == 10 {
             // estimates 14 ticks old at most: still segregates (without collision avoidance)
             assert!(o.segregated_at.is_some());
@@ -373,12 +390,18 @@ fn validation_names_field_value_and_constraint() {
         file.validate(&c).unwrap_err()
     };
     let e = err(&|f| f.rounds_per_tick = Some(0));
-    assert_eq!((e.field.as_str(), e.value.as_str()), ("controller.rounds_per_tick", "0"));
+    assert_eq!(
+        (e.field.as_str(), e.value.as_str()),
+        ("controller.rounds_per_tick", "0")
+    );
     let e = err(&|f| f.t_max = Some(0.1));
     assert_eq!(e.field, "controller.t_max");
     assert!(e.constraint.contains("3.57"), "{e}");
     let e = err(&|f| f.group_size_bound = Some(2));
-    assert_eq!((e.field.as_str(), e.value.as_str()), ("controller.group_size_bound", "2"));
+    assert_eq!(
+        (e.field.as_str(), e.value.as_str()),
+        ("controller.group_size_bound", "2")
+    );
     assert!(e.constraint.contains('3'), "{e}");
     let e = err(&|f| f.m = 4);
     assert_eq!((e.field.as_str(), e.value.as_str()), ("controller.m", "4"));
@@ -392,7 +415,9 @@ fn validation_names_field_value_and_constraint() {
     assert_eq!(e.field, "controller.r");
     let e = err(&|f| f.sigma_des = Some(1.0));
     assert_eq!(e.field, "controller.sigma_des");
-    let e = EstimatorFile::new(0.1).validate(&ctx(2.5, &[3, 1], 0.01)).unwrap_err();
+    let e = EstimatorFile::new(0.1)
+        .validate(&ctx(2.5, &[3, 1], 0.01))
+        .unwrap_err();
     assert_eq!(e.field, "group_sizes");
     // a longer T_max and a larger bound are fine; K follows T_max
     let mut f = EstimatorFile::new(0.1);
@@ -407,5 +432,58 @@ fn validation_names_field_value_and_constraint() {
         toml::from_str("kind = \"estimator\"\nrobot_radius = 0.1\noracle = true\n").unwrap();
     let spec = f.validate(&c).unwrap();
     assert_eq!(spec.name(), "estimator");
-    assert_eq!(spec.info().rounds_per_tick, fig_5_11(|_| {}).rounds_per_tick);
+    assert_eq!(
+        spec.info().rounds_per_tick,
+        fig_5_11(|_| {}).rounds_per_tick
+    );
+}
+
+/// `cargo test --release -p swarmseg-control measure_estimator -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn measure_estimator_gains_2x3() {
+    for k2 in [5.0, 1.0] {
+        for seed in 0..5 {
+            let p = fig_5_11(|f| f.k2 = k2);
+            let o = run(p, 2, 3, 1.5, 2.5, seed, 2000);
+            eprintln!(
+                "k2 = {k2} seed {seed}: segregated at {:?}, min dist {:.3}, disconnected ticks {}, nonfinite {}",
+                o.segregated_at,
+                o.driver.min_dist,
+                o.driver.disconnected_ticks,
+                o.driver
+                    .ctrls
+                    .iter()
+                    .map(|c| c.stats().nonfinite)
+                    .sum::<u64>()
+            );
+        }
+    }
+}
+
+/// Fig. 5.12 (a): 5 groups of 10, R_b = 0.5 m, R_com = 35 m, d = 0.8 R_com = 28 m.
+#[test]
+#[ignore]
+fn measure_estimator_5x10() {
+    let sizes = [10u32; 5];
+    for (oracle, k) in [(true, Some(1)), (false, None)] {
+        for seed in 0..1 {
+            let mut f = EstimatorFile::new(0.5);
+            f.oracle = oracle;
+            f.rounds_per_tick = k;
+            let p = f.validate(&ctx(35.0, &sizes, 0.01)).unwrap();
+            let t0 = std::time::Instant::now();
+            let o = run(p, 5, 10, 60.0, 35.0, seed, 3000);
+            eprintln!(
+                "5x10 oracle {oracle} K = {} seed {seed}: segregated at {:?}, max |mu err| {:.2e}, |sigma err| {:.2e}, disconnected ticks {}, min dist {:.3}, {:.1} s",
+                p.rounds_per_tick,
+                o.segregated_at,
+                o.driver.max_mu_err,
+                o.driver.max_sigma_err,
+                o.driver.disconnected_ticks,
+                o.driver.min_dist,
+                t0.elapsed().as_secs_f64()
+            );
+        }
+    }
 }
