@@ -515,3 +515,46 @@ fn lockstep_run_of_the_abstraction_controller_equals_sim_in_2d_and_3d() {
         assert_eq!(s["collisions"], 0, "{name}: robots collided");
     }
 }
+
+/// The Sec. 3.3 estimators over real messages: K communication rounds per tick between the
+/// robot processes (iceoryx2 round samples), then the tick. Lockstep `run` equals `sim` bit
+/// for bit with the default K (137: the consensus converges within a tick, the thesis's
+/// zero-time assumption) and with K = 10 under loss, delay and duplication (the rounds go
+/// through the fault medium).
+#[test]
+fn lockstep_run_of_the_estimator_with_communication_rounds_equals_sim() {
+    let example = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples/estimator-fig-5-11.toml");
+    let base = std::fs::read_to_string(&example).unwrap();
+    let faulty = format!(
+        "{}\nrounds_per_tick = 10\n\n[faults]\nduplicate = 0.05\n\n[faults.loss]\nmodel = \"bernoulli\"\np = 0.1\n\n[faults.delay]\nmodel = \"uniform\"\nmin = 0\nmax = 2\n",
+        base.trim_end()
+    );
+    let dir = unique_dir("est-scenarios");
+    let faulty_path = dir.join("estimator-k10-faults.toml");
+    std::fs::write(&faulty_path, faulty).unwrap();
+    for (scenario, steps) in [(example.clone(), "150"), (faulty_path, "150")] {
+        let rt = unique_dir("rt-est");
+        let out = unique_dir("run-est");
+        let sim_out = unique_dir("sim-est");
+        let sc = scenario.to_str().unwrap();
+        let args = [sc, "--steps", steps, "--record-every", "2"];
+        let mut a = vec!["run", "-q", "--no-viz", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        let (st, stdout, err) = run_ok(cmd(&rt, &a), 300);
+        assert!(st.success(), "{sc}: {stdout}\n{err}");
+        let mut a = vec!["sim", "-q", "--no-viz", "--out", sim_out.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        let (st, _, err) = run_ok(cmd(&rt, &a), 300);
+        assert!(st.success(), "{sc}: sim failed: {err}");
+        for f in ["trajectory.csv", "metrics.csv"] {
+            let run = std::fs::read_to_string(out.join(f)).unwrap();
+            let sim = std::fs::read_to_string(sim_out.join(f)).unwrap();
+            assert!(run == sim, "{sc}: {f} of run and sim differ");
+        }
+        let s = summary(&out);
+        assert_eq!(s["controller"], "estimator");
+        assert!(s["disconnected_group_ticks"].is_u64());
+        assert!(s["messages"]["sent"].as_u64().unwrap() > 0);
+    }
+}

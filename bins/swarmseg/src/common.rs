@@ -201,6 +201,14 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
             "DIVERGED at tick {t}: a robot's state stopped being finite (gains too high for dt? see docs/results.md)"
         ));
     }
+    if let Some(t) = s.disconnected_group_ticks
+        && t > 0
+    {
+        console::line(format_args!(
+            "{t} of {} ticks had a group whose communication graph was not connected (the estimators assume it is, Sec. 5.1.2.2)",
+            s.ticks_run
+        ));
+    }
     console::line(format_args!("run directory: {}", dir.display()));
 }
 

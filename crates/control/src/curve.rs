@@ -1101,6 +1101,7 @@ impl CurveSpec {
             overlay: Overlay::None,
             metric_columns: &[],
             rounds_per_tick: 0,
+            needs_connected_groups: false,
         }
     }
 }

@@ -741,6 +741,7 @@ impl RadialParams {
             },
             metric_columns: &[],
             rounds_per_tick: 0,
+            needs_connected_groups: false,
         }
     }
 }

@@ -16,6 +16,7 @@
 use crate::Controller;
 use crate::abstraction::{AbstractionController, AbstractionFile, AbstractionParams};
 use crate::curve::{CurveController, CurveFile, CurveSpec};
+use crate::estimator::{EstimatorController, EstimatorFile, EstimatorParams};
 use crate::radial::{Radial, RadialFile, RadialParams};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -158,6 +159,8 @@ pub enum ControllerFile {
     Curve(CurveFile),
     /// Thesis Sec. 3.2 (abstraction-based segregation with null-space collision avoidance).
     Abstraction(AbstractionFile),
+    /// Thesis Sec. 3.3 (segregation with fixed-time consensus estimators).
+    Estimator(EstimatorFile),
 }
 
 /// A validated `[controller]`: the spec of the kind every robot runs.
@@ -166,6 +169,7 @@ pub enum ControllerSpec {
     Radial(RadialParams),
     Curve(CurveSpec),
     Abstraction(AbstractionParams),
+    Estimator(EstimatorParams),
 }
 
 /// Called back by [`ControllerSpec::visit`] with the concrete controller type.
@@ -189,8 +193,13 @@ pub struct KindInfo {
     /// Controller columns (of [`Self::columns`]) whose mean over the alive robots the engine
     /// writes to `metrics.csv` as `mean_<name>`.
     pub metric_columns: &'static [&'static str],
-    /// Communication rounds within each tick ([`crate::Controller::round`]); 0 = none.
+    /// Communication rounds per tick ([`crate::Controller::round`]); 0 for every kind but
+    /// the estimator.
     pub rounds_per_tick: u32,
+    /// The controller assumes each group's communication graph (robots within R_com) stays
+    /// connected (Sec. 5.1.2.2): the engine checks it every tick and counts the ticks when it
+    /// does not hold.
+    pub needs_connected_groups: bool,
 }
 
 impl ControllerFile {
@@ -200,6 +209,7 @@ impl ControllerFile {
             ControllerFile::Radial(f) => ControllerSpec::Radial(f.validate(ctx)?),
             ControllerFile::Curve(f) => ControllerSpec::Curve(f.validate(ctx)?),
             ControllerFile::Abstraction(f) => ControllerSpec::Abstraction(f.validate(ctx)?),
+            ControllerFile::Estimator(f) => ControllerSpec::Estimator(f.validate(ctx)?),
         })
     }
 }
@@ -211,6 +221,7 @@ impl ControllerSpec {
             ControllerSpec::Radial(s) => v.visit::<Radial>(s),
             ControllerSpec::Curve(s) => v.visit::<CurveController>(s),
             ControllerSpec::Abstraction(s) => v.visit::<AbstractionController>(s),
+            ControllerSpec::Estimator(s) => v.visit::<EstimatorController>(s),
         }
     }
 
@@ -220,6 +231,7 @@ impl ControllerSpec {
             ControllerSpec::Radial(p) => p.info(),
             ControllerSpec::Curve(s) => s.info(),
             ControllerSpec::Abstraction(s) => s.info(),
+            ControllerSpec::Estimator(s) => s.info(),
         }
     }
 
@@ -241,6 +253,7 @@ pub const KINDS: &[&str] = &[
     Radial::NAME,
     CurveController::NAME,
     AbstractionController::NAME,
+    EstimatorController::NAME,
 ];
 
 #[cfg(test)]

@@ -114,6 +114,9 @@ pub struct Progress {
     /// The tick at which a body's state stopped being finite (the controller or the
     /// integration blew up); the run ends there and counts as not segregated.
     pub diverged_tick: Option<u64>,
+    /// Ticks at which some group's communication graph (its alive robots within R_com) was
+    /// not connected, for controller kinds that assume it is (Sec. 5.1.2.2); None for others.
+    pub disconnected_group_ticks: Option<u64>,
 }
 
 /// The bodies of the simulated robots, decided once in [`Engine::new`] from `[physics]`.
@@ -215,6 +218,8 @@ pub struct Engine<M> {
     measure: Measure,
     /// Indices into the controller's columns of the metric columns its kind asks for.
     metric_columns: Vec<usize>,
+    /// Check each group's communication graph every tick (the kind assumes it connected).
+    check_connected_groups: bool,
     failed: Vec<(u32, u64)>,
     actions: Vec<Action<M>>,
     medium: Medium<M>,
@@ -283,6 +288,7 @@ impl<M: Clone> Engine<M> {
             },
             bodies,
             measure: scenario.controller.measure(),
+            check_connected_groups: scenario.controller.info().needs_connected_groups,
             metric_columns: {
                 let info = scenario.controller.info();
                 info.metric_columns
@@ -313,6 +319,11 @@ impl<M: Clone> Engine<M> {
             scratch: Scratch::default(),
             progress: Progress {
                 min_distance: f64::INFINITY,
+                disconnected_group_ticks: scenario
+                    .controller
+                    .info()
+                    .needs_connected_groups
+                    .then_some(0),
                 ..Progress::default()
             },
             last_metrics: None,
@@ -620,7 +631,25 @@ impl<M: Clone> Engine<M> {
             collisions,
             extra,
         };
+        let disconnected = self.check_connected_groups && {
+            let groups: Vec<swarmseg_core::GroupId> = self
+                .groups
+                .iter()
+                .map(|&g| swarmseg_core::GroupId(g))
+                .collect();
+            swarmseg_control::estimator::group_graph_connected(
+                &self.positions,
+                &groups,
+                &self.roster.alive,
+                self.scenario.comm_radius,
+            )
+            .iter()
+            .any(|c| !c)
+        };
         let p = &mut self.progress;
+        if disconnected && let Some(t) = p.disconnected_group_ticks.as_mut() {
+            *t += 1;
+        }
         if collisions > 0 {
             p.collisions += u64::from(collisions);
             p.first_collision_tick.get_or_insert(k);

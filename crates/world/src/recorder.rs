@@ -253,6 +253,10 @@ pub struct Summary {
     pub final_disc_overlap: Option<f64>,
     /// The tick at which a state stopped being finite (the run ended there).
     pub diverged_tick: Option<u64>,
+    /// Ticks with a disconnected group communication graph, for controllers that assume it
+    /// connected (the estimators, Sec. 5.1.2.2); absent for the others.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub disconnected_group_ticks: Option<u64>,
     /// Figures specific to the driver (the per-process figures of `swarmseg run`).
     #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
     pub runtime: serde_json::Map<String, serde_json::Value>,
@@ -310,6 +314,7 @@ impl Summary {
             final_hull_overlap: p.last_overlap.and_then(|o| o.hull),
             final_disc_overlap: p.last_overlap.map(|o| o.discs),
             diverged_tick: p.diverged_tick,
+            disconnected_group_ticks: p.disconnected_group_ticks,
             runtime: serde_json::Map::new(),
         }
     }
