@@ -3,11 +3,12 @@
 //! all cores. `fig-5-14` (curves) is in `batch_curves.rs`, `fig-5-1` (abstraction) in
 //! `batch_abstraction.rs`.
 
-use rayon::prelude::*;
+use crate::table;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
+use swarmseg_world::Scenario;
 use swarmseg_world::scenario::ScenarioFile;
 use swarmseg_world::sim::AnySim;
 
@@ -71,16 +72,43 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
         )
         .into());
     }
-    if a.series_every == 0 {
-        return Err(
-            swarmseg_world::WorldError::invalid("--series-every", 0, "must be at least 1").into(),
-        );
-    }
+    let steps = a.steps.unwrap_or(50_000);
+    let cells = cells(a.seed, steps)?;
+    let dir = crate::common::claim_table_dir(
+        a.out.as_deref(),
+        &format!("fig-5-18-seed{}", a.seed),
+        "batch.csv",
+        a.force,
+    )?;
+    let t0 = Instant::now();
+    let every = a.series_every;
+    let rows = table::par_map(cells, a.quiet, "simulations", |sc| {
+        simulate(sc, steps, every)
+    });
+    let wall = t0.elapsed().as_secs_f64();
+    write_csv(&dir, &rows)?;
+    // Fig. 5.18: mean error per iteration for each group count (mean over the 10 group sizes)
+    let columns: Vec<(String, u32)> = (2..=10).map(|m| (format!("m{m}"), m)).collect();
+    table::write_mean_series(
+        &dir.join("fig-5-18-series.csv"),
+        &columns,
+        &rows,
+        |r| r.groups,
+        |r| &r.series,
+        every,
+    )?;
+    print_table(&rows, wall);
+    table::report_figure(swarmseg_viz::render_fig_5_18(&dir), "Fig. 5.18");
+    println!("tables: {}", dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The 90 validated scenarios: radial Scenario 2 with 2–10 groups × 1–10 robots per group.
+fn cells(seed: u64, steps: u64) -> anyhow::Result<Vec<Scenario>> {
     let base = ScenarioFile::parse(
         include_str!("../../../examples/radial-s2.toml"),
         std::path::Path::new("radial-s2.toml"),
     )?;
-    let steps = a.steps.unwrap_or(50_000);
     let mut cells = Vec::new();
     for m in 2..=10u32 {
         for n in 1..=10u32 {
@@ -88,61 +116,51 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
             f.name = format!("fig-5-18-m{m}-n{n}");
             f.groups.sizes = vec![n; m as usize];
             f.steps = steps;
-            f.seed = a.seed + 100 * u64::from(m) + u64::from(n);
+            f.seed = seed + 100 * u64::from(m) + u64::from(n);
             cells.push(f.validate()?);
         }
     }
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-18-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
-    let pb = crate::common::progress_bar(cells.len() as u64, a.quiet);
-    pb.set_message("simulations");
-    let t0 = Instant::now();
-    let every = a.series_every;
-    let rows: Vec<Row> = cells
-        .into_par_iter()
-        .map(|sc| {
-            let t = Instant::now();
-            let groups = sc.group_sizes.len() as u32;
-            let per_group = sc.group_sizes[0];
-            let seed = sc.seed;
-            let mut sim = AnySim::new(sc);
-            let mut series = Vec::with_capacity((steps / every + 1) as usize);
-            while !sim.is_done() {
-                let m = sim.step(None).expect("no recorder, no I/O error");
-                if m.tick % every == 0 {
-                    series.push(m.segregation.value());
-                }
-            }
-            let p = sim.progress();
-            pb.inc(1);
-            Row {
-                groups,
-                per_group,
-                seed,
-                segregated: p.last.is_some_and(|(e, _)| e.segregated()),
-                first: p.first_segregated_tick,
-                settled: p.settled_tick,
-                final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
-                info: p.information_sum / p.ticks_run.max(1) as f64,
-                wall: t.elapsed().as_secs_f64(),
-                series,
-            }
-        })
-        .collect();
-    pb.finish_and_clear();
-    let wall = t0.elapsed().as_secs_f64();
+    Ok(cells)
+}
 
-    let opt = |v: Option<u64>| v.map_or(String::new(), |t| t.to_string());
+/// Run one scenario to its end, keeping the error every `every` ticks.
+fn simulate(sc: Scenario, steps: u64, every: u64) -> Row {
+    let t = Instant::now();
+    let groups = sc.group_sizes.len() as u32;
+    let per_group = sc.group_sizes[0];
+    let seed = sc.seed;
+    let mut sim = AnySim::new(sc);
+    let mut series = Vec::with_capacity((steps / every + 1) as usize);
+    while !sim.is_done() {
+        let m = sim.step(None).expect("no recorder, no I/O error");
+        if m.tick % every == 0 {
+            series.push(m.segregation.value());
+        }
+    }
+    let p = sim.progress();
+    Row {
+        groups,
+        per_group,
+        seed,
+        segregated: p.last.is_some_and(|(e, _)| e.segregated()),
+        first: p.first_segregated_tick,
+        settled: p.settled_tick,
+        final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
+        info: p.information_sum / p.ticks_run.max(1) as f64,
+        wall: t.elapsed().as_secs_f64(),
+        series,
+    }
+}
+
+/// Write `batch.csv`: one line per simulation.
+fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+    let opt = table::opt;
     let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
     writeln!(
         csv,
         "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,information_fraction,wall_seconds"
     )?;
-    for r in &rows {
+    for r in rows {
         writeln!(
             csv,
             "{},{},{},{},{},{},{},{},{:.3}",
@@ -157,38 +175,18 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
             r.wall
         )?;
     }
-    // Fig. 5.18: mean error per iteration for each group count (mean over the 10 group sizes)
-    let mut series = std::fs::File::create(dir.join("fig-5-18-series.csv"))?;
-    write!(series, "tick")?;
-    for m in 2..=10 {
-        write!(series, ",m{m}")?;
-    }
-    writeln!(series)?;
-    let len = rows.iter().map(|r| r.series.len()).min().unwrap_or(0);
-    for k in 0..len {
-        write!(series, "{}", k as u64 * every)?;
-        for m in 2..=10 {
-            let sel: Vec<f64> = rows
-                .iter()
-                .filter(|r| r.groups == m)
-                .map(|r| r.series[k])
-                .collect();
-            write!(series, ",{}", sel.iter().sum::<f64>() / sel.len() as f64)?;
-        }
-        writeln!(series)?;
-    }
+    Ok(())
+}
 
+/// Print the console table (one line per group count), the total and the failures.
+fn print_table(rows: &[Row], wall: f64) {
     println!(
         "groups  segregated  median first tick  max settled tick  mean final error  mean info %"
     );
     for m in 2..=10 {
         let sel: Vec<&Row> = rows.iter().filter(|r| r.groups == m).collect();
         let seg = sel.iter().filter(|r| r.segregated).count();
-        let mut firsts: Vec<u64> = sel.iter().filter_map(|r| r.first).collect();
-        firsts.sort_unstable();
-        let med = firsts
-            .get(firsts.len() / 2)
-            .map_or("-".into(), |t| t.to_string());
+        let med = table::median(sel.iter().filter_map(|r| r.first).collect());
         let settled = sel
             .iter()
             .filter_map(|r| r.settled)
@@ -214,12 +212,4 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
             r.groups, r.per_group, r.seed, r.final_error
         );
     }
-    match swarmseg_viz::render_fig_5_18(&dir) {
-        Ok(p) => println!("figure: {}", p.display()),
-        Err(e) => {
-            eprintln!("warning: the table is complete, but Fig. 5.18 could not be drawn: {e}")
-        }
-    }
-    println!("tables: {}", dir.display());
-    Ok(ExitCode::SUCCESS)
 }

@@ -11,13 +11,15 @@
 //! start with close pairs: `initial_min_distance` and the collisions at tick 0 say so.
 
 use crate::batch::BatchArgs;
+use crate::table;
 use rand::Rng;
-use rayon::prelude::*;
 use std::io::Write;
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_control::abstraction::AbstractionController;
 use swarmseg_core::rng::scenario_rng;
+use swarmseg_world::Scenario;
 use swarmseg_world::scenario::{ControllerFile, InitialFile, ScenarioFile};
 use swarmseg_world::sim::Sim;
 
@@ -88,17 +90,54 @@ fn spread(n: usize, side: f64, min_gap: f64, seed: u64) -> Vec<[f64; 2]> {
     out
 }
 
+/// The least distance between two live robots of `sim`.
 fn min_distance<K: swarmseg_control::ControllerKind>(sim: &Sim<K>) -> f64 {
     let q: Vec<swarmseg_core::Vec3> = sim.engine.states().iter().map(|s| s.position).collect();
     swarmseg_core::metrics::min_distance(&q, sim.engine.alive())
 }
 
-fn median(mut v: Vec<u64>) -> String {
-    v.sort_unstable();
-    v.get(v.len() / 2).map_or("-".into(), |t| t.to_string())
+pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
+    let runs = a.runs.unwrap_or(DEFAULT_RUNS);
+    let steps = a.steps.unwrap_or(DEFAULT_STEPS);
+    let cells = cells(a.seed, runs, steps)?;
+    let dir = crate::common::claim_table_dir(
+        a.out.as_deref(),
+        &format!("fig-5-1-seed{}", a.seed),
+        "batch.csv",
+        a.force,
+    )?;
+    let every = a.series_every;
+    let t0 = Instant::now();
+    let rows = table::par_map(cells, a.quiet, "simulations", |(size, box_side, sc)| {
+        simulate(size, box_side, sc, steps, every)
+    });
+    let wall = t0.elapsed().as_secs_f64();
+    write_csv(&dir, &rows)?;
+    // the mean disc (2D, m²) or ball (3D, m³) intersection per kept tick, per size
+    let columns: Vec<(String, &str)> = SIZES
+        .iter()
+        .map(|&(label, ..)| (label.to_string(), label))
+        .collect();
+    table::write_mean_series(
+        &dir.join("fig-5-1-series.csv"),
+        &columns,
+        &rows,
+        |r| r.size,
+        |r| &r.series,
+        every,
+    )?;
+    print_table(&rows, steps, wall);
+    table::report_figure(swarmseg_viz::render_fig_5_1(&dir), "the overlap figure");
+    println!("tables: {}", dir.display());
+    Ok(ExitCode::SUCCESS)
 }
 
-pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
+/// The validated scenarios: `runs` seeds of each size, each with its size's label and box side.
+fn cells(
+    seed0: u64,
+    runs: usize,
+    steps: u64,
+) -> anyhow::Result<Vec<(&'static str, f64, Scenario)>> {
     let base2 = ScenarioFile::parse(
         include_str!("../../../examples/abstraction-4x5.toml"),
         std::path::Path::new("abstraction-4x5.toml"),
@@ -107,15 +146,13 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
         include_str!("../../../examples/abstraction-3d-5x5.toml"),
         std::path::Path::new("abstraction-3d-5x5.toml"),
     )?;
-    let runs = a.runs.unwrap_or(DEFAULT_RUNS);
     if runs == 0 {
         return Err(swarmseg_world::WorldError::invalid("--runs", 0, "must be at least 1").into());
     }
-    let steps = a.steps.unwrap_or(DEFAULT_STEPS);
     let mut cells = Vec::new();
     for (k, &(label, dims, groups, per)) in SIZES.iter().enumerate() {
         for r in 0..runs as u64 {
-            let seed = a.seed + 1000 * k as u64 + r;
+            let seed = seed0 + 1000 * k as u64 + r;
             let mut f = if dims == 3 {
                 base3.clone()
             } else {
@@ -145,89 +182,80 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             cells.push((label, side, f.validate()?));
         }
     }
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-1-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
-    let pb = crate::common::progress_bar(cells.len() as u64, a.quiet);
-    pb.set_message("simulations");
-    let every = a.series_every;
-    let t0 = Instant::now();
-    let rows: Vec<Row> = cells
-        .into_par_iter()
-        .map(|(size, box_side, sc)| {
-            let t = Instant::now();
-            let (groups, per_group, seed, dims) =
-                (sc.group_sizes.len(), sc.group_sizes[0], sc.seed, sc.dims);
-            let mut sim = Sim::<AbstractionController>::new(sc);
-            let initial_min = min_distance(&sim);
-            let mut dmin = initial_min;
-            let mut series = Vec::with_capacity((steps / every + 1) as usize);
-            let (mut nbr_sum, mut ticks) = (0.0, 0u64);
-            let mut blown_up = None;
-            while !sim.engine.is_done() {
-                let m = sim.step(None).expect("no recorder, no I/O");
-                // |B_i|: `mean_n_neighbour_groups`, the first metric column of the kind
-                nbr_sum += m.extra[0];
-                ticks += 1;
-                if m.tick % every == 0 {
-                    series.push(m.segregation.value());
-                }
-                dmin = dmin.min(min_distance(&sim));
-                // a run whose accelerations blew up (finite but huge positions) would overflow
-                // the engine's spatial grid at the next tick: stop it and call it diverged
-                if sim
-                    .engine
-                    .states()
-                    .iter()
-                    .any(|s| !(s.position.norm() < BLOWN_UP))
-                {
-                    blown_up.get_or_insert(m.tick);
-                    break;
-                }
-            }
-            let p = *sim.engine.progress();
-            let fb: Vec<u64> = sim
-                .brains
-                .iter()
-                .map(|b| b.controller.stats().fallbacks())
-                .collect();
-            pb.inc(1);
-            Row {
-                size,
-                dims,
-                groups,
-                per_group,
-                seed,
-                box_side,
-                initial_min,
-                segregated: p.last.is_some_and(|(e, _)| e.segregated()),
-                first: p.first_segregated_tick,
-                settled: p.settled_tick,
-                collisions: p.collisions,
-                first_collision: p.first_collision_tick,
-                min_distance: dmin,
-                fallbacks_sum: fb.iter().sum(),
-                fallbacks_max: fb.iter().copied().max().unwrap_or(0),
-                mean_nbrs: nbr_sum / ticks.max(1) as f64,
-                final_overlap: p.last.map_or(f64::NAN, |(e, _)| e.value()),
-                diverged: p.diverged_tick.or(blown_up),
-                wall: t.elapsed().as_secs_f64(),
-                series,
-            }
-        })
+    Ok(cells)
+}
+
+/// Run one scenario to its end (or until it blows up), keeping the overlap every `every` ticks.
+fn simulate(size: &'static str, box_side: f64, sc: Scenario, steps: u64, every: u64) -> Row {
+    let t = Instant::now();
+    let (groups, per_group, seed, dims) =
+        (sc.group_sizes.len(), sc.group_sizes[0], sc.seed, sc.dims);
+    let mut sim = Sim::<AbstractionController>::new(sc);
+    let initial_min = min_distance(&sim);
+    let mut dmin = initial_min;
+    let mut series = Vec::with_capacity((steps / every + 1) as usize);
+    let (mut nbr_sum, mut ticks) = (0.0, 0u64);
+    let mut blown_up = None;
+    while !sim.engine.is_done() {
+        let m = sim.step(None).expect("no recorder, no I/O");
+        // |B_i|: `mean_n_neighbour_groups`, the first metric column of the kind
+        nbr_sum += m.extra[0];
+        ticks += 1;
+        if m.tick % every == 0 {
+            series.push(m.segregation.value());
+        }
+        dmin = dmin.min(min_distance(&sim));
+        // a run whose accelerations blew up (finite but huge positions) would overflow
+        // the engine's spatial grid at the next tick: stop it and call it diverged
+        if sim
+            .engine
+            .states()
+            .iter()
+            .any(|s| !(s.position.norm() < BLOWN_UP))
+        {
+            blown_up.get_or_insert(m.tick);
+            break;
+        }
+    }
+    let p = *sim.engine.progress();
+    let fb: Vec<u64> = sim
+        .brains
+        .iter()
+        .map(|b| b.controller.stats().fallbacks())
         .collect();
-    pb.finish_and_clear();
-    let wall = t0.elapsed().as_secs_f64();
-    let opt = |v: Option<u64>| v.map_or(String::new(), |t| t.to_string());
+    Row {
+        size,
+        dims,
+        groups,
+        per_group,
+        seed,
+        box_side,
+        initial_min,
+        segregated: p.last.is_some_and(|(e, _)| e.segregated()),
+        first: p.first_segregated_tick,
+        settled: p.settled_tick,
+        collisions: p.collisions,
+        first_collision: p.first_collision_tick,
+        min_distance: dmin,
+        fallbacks_sum: fb.iter().sum(),
+        fallbacks_max: fb.iter().copied().max().unwrap_or(0),
+        mean_nbrs: nbr_sum / ticks.max(1) as f64,
+        final_overlap: p.last.map_or(f64::NAN, |(e, _)| e.value()),
+        diverged: p.diverged_tick.or(blown_up),
+        wall: t.elapsed().as_secs_f64(),
+        series,
+    }
+}
+
+/// Write `batch.csv`: one line per simulation.
+fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+    let opt = table::opt;
     let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
     writeln!(
         csv,
         "size,dims,groups,per_group,seed,box_side,initial_min_distance,segregated,first_segregated_tick,settled_tick,collisions,first_collision_tick,min_distance,qp_fallbacks_sum,qp_fallbacks_max,mean_n_neighbour_groups,final_disc_intersection,diverged_tick,wall_seconds"
     )?;
-    for r in &rows {
+    for r in rows {
         writeln!(
             csv,
             "{},{},{},{},{},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
@@ -252,52 +280,16 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             r.wall
         )?;
     }
-    // the mean disc (2D, m²) or ball (3D, m³) intersection per kept tick, per size
-    let mut series = std::fs::File::create(dir.join("fig-5-1-series.csv"))?;
-    write!(series, "tick")?;
-    for (label, ..) in SIZES {
-        write!(series, ",{label}")?;
-    }
-    writeln!(series)?;
-    let len = rows.iter().map(|r| r.series.len()).min().unwrap_or(0);
-    for k in 0..len {
-        write!(series, "{}", k as u64 * every)?;
-        for (label, ..) in SIZES {
-            let sel: Vec<f64> = rows
-                .iter()
-                .filter(|r| r.size == label)
-                .map(|r| r.series[k])
-                .collect();
-            write!(series, ",{}", sel.iter().sum::<f64>() / sel.len() as f64)?;
-        }
-        writeln!(series)?;
-    }
+    Ok(())
+}
+
+/// Print the console table (one line per size), the total and the unusual runs.
+fn print_table(rows: &[Row], steps: u64, wall: f64) {
     println!(
         "size      robots  segregated  median first tick  with collision  min distance  init min  fallbacks (sum/max)  mean |B_i|  mean wall s"
     );
     for (label, ..) in SIZES {
-        let sel: Vec<&Row> = rows.iter().filter(|r| r.size == label).collect();
-        let n = sel.len();
-        let robots = sel[0].groups * sel[0].per_group as usize;
-        let seg = sel.iter().filter(|r| r.segregated).count();
-        let med = median(sel.iter().filter_map(|r| r.first).collect());
-        let hit = sel.iter().filter(|r| r.collisions > 0).count();
-        let dmin = sel
-            .iter()
-            .map(|r| r.min_distance)
-            .fold(f64::INFINITY, f64::min);
-        let imin = sel
-            .iter()
-            .map(|r| r.initial_min)
-            .fold(f64::INFINITY, f64::min);
-        let fsum: u64 = sel.iter().map(|r| r.fallbacks_sum).sum();
-        let fmax = sel.iter().map(|r| r.fallbacks_max).max().unwrap_or(0);
-        let nbrs = sel.iter().map(|r| r.mean_nbrs).sum::<f64>() / n as f64;
-        let w = sel.iter().map(|r| r.wall).sum::<f64>() / n as f64;
-        println!(
-            "{label:<8}  {robots:>6}  {seg:>7}/{n:<2}  {med:>17}  {hit:>11}/{n:<2}  {dmin:>12.4}  {imin:>8.4}  {:>19}  {nbrs:>10.2}  {w:>11.1}",
-            format!("{fsum}/{fmax}")
-        );
+        print_size_line(label, rows);
     }
     let total = rows.iter().filter(|r| r.segregated).count();
     println!(
@@ -316,20 +308,36 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             r.segregated,
             r.final_overlap,
             r.collisions,
-            opt(r.first_collision),
+            table::opt(r.first_collision),
             r.min_distance,
             r.diverged
                 .map_or(String::new(), |t| format!(", diverged at tick {t}"))
         );
     }
-    match swarmseg_viz::render_fig_5_1(&dir) {
-        Ok(p) => println!("figure: {}", p.display()),
-        Err(e) => {
-            eprintln!(
-                "warning: the table is complete, but the overlap figure could not be drawn: {e}"
-            )
-        }
-    }
-    println!("tables: {}", dir.display());
-    Ok(ExitCode::SUCCESS)
+}
+
+/// Print the console table's line of one size.
+fn print_size_line(label: &str, rows: &[Row]) {
+    let sel: Vec<&Row> = rows.iter().filter(|r| r.size == label).collect();
+    let n = sel.len();
+    let robots = sel[0].groups * sel[0].per_group as usize;
+    let seg = sel.iter().filter(|r| r.segregated).count();
+    let med = table::median(sel.iter().filter_map(|r| r.first).collect());
+    let hit = sel.iter().filter(|r| r.collisions > 0).count();
+    let dmin = sel
+        .iter()
+        .map(|r| r.min_distance)
+        .fold(f64::INFINITY, f64::min);
+    let imin = sel
+        .iter()
+        .map(|r| r.initial_min)
+        .fold(f64::INFINITY, f64::min);
+    let fsum: u64 = sel.iter().map(|r| r.fallbacks_sum).sum();
+    let fmax = sel.iter().map(|r| r.fallbacks_max).max().unwrap_or(0);
+    let nbrs = sel.iter().map(|r| r.mean_nbrs).sum::<f64>() / n as f64;
+    let w = sel.iter().map(|r| r.wall).sum::<f64>() / n as f64;
+    println!(
+        "{label:<8}  {robots:>6}  {seg:>7}/{n:<2}  {med:>17}  {hit:>11}/{n:<2}  {dmin:>12.4}  {imin:>8.4}  {:>19}  {nbrs:>10.2}  {w:>11.1}",
+        format!("{fsum}/{fmax}")
+    );
 }

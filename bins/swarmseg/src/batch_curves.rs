@@ -3,13 +3,15 @@
 //! (seeded), on all cores.
 
 use crate::batch::BatchArgs;
+use crate::table;
 use rand::Rng;
-use rayon::prelude::*;
 use std::io::Write;
+use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_core::cluster::cluster_overlap;
 use swarmseg_core::rng::scenario_rng;
+use swarmseg_world::Scenario;
 use swarmseg_world::scenario::ControllerFile;
 use swarmseg_world::scenario::{InitialFile, ScenarioFile};
 use swarmseg_world::sim::Sim;
@@ -46,11 +48,44 @@ fn spread(n: usize, seed: u64) -> Vec<[f64; 2]> {
 }
 
 pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
+    let steps = a.steps.unwrap_or(20_000);
+    let cells = cells(a.seed, steps)?;
+    let dir = crate::common::claim_table_dir(
+        a.out.as_deref(),
+        &format!("fig-5-14-seed{}", a.seed),
+        "batch.csv",
+        a.force,
+    )?;
+    let every = a.series_every;
+    let t0 = Instant::now();
+    let rows = table::par_map(cells, a.quiet, "simulations", |(curve, sc)| {
+        simulate(curve, sc, every)
+    });
+    write_csv(&dir, &rows)?;
+    let columns: Vec<(String, &str)> = CURVES.iter().map(|&c| (c.to_string(), c)).collect();
+    table::write_mean_series(
+        &dir.join("fig-5-14-series.csv"),
+        &columns,
+        &rows,
+        |r| r.curve,
+        |r| &r.series,
+        every,
+    )?;
+    print_table(&rows, t0);
+    table::report_figure(swarmseg_viz::render_fig_5_14(&dir), "Fig. 5.14");
+    println!("tables: {}", dir.display());
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The curves of the table, in column order.
+const CURVES: [&str; 3] = ["a", "b", "c"];
+
+/// The 150 validated scenarios (50 per curve), each with its curve's label.
+fn cells(seed0: u64, steps: u64) -> anyhow::Result<Vec<(&'static str, Scenario)>> {
     let base = ScenarioFile::parse(
         include_str!("../../../examples/curve-a.toml"),
         std::path::Path::new("curve-a.toml"),
     )?;
-    let steps = a.steps.unwrap_or(20_000);
     let mut cells = Vec::new();
     use swarmseg_core::curves::CurveKind;
     for (k, (curve, kind)) in [
@@ -62,7 +97,7 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     .enumerate()
     {
         for r in 0..50u64 {
-            let seed = a.seed + 1000 * k as u64 + r;
+            let seed = seed0 + 1000 * k as u64 + r;
             let mut rng = scenario_rng(seed, 5);
             let groups = rng.random_range(1..=10usize);
             let per = rng.random_range(1..=10u32);
@@ -80,71 +115,62 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             cells.push((curve, f.validate()?));
         }
     }
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-14-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
-    let pb = crate::common::progress_bar(cells.len() as u64, a.quiet);
-    pb.set_message("simulations");
-    let every = a.series_every;
-    let t0 = Instant::now();
-    let rows: Vec<Row> = cells
-        .into_par_iter()
-        .map(|(curve, sc)| {
-            let t = Instant::now();
-            let (groups, per_group, seed) = (sc.group_sizes.len(), sc.group_sizes[0], sc.seed);
-            let dims = sc.dims;
-            let rb = sc
-                .controller
-                .measure()
-                .robot_radius()
-                .expect("fig-5-14 runs curve scenarios, which count collisions");
-            let mut sim = Sim::<swarmseg_control::curve::CurveController>::new(sc);
-            let mut series = Vec::new();
-            // Santos et al. (2014): summed pairwise hull overlap, as in Fig. 5.14
-            let overlap = |sim: &Sim<_>| {
-                let q: Vec<swarmseg_core::Vec3> =
-                    sim.engine.states().iter().map(|s| s.position).collect();
-                cluster_overlap(&q, sim.engine.groups(), sim.engine.alive(), dims, rb)
-            };
-            while !sim.engine.is_done() {
-                let tick = sim.engine.tick();
-                if tick % every == 0 {
-                    let o = overlap(&sim);
-                    series.push(o.hull.unwrap_or(f64::NAN));
-                }
-                sim.step(None).expect("no recorder, no I/O");
-            }
+    Ok(cells)
+}
+
+/// Run one curve scenario to its end, keeping the hull overlap every `every` ticks.
+fn simulate(curve: &'static str, sc: Scenario, every: u64) -> Row {
+    let t = Instant::now();
+    let (groups, per_group, seed) = (sc.group_sizes.len(), sc.group_sizes[0], sc.seed);
+    let dims = sc.dims;
+    let rb = sc
+        .controller
+        .measure()
+        .robot_radius()
+        .expect("fig-5-14 runs curve scenarios, which count collisions");
+    let mut sim = Sim::<swarmseg_control::curve::CurveController>::new(sc);
+    let mut series = Vec::new();
+    // Santos et al. (2014): summed pairwise hull overlap, as in Fig. 5.14
+    let overlap = |sim: &Sim<_>| {
+        let q: Vec<swarmseg_core::Vec3> = sim.engine.states().iter().map(|s| s.position).collect();
+        cluster_overlap(&q, sim.engine.groups(), sim.engine.alive(), dims, rb)
+    };
+    while !sim.engine.is_done() {
+        let tick = sim.engine.tick();
+        if tick % every == 0 {
             let o = overlap(&sim);
-            let p = *sim.engine.progress();
-            pb.inc(1);
-            Row {
-                curve,
-                groups,
-                per_group,
-                seed,
-                segregated: p.last.is_some_and(|(e, _)| e.segregated()),
-                first: p.first_segregated_tick,
-                settled: p.settled_tick,
-                collisions: p.collisions,
-                first_collision: p.first_collision_tick,
-                final_hull: o.hull.unwrap_or(f64::NAN),
-                final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
-                wall: t.elapsed().as_secs_f64(),
-                series,
-            }
-        })
-        .collect();
-    pb.finish_and_clear();
-    let opt = |v: Option<u64>| v.map_or(String::new(), |t| t.to_string());
+            series.push(o.hull.unwrap_or(f64::NAN));
+        }
+        sim.step(None).expect("no recorder, no I/O");
+    }
+    let o = overlap(&sim);
+    let p = *sim.engine.progress();
+    Row {
+        curve,
+        groups,
+        per_group,
+        seed,
+        segregated: p.last.is_some_and(|(e, _)| e.segregated()),
+        first: p.first_segregated_tick,
+        settled: p.settled_tick,
+        collisions: p.collisions,
+        first_collision: p.first_collision_tick,
+        final_hull: o.hull.unwrap_or(f64::NAN),
+        final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
+        wall: t.elapsed().as_secs_f64(),
+        series,
+    }
+}
+
+/// Write `batch.csv`: one line per simulation.
+fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+    let opt = table::opt;
     let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
     writeln!(
         csv,
         "curve,groups,per_group,seed,segregated,first_segregated_tick,settled_tick,collisions,first_collision_tick,final_hull_overlap,final_error,wall_seconds"
     )?;
-    for r in &rows {
+    for r in rows {
         writeln!(
             csv,
             "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
@@ -162,34 +188,20 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             r.wall
         )?;
     }
-    let mut series = std::fs::File::create(dir.join("fig-5-14-series.csv"))?;
-    writeln!(series, "tick,a,b,c")?;
-    let len = rows.iter().map(|r| r.series.len()).min().unwrap_or(0);
-    for k in 0..len {
-        write!(series, "{}", k as u64 * every)?;
-        for c in ["a", "b", "c"] {
-            let sel: Vec<f64> = rows
-                .iter()
-                .filter(|r| r.curve == c)
-                .map(|r| r.series[k])
-                .collect();
-            write!(series, ",{}", sel.iter().sum::<f64>() / sel.len() as f64)?;
-        }
-        writeln!(series)?;
-    }
+    Ok(())
+}
+
+/// Print the console table (one line per curve), the wall time and the failures.
+fn print_table(rows: &[Row], t0: Instant) {
     println!("curve  segregated  without collision  median first tick  mean final hull overlap");
-    for c in ["a", "b", "c"] {
+    for c in CURVES {
         let sel: Vec<&Row> = rows.iter().filter(|r| r.curve == c).collect();
         let seg = sel.iter().filter(|r| r.segregated).count();
         let clean = sel
             .iter()
             .filter(|r| r.segregated && r.collisions == 0)
             .count();
-        let mut firsts: Vec<u64> = sel.iter().filter_map(|r| r.first).collect();
-        firsts.sort_unstable();
-        let med = firsts
-            .get(firsts.len() / 2)
-            .map_or("-".into(), |t| t.to_string());
+        let med = table::median(sel.iter().filter_map(|r| r.first).collect());
         let hull = sel.iter().map(|r| r.final_hull).sum::<f64>() / sel.len() as f64;
         println!(
             "{c:>5}  {seg:>7}/{:<2}  {clean:>14}/{:<2}  {med:>17}  {hull:>23.5}",
@@ -211,15 +223,7 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
             r.seed,
             r.segregated,
             r.collisions,
-            opt(r.first_collision)
+            table::opt(r.first_collision)
         );
     }
-    match swarmseg_viz::render_fig_5_14(&dir) {
-        Ok(p) => println!("figure: {}", p.display()),
-        Err(e) => {
-            eprintln!("warning: the table is complete, but Fig. 5.14 could not be drawn: {e}")
-        }
-    }
-    println!("tables: {}", dir.display());
-    Ok(ExitCode::SUCCESS)
 }

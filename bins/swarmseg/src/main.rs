@@ -10,6 +10,7 @@ mod common;
 mod run;
 mod sim;
 mod sweep;
+mod table;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

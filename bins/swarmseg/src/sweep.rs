@@ -1,13 +1,12 @@
 //! `swarmseg sweep SCENARIO --loss … --delay … --runs N [--set key=v1,v2]`: the same scenario
 //! over a grid of fault settings (or of any scenario key), in-process on all cores.
 
-use rayon::prelude::*;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use swarmseg_world::WorldError;
 use swarmseg_world::scenario::ScenarioFile;
 use swarmseg_world::sim::AnySim;
+use swarmseg_world::{Scenario, WorldError};
 
 #[derive(clap::Args, Debug)]
 pub struct SweepArgs {
@@ -79,8 +78,54 @@ fn set_key(root: &mut toml::Value, key: &str, v: toml::Value) -> Result<(), Worl
     Ok(())
 }
 
+/// The outcome of one run of one cell.
+struct Out {
+    cell: usize,
+    run: u64,
+    seed: u64,
+    segregated: bool,
+    first: Option<u64>,
+    settled: Option<u64>,
+    final_error: f64,
+    dropped: u64,
+    delivered: u64,
+}
+
 pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
-    let (text, path) = match &a.scenario {
+    let (text, path) = read_scenario(&a)?;
+    let base_file = ScenarioFile::parse(&text, &path)?; // syntax and types, with line and column
+    let mut base: toml::Value =
+        toml::Value::try_from(&base_file).expect("a scenario is a TOML value");
+    if let Some(s) = a.steps {
+        set_key(&mut base, "steps", toml::Value::Integer(s as i64))?;
+    }
+    let seed0 = a.seed.unwrap_or(base_file.seed);
+    if a.runs == 0 {
+        return Err(WorldError::invalid("--runs", 0, "must be at least 1").into());
+    }
+    let axes = axes(&a)?;
+    let cells = grid(&axes);
+    let jobs = jobs(&base, &axes, &cells, a.runs, seed0, &path)?;
+    let dir = crate::common::claim_table_dir(
+        a.out.as_deref(),
+        &format!("sweep-{}", base_file.name),
+        "sweep.csv",
+        a.force,
+    )?;
+    let outs = crate::table::par_map(jobs, a.quiet, "runs", |(cell, run, sc)| {
+        simulate(cell, run, sc)
+    });
+    let keys: Vec<&str> = axes.iter().map(|a| a.key.as_str()).collect();
+    write_csv(&dir, &keys, &cells, &outs)?;
+    print_table(&keys, &cells, &outs);
+    println!("table: {}", dir.join("sweep.csv").display());
+    crate::table::report_figure(swarmseg_viz::render_sweep(&dir), "its heatmap");
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The scenario's text and path (the embedded default without one).
+fn read_scenario(a: &SweepArgs) -> Result<(String, PathBuf), WorldError> {
+    Ok(match &a.scenario {
         Some(p) => (
             std::fs::read_to_string(p).map_err(|e| WorldError::ReadScenario {
                 path: p.clone(),
@@ -92,17 +137,11 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
             swarmseg_world::scenario::DEFAULT_SCENARIO.to_string(),
             PathBuf::from("<embedded default>"),
         ),
-    };
-    let base_file = ScenarioFile::parse(&text, &path)?; // syntax and types, with line and column
-    let mut base: toml::Value =
-        toml::Value::try_from(&base_file).expect("a scenario is a TOML value");
-    if let Some(s) = a.steps {
-        set_key(&mut base, "steps", toml::Value::Integer(s as i64))?;
-    }
-    let seed0 = a.seed.unwrap_or(base_file.seed);
-    if a.runs == 0 {
-        return Err(WorldError::invalid("--runs", 0, "must be at least 1").into());
-    }
+    })
+}
+
+/// The axes of the grid: `--loss`, `--delay`, then each `--set`, in that order.
+fn axes(a: &SweepArgs) -> Result<Vec<Axis>, WorldError> {
     let mut axes = Vec::new();
     if !a.loss.is_empty() {
         axes.push(Axis {
@@ -129,9 +168,13 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
             values: vs.split(',').map(parse_value).collect(),
         });
     }
-    // the grid: every combination of the axes' values
+    Ok(axes)
+}
+
+/// The grid: every combination of the axes' values.
+fn grid(axes: &[Axis]) -> Vec<Vec<toml::Value>> {
     let mut cells: Vec<Vec<toml::Value>> = vec![vec![]];
-    for ax in &axes {
+    for ax in axes {
         cells = cells
             .into_iter()
             .flat_map(|c| {
@@ -141,33 +184,51 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
             })
             .collect();
     }
+    cells
+}
+
+/// Set one axis's value in the scenario document (`loss` and `delay` as fault models).
+fn apply_axis(doc: &mut toml::Value, key: &str, v: &toml::Value) -> Result<(), WorldError> {
+    match key {
+        "loss" => {
+            let p = v.as_float().unwrap_or(0.0);
+            if p > 0.0 {
+                let mut t = toml::map::Map::new();
+                t.insert("model".into(), "bernoulli".into());
+                t.insert("p".into(), toml::Value::Float(p));
+                set_key(doc, "faults.loss", toml::Value::Table(t))?;
+            }
+        }
+        "delay" => {
+            let d = v.as_integer().unwrap_or(0);
+            if d > 0 {
+                let mut t = toml::map::Map::new();
+                t.insert("model".into(), "fixed".into());
+                t.insert("ticks".into(), toml::Value::Integer(d));
+                set_key(doc, "faults.delay", toml::Value::Table(t))?;
+            }
+        }
+        k => set_key(doc, k, v.clone())?,
+    }
+    Ok(())
+}
+
+/// The validated scenario of every (cell, run): run r uses seed0 + r.
+fn jobs(
+    base: &toml::Value,
+    axes: &[Axis],
+    cells: &[Vec<toml::Value>],
+    runs: u64,
+    seed0: u64,
+    path: &Path,
+) -> Result<Vec<(usize, u64, Scenario)>, WorldError> {
     let mut jobs = Vec::new();
     for (ci, cell) in cells.iter().enumerate() {
         let mut doc = base.clone();
         for (ax, v) in axes.iter().zip(cell) {
-            match ax.key.as_str() {
-                "loss" => {
-                    let p = v.as_float().unwrap_or(0.0);
-                    if p > 0.0 {
-                        let mut t = toml::map::Map::new();
-                        t.insert("model".into(), "bernoulli".into());
-                        t.insert("p".into(), toml::Value::Float(p));
-                        set_key(&mut doc, "faults.loss", toml::Value::Table(t))?;
-                    }
-                }
-                "delay" => {
-                    let d = v.as_integer().unwrap_or(0);
-                    if d > 0 {
-                        let mut t = toml::map::Map::new();
-                        t.insert("model".into(), "fixed".into());
-                        t.insert("ticks".into(), toml::Value::Integer(d));
-                        set_key(&mut doc, "faults.delay", toml::Value::Table(t))?;
-                    }
-                }
-                k => set_key(&mut doc, k, v.clone())?,
-            }
+            apply_axis(&mut doc, &ax.key, v)?;
         }
-        for r in 0..a.runs {
+        for r in 0..runs {
             let mut f: ScenarioFile = doc.clone().try_into().map_err(|e: toml::de::Error| {
                 WorldError::invalid(
                     "--set",
@@ -176,64 +237,51 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
                 )
             })?;
             f.seed = seed0 + r;
-            let sc = f.validate().map_err(|e| e.in_file(&path))?;
+            let sc = f.validate().map_err(|e| e.in_file(path))?;
             jobs.push((ci, r, sc));
         }
     }
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("sweep-{}", base_file.name),
-        "sweep.csv",
-        a.force,
-    )?;
-    let pb = crate::common::progress_bar(jobs.len() as u64, a.quiet);
-    pb.set_message("runs");
-    struct Out {
-        cell: usize,
-        run: u64,
-        seed: u64,
-        segregated: bool,
-        first: Option<u64>,
-        settled: Option<u64>,
-        final_error: f64,
-        dropped: u64,
-        delivered: u64,
+    Ok(jobs)
+}
+
+/// Run one scenario to its end.
+fn simulate(cell: usize, run: u64, sc: Scenario) -> Out {
+    let seed = sc.seed;
+    let mut sim = AnySim::new(sc);
+    while !sim.is_done() {
+        sim.step(None).expect("no recorder, no I/O");
     }
-    let outs: Vec<Out> = jobs
-        .into_par_iter()
-        .map(|(cell, run, sc)| {
-            let seed = sc.seed;
-            let mut sim = AnySim::new(sc);
-            while !sim.is_done() {
-                sim.step(None).expect("no recorder, no I/O");
-            }
-            let p = sim.progress();
-            let t = sim.traffic();
-            pb.inc(1);
-            Out {
-                cell,
-                run,
-                seed,
-                segregated: p.last.is_some_and(|(e, _)| e.segregated()),
-                first: p.first_segregated_tick,
-                settled: p.settled_tick,
-                final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
-                dropped: t.dropped_loss + t.dropped_partition + t.dropped_overflow,
-                delivered: t.delivered,
-            }
-        })
-        .collect();
-    pb.finish_and_clear();
-    let opt = |v: Option<u64>| v.map_or(String::new(), |t| t.to_string());
+    let p = sim.progress();
+    let t = sim.traffic();
+    Out {
+        cell,
+        run,
+        seed,
+        segregated: p.last.is_some_and(|(e, _)| e.segregated()),
+        first: p.first_segregated_tick,
+        settled: p.settled_tick,
+        final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
+        dropped: t.dropped_loss + t.dropped_partition + t.dropped_overflow,
+        delivered: t.delivered,
+    }
+}
+
+/// Write `sweep.csv`: the axes' values, then one run's outcome, per line.
+fn write_csv(
+    dir: &Path,
+    keys: &[&str],
+    cells: &[Vec<toml::Value>],
+    outs: &[Out],
+) -> std::io::Result<()> {
+    let opt = crate::table::opt;
     let mut csv = std::fs::File::create(dir.join("sweep.csv"))?;
-    let keys: Vec<&str> = axes.iter().map(|a| a.key.as_str()).collect();
     writeln!(
         csv,
         "{}{}run,seed,segregated,first_segregated_tick,settled_tick,final_error,messages_dropped,messages_delivered",
         keys.join(","),
         if keys.is_empty() { "" } else { "," }
     )?;
-    for o in &outs {
+    for o in outs {
         let vals: Vec<String> = cells[o.cell].iter().map(|v| v.to_string()).collect();
         writeln!(
             csv,
@@ -250,6 +298,11 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
             o.delivered
         )?;
     }
+    Ok(())
+}
+
+/// Print the console table: one line per cell.
+fn print_table(keys: &[&str], cells: &[Vec<toml::Value>], outs: &[Out]) {
     println!(
         "{:<32} {:>10} {:>22} {:>17} {:>12}",
         keys.join(" "),
@@ -261,11 +314,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
     for (ci, cell) in cells.iter().enumerate() {
         let sel: Vec<&Out> = outs.iter().filter(|o| o.cell == ci).collect();
         let seg = sel.iter().filter(|o| o.segregated).count();
-        let mut firsts: Vec<u64> = sel.iter().filter_map(|o| o.first).collect();
-        firsts.sort_unstable();
-        let med = firsts
-            .get(firsts.len() / 2)
-            .map_or("-".into(), |t| t.to_string());
+        let med = crate::table::median(sel.iter().filter_map(|o| o.first).collect());
         let err = sel.iter().map(|o| o.final_error).sum::<f64>() / sel.len() as f64;
         let dropped = sel.iter().map(|o| o.dropped).sum::<u64>() / sel.len() as u64;
         let label: Vec<String> = cell.iter().map(|v| v.to_string()).collect();
@@ -279,12 +328,4 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
             dropped
         );
     }
-    println!("table: {}", dir.join("sweep.csv").display());
-    match swarmseg_viz::render_sweep(&dir) {
-        Ok(p) => println!("figure: {}", p.display()),
-        Err(e) => {
-            eprintln!("warning: the table is complete, but its heatmap could not be drawn: {e}")
-        }
-    }
-    Ok(ExitCode::SUCCESS)
 }

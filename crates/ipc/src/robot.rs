@@ -175,79 +175,18 @@ pub fn run_robot<C: Controller>(
     let mut action: Action<C::Msg> = Action::default();
     let world_pid = link.info.world_pid;
     loop {
-        let mut stop = false;
-        let mut woke = false;
-        match link.tick_listener.timed_wait(
-            |e| {
-                woke = true;
-                stop |= e.id == EventId::new(EVENT_STOP);
-            },
-            WORLD_CHECK,
-        ) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-            Err(e) => {
-                return Err(IpcError::Iceoryx {
-                    what: "wait for tick",
-                    detail: format!("{e:?}"),
-                });
-            }
-        }
+        let (woke, stop) = wait_for_tick(link)?;
         loop {
-            let sample = match link.obs_sub.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) => break,
-                Err(e) => {
-                    return Err(IpcError::Iceoryx {
-                        what: "receive observation",
-                        detail: format!("{e:?}"),
-                    });
-                }
+            let (h, round, obs) = match receive(link, &mut stats)? {
+                Received::Empty => break,
+                Received::Stop => return Ok(stats),
+                Received::Rejected => continue,
+                Received::Observation { header, round, obs } => (header, round, obs),
             };
-            let h = *sample.user_header();
-            let body: &[u8] = sample.payload();
-            if h.run != link.tag || h.robot != link.robot || h.body_len as usize != body.len() {
-                stats.rejected += 1;
-                continue;
-            }
-            let round = match Kind::from_u32(h.kind) {
-                Some(Kind::Stop) => return Ok(stats),
-                Some(Kind::Observation) => None,
-                Some(Kind::RoundObservation) => Some(h.round),
-                _ => {
-                    stats.rejected += 1;
-                    continue;
-                }
-            };
-            let Ok(obs) = wire::decode::<ObservationWire>(body) else {
-                stats.rejected += 1;
-                continue;
-            };
-            drop(sample);
             if obs.group != brain.group.0 {
                 brain.regroup(swarmseg_core::GroupId(obs.group));
             }
-            messages.clear();
-            deliveries.clear();
-            for d in &obs.deliveries {
-                let (Some(ch), Some(bytes)) = (
-                    Channel::from_index(d.channel),
-                    obs.messages.get(d.index as usize),
-                ) else {
-                    stats.rejected += 1;
-                    continue;
-                };
-                match wire::decode::<C::Msg>(bytes) {
-                    Ok(m) => {
-                        deliveries.push(Delivery {
-                            from: RobotId(d.from),
-                            channel: ch,
-                            index: messages.len() as u32,
-                        });
-                        messages.push(m);
-                    }
-                    Err(_) => stats.rejected += 1,
-                }
-            }
+            decode_inbox::<C::Msg>(&obs, &mut messages, &mut deliveries, &mut stats);
             let observation = Observation {
                 tick: h.tick,
                 time: obs.time,
@@ -264,30 +203,7 @@ pub fn run_robot<C: Controller>(
                 None => brain.step(dt, &observation, &mut action),
                 Some(r) => brain.round(dt, r, &observation, &mut action),
             }
-            let mut outbox: [Option<Vec<u8>>; Channel::COUNT] = [None, None, None, None];
-            for (c, slot) in action.outbox.iter_mut().enumerate() {
-                if let Some(m) = slot.take() {
-                    let mut b = Vec::new();
-                    wire::encode(&m, &mut b);
-                    outbox[c] = Some(b);
-                }
-            }
-            let a = ActionWire {
-                accel: action.accel.into(),
-                columns: action.columns,
-                virtual_point: action.virtual_point.map(Into::into),
-                outbox,
-            };
-            wire::encode(&a, &mut link.buf);
-            match round {
-                None => link.publish(h.tick, 0, Kind::Action)?,
-                Some(r) => link.publish(h.tick, r, Kind::RoundAction)?,
-            }
-            ice!(
-                link.done_notifier
-                    .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
-                "notify action"
-            )?;
+            publish_action(link, &mut action, h.tick, round)?;
             if round.is_none() {
                 stats.ticks += 1;
             }
@@ -302,4 +218,145 @@ pub fn run_robot<C: Controller>(
             return Err(IpcError::WorldGone(pid));
         }
     }
+}
+
+/// Wait up to [`WORLD_CHECK`] for the world's wake-up: (woken at all, told to stop).
+fn wait_for_tick(link: &RobotLink) -> Result<(bool, bool), IpcError> {
+    let mut stop = false;
+    let mut woke = false;
+    match link.tick_listener.timed_wait(
+        |e| {
+            woke = true;
+            stop |= e.id == EventId::new(EVENT_STOP);
+        },
+        WORLD_CHECK,
+    ) {
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+        Err(e) => {
+            return Err(IpcError::Iceoryx {
+                what: "wait for tick",
+                detail: format!("{e:?}"),
+            });
+        }
+    }
+    Ok((woke, stop))
+}
+
+/// What one [`receive`] found.
+enum Received {
+    /// No sample waiting.
+    Empty,
+    /// The world says stop.
+    Stop,
+    /// A sample that was not for this robot or did not decode (counted in `rejected`).
+    Rejected,
+    /// An observation of a tick (`round` None) or of a message round.
+    Observation {
+        header: Header,
+        round: Option<u32>,
+        obs: ObservationWire,
+    },
+}
+
+/// Take the next observation sample, check its header and kind, and decode it.
+fn receive(link: &mut RobotLink, stats: &mut RobotStats) -> Result<Received, IpcError> {
+    let sample = match link.obs_sub.receive() {
+        Ok(Some(s)) => s,
+        Ok(None) => return Ok(Received::Empty),
+        Err(e) => {
+            return Err(IpcError::Iceoryx {
+                what: "receive observation",
+                detail: format!("{e:?}"),
+            });
+        }
+    };
+    let h = *sample.user_header();
+    let body: &[u8] = sample.payload();
+    if h.run != link.tag || h.robot != link.robot || h.body_len as usize != body.len() {
+        stats.rejected += 1;
+        return Ok(Received::Rejected);
+    }
+    let round = match Kind::from_u32(h.kind) {
+        Some(Kind::Stop) => return Ok(Received::Stop),
+        Some(Kind::Observation) => None,
+        Some(Kind::RoundObservation) => Some(h.round),
+        _ => {
+            stats.rejected += 1;
+            return Ok(Received::Rejected);
+        }
+    };
+    let Ok(obs) = wire::decode::<ObservationWire>(body) else {
+        stats.rejected += 1;
+        return Ok(Received::Rejected);
+    };
+    Ok(Received::Observation {
+        header: h,
+        round,
+        obs,
+    })
+}
+
+/// Decode the observation's deliveries into the reused inbox buffers (rejecting bad ones).
+fn decode_inbox<M: serde::de::DeserializeOwned>(
+    obs: &ObservationWire,
+    messages: &mut Vec<M>,
+    deliveries: &mut Vec<Delivery>,
+    stats: &mut RobotStats,
+) {
+    messages.clear();
+    deliveries.clear();
+    for d in &obs.deliveries {
+        let (Some(ch), Some(bytes)) = (
+            Channel::from_index(d.channel),
+            obs.messages.get(d.index as usize),
+        ) else {
+            stats.rejected += 1;
+            continue;
+        };
+        match wire::decode::<M>(bytes) {
+            Ok(m) => {
+                deliveries.push(Delivery {
+                    from: RobotId(d.from),
+                    channel: ch,
+                    index: messages.len() as u32,
+                });
+                messages.push(m);
+            }
+            Err(_) => stats.rejected += 1,
+        }
+    }
+}
+
+/// Encode `action` (taking its outbox) and publish it as the answer to `tick` / `round`.
+fn publish_action<M: serde::Serialize>(
+    link: &mut RobotLink,
+    action: &mut Action<M>,
+    tick: u64,
+    round: Option<u32>,
+) -> Result<(), IpcError> {
+    let mut outbox: [Option<Vec<u8>>; Channel::COUNT] = [None, None, None, None];
+    for (c, slot) in action.outbox.iter_mut().enumerate() {
+        if let Some(m) = slot.take() {
+            let mut b = Vec::new();
+            wire::encode(&m, &mut b);
+            outbox[c] = Some(b);
+        }
+    }
+    let a = ActionWire {
+        accel: action.accel.into(),
+        columns: action.columns,
+        virtual_point: action.virtual_point.map(Into::into),
+        outbox,
+    };
+    wire::encode(&a, &mut link.buf);
+    match round {
+        None => link.publish(tick, 0, Kind::Action)?,
+        Some(r) => link.publish(tick, r, Kind::RoundAction)?,
+    }
+    ice!(
+        link.done_notifier
+            .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
+        "notify action"
+    )?;
+    Ok(())
 }

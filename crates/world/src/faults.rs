@@ -255,40 +255,13 @@ impl FaultsFile {
 
     pub fn validate(&self, n: usize, groups: usize) -> Result<Faults, WorldError> {
         let mut f = Faults {
-            channels: [true; Channel::COUNT],
+            channels: self.channels(),
             edge: (0.0, 2.0),
             ..Faults::default()
         };
-        if let Some(chs) = &self.channels {
-            f.channels = [false; Channel::COUNT];
-            for ch in chs {
-                f.channels[ch.index()] = true;
-            }
-        }
-        match &self.loss {
-            None => {}
-            Some(LossFile::Bernoulli { p, edge, exponent }) => {
-                f.loss = Some(Loss::Bernoulli {
-                    p: prob("faults.loss.p", *p)?,
-                });
-                f.edge = (prob("faults.loss.edge", *edge)?, *exponent);
-            }
-            Some(LossFile::GilbertElliott {
-                p_good_bad,
-                p_bad_good,
-                loss_good,
-                loss_bad,
-                edge,
-                exponent,
-            }) => {
-                f.loss = Some(Loss::GilbertElliott {
-                    p_gb: prob("faults.loss.p_good_bad", *p_good_bad)?,
-                    p_bg: prob("faults.loss.p_bad_good", *p_bad_good)?,
-                    loss_good: prob("faults.loss.loss_good", *loss_good)?,
-                    loss_bad: prob("faults.loss.loss_bad", *loss_bad)?,
-                });
-                f.edge = (prob("faults.loss.edge", *edge)?, *exponent);
-            }
+        if let Some((loss, edge)) = self.loss()? {
+            f.loss = Some(loss);
+            f.edge = edge;
         }
         if !(f.edge.1.is_finite() && f.edge.1 > 0.0) {
             return Err(WorldError::invalid(
@@ -297,7 +270,67 @@ impl FaultsFile {
                 "must be > 0",
             ));
         }
-        f.delay = match &self.delay {
+        f.delay = self.delay()?;
+        f.duplicate = prob("faults.duplicate", self.duplicate)?;
+        f.queue = self.queue()?;
+        if let Some(std) = self.noise()? {
+            f.position_std = std;
+        }
+        for (k, p) in self.partition.iter().enumerate() {
+            f.partitions.push(partition(k, p, n)?);
+        }
+        for (k, r) in self.robot.iter().enumerate() {
+            f.robots
+                .push((r.tick, r.robot, robot_fault(k, r, n, groups)?));
+        }
+        f.robots.sort_by_key(|(t, r, _)| (*t, *r));
+        Ok(f)
+    }
+
+    /// The channels subject to faults: all of them unless `channels` lists some.
+    fn channels(&self) -> [bool; Channel::COUNT] {
+        let Some(chs) = &self.channels else {
+            return [true; Channel::COUNT];
+        };
+        let mut on = [false; Channel::COUNT];
+        for ch in chs {
+            on[ch.index()] = true;
+        }
+        on
+    }
+
+    /// The loss model and its (edge, exponent), if `loss` is given; probabilities checked.
+    fn loss(&self) -> Result<Option<(Loss, (f64, f64))>, WorldError> {
+        Ok(match &self.loss {
+            None => None,
+            Some(LossFile::Bernoulli { p, edge, exponent }) => Some((
+                Loss::Bernoulli {
+                    p: prob("faults.loss.p", *p)?,
+                },
+                (prob("faults.loss.edge", *edge)?, *exponent),
+            )),
+            Some(LossFile::GilbertElliott {
+                p_good_bad,
+                p_bad_good,
+                loss_good,
+                loss_bad,
+                edge,
+                exponent,
+            }) => Some((
+                Loss::GilbertElliott {
+                    p_gb: prob("faults.loss.p_good_bad", *p_good_bad)?,
+                    p_bg: prob("faults.loss.p_bad_good", *p_bad_good)?,
+                    loss_good: prob("faults.loss.loss_good", *loss_good)?,
+                    loss_bad: prob("faults.loss.loss_bad", *loss_bad)?,
+                },
+                (prob("faults.loss.edge", *edge)?, *exponent),
+            )),
+        })
+    }
+
+    /// The delay model, if `delay` is given; its bounds and mean checked.
+    fn delay(&self) -> Result<Option<Delay>, WorldError> {
+        Ok(match &self.delay {
             None => None,
             Some(DelayFile::Fixed { ticks }) => Some(Delay::Fixed(*ticks)),
             Some(DelayFile::Uniform { min, max }) => {
@@ -323,139 +356,153 @@ impl FaultsFile {
                     min: *min,
                 })
             }
-        };
-        f.duplicate = prob("faults.duplicate", self.duplicate)?;
-        if let Some(q) = self.queue {
-            if q == 0 {
-                return Err(WorldError::invalid(
-                    "faults.queue",
-                    0,
-                    "must be at least 1 message per link",
-                ));
-            }
-            f.queue = Some(q);
-        }
-        if let Some(nz) = &self.noise {
-            if !(nz.position_std.is_finite() && nz.position_std >= 0.0) {
-                return Err(WorldError::invalid(
-                    "faults.noise.position_std",
-                    nz.position_std,
-                    "must be ≥ 0 m",
-                ));
-            }
-            f.position_std = nz.position_std;
-        }
-        let robot_ok = |field: String, r: u32| {
-            if (r as usize) < n {
-                Ok(())
-            } else {
-                Err(WorldError::invalid(
-                    field,
-                    r,
-                    format!("must name a robot that exists (0..{n})"),
-                ))
-            }
-        };
-        for (k, p) in self.partition.iter().enumerate() {
-            if p.from >= p.to {
-                return Err(WorldError::invalid(
-                    format!("faults.partition[{k}].from"),
-                    p.from,
-                    format!("must be < to = {}", p.to),
-                ));
-            }
-            let given = [
-                p.half_plane.is_some(),
-                p.robots.is_some(),
-                p.isolate.is_some(),
-            ]
-            .iter()
-            .filter(|x| **x)
-            .count();
-            if given != 1 {
-                return Err(WorldError::invalid(
-                    format!("faults.partition[{k}]"),
-                    format!("{given} splits"),
-                    "must give exactly one of half_plane, robots, isolate",
-                ));
-            }
-            let split = if let Some(h) = p.half_plane {
-                if h.normal[0] == 0.0 && h.normal[1] == 0.0 {
-                    return Err(WorldError::invalid(
-                        format!("faults.partition[{k}].half_plane.normal"),
-                        "[0, 0]",
-                        "must be non-zero",
-                    ));
-                }
-                Split::HalfPlane {
-                    normal: h.normal,
-                    offset: h.offset,
-                }
-            } else {
-                let set: Vec<u32> = p
-                    .robots
-                    .clone()
-                    .unwrap_or_else(|| vec![p.isolate.unwrap_or(0)]);
-                let mut side = vec![false; n];
-                for &r in &set {
-                    robot_ok(format!("faults.partition[{k}].robots"), r)?;
-                    side[r as usize] = true;
-                }
-                Split::Set(side)
-            };
-            f.partitions.push(Partition {
-                from: p.from,
-                to: p.to,
-                split,
-            });
-        }
-        for (k, r) in self.robot.iter().enumerate() {
-            robot_ok(format!("faults.robot[{k}].robot"), r.robot)?;
-            let fault = match r.kind {
-                RobotFaultKind::Crash => RobotFault::Crash,
-                RobotFaultKind::Freeze => {
-                    let t = r.ticks.ok_or_else(|| {
-                        WorldError::invalid(
-                            format!("faults.robot[{k}].ticks"),
-                            "missing",
-                            "is required by kind = \"freeze\"",
-                        )
-                    })?;
-                    if t == 0 {
-                        return Err(WorldError::invalid(
-                            format!("faults.robot[{k}].ticks"),
-                            0,
-                            "must be at least 1",
-                        ));
-                    }
-                    RobotFault::Freeze { ticks: t }
-                }
-                RobotFaultKind::Join => RobotFault::Join {
-                    position: r.position,
-                },
-                RobotFaultKind::Regroup => {
-                    let g = r.group.ok_or_else(|| {
-                        WorldError::invalid(
-                            format!("faults.robot[{k}].group"),
-                            "missing",
-                            "is required by kind = \"regroup\"",
-                        )
-                    })?;
-                    if g as usize >= groups {
-                        return Err(WorldError::invalid(
-                            format!("faults.robot[{k}].group"),
-                            g,
-                            format!("must name a group that exists (0..{groups})"),
-                        ));
-                    }
-                    RobotFault::Regroup { group: g }
-                }
-            };
-            f.robots.push((r.tick, r.robot, fault));
-        }
-        f.robots.sort_by_key(|(t, r, _)| (*t, *r));
-        Ok(f)
+        })
     }
+
+    /// The per-link queue bound, if `queue` is given (at least 1).
+    fn queue(&self) -> Result<Option<u32>, WorldError> {
+        match self.queue {
+            Some(0) => Err(WorldError::invalid(
+                "faults.queue",
+                0,
+                "must be at least 1 message per link",
+            )),
+            q => Ok(q),
+        }
+    }
+
+    /// The position noise's standard deviation, if `noise` is given (finite, ≥ 0).
+    fn noise(&self) -> Result<Option<f64>, WorldError> {
+        let Some(nz) = &self.noise else {
+            return Ok(None);
+        };
+        if !(nz.position_std.is_finite() && nz.position_std >= 0.0) {
+            return Err(WorldError::invalid(
+                "faults.noise.position_std",
+                nz.position_std,
+                "must be ≥ 0 m",
+            ));
+        }
+        Ok(Some(nz.position_std))
+    }
+}
+
+/// Check that robot `r`, named by `field`, is one of the `n` robots.
+fn robot_ok(field: String, r: u32, n: usize) -> Result<(), WorldError> {
+    if (r as usize) < n {
+        Ok(())
+    } else {
+        Err(WorldError::invalid(
+            field,
+            r,
+            format!("must name a robot that exists (0..{n})"),
+        ))
+    }
+}
+
+/// The `k`-th partition: its window and exactly one split, checked against the `n` robots.
+fn partition(k: usize, p: &PartitionFile, n: usize) -> Result<Partition, WorldError> {
+    if p.from >= p.to {
+        return Err(WorldError::invalid(
+            format!("faults.partition[{k}].from"),
+            p.from,
+            format!("must be < to = {}", p.to),
+        ));
+    }
+    let given = [
+        p.half_plane.is_some(),
+        p.robots.is_some(),
+        p.isolate.is_some(),
+    ]
+    .iter()
+    .filter(|x| **x)
+    .count();
+    if given != 1 {
+        return Err(WorldError::invalid(
+            format!("faults.partition[{k}]"),
+            format!("{given} splits"),
+            "must give exactly one of half_plane, robots, isolate",
+        ));
+    }
+    let split = if let Some(h) = p.half_plane {
+        if h.normal[0] == 0.0 && h.normal[1] == 0.0 {
+            return Err(WorldError::invalid(
+                format!("faults.partition[{k}].half_plane.normal"),
+                "[0, 0]",
+                "must be non-zero",
+            ));
+        }
+        Split::HalfPlane {
+            normal: h.normal,
+            offset: h.offset,
+        }
+    } else {
+        let set: Vec<u32> = p
+            .robots
+            .clone()
+            .unwrap_or_else(|| vec![p.isolate.unwrap_or(0)]);
+        let mut side = vec![false; n];
+        for &r in &set {
+            robot_ok(format!("faults.partition[{k}].robots"), r, n)?;
+            side[r as usize] = true;
+        }
+        Split::Set(side)
+    };
+    Ok(Partition {
+        from: p.from,
+        to: p.to,
+        split,
+    })
+}
+
+/// The `k`-th robot fault, its robot, ticks and group checked (`n` robots, `groups` groups).
+fn robot_fault(
+    k: usize,
+    r: &RobotFaultFile,
+    n: usize,
+    groups: usize,
+) -> Result<RobotFault, WorldError> {
+    robot_ok(format!("faults.robot[{k}].robot"), r.robot, n)?;
+    Ok(match r.kind {
+        RobotFaultKind::Crash => RobotFault::Crash,
+        RobotFaultKind::Freeze => {
+            let t = r.ticks.ok_or_else(|| {
+                WorldError::invalid(
+                    format!("faults.robot[{k}].ticks"),
+                    "missing",
+                    "is required by kind = \"freeze\"",
+                )
+            })?;
+            if t == 0 {
+                return Err(WorldError::invalid(
+                    format!("faults.robot[{k}].ticks"),
+                    0,
+                    "must be at least 1",
+                ));
+            }
+            RobotFault::Freeze { ticks: t }
+        }
+        RobotFaultKind::Join => RobotFault::Join {
+            position: r.position,
+        },
+        RobotFaultKind::Regroup => {
+            let g = r.group.ok_or_else(|| {
+                WorldError::invalid(
+                    format!("faults.robot[{k}].group"),
+                    "missing",
+                    "is required by kind = \"regroup\"",
+                )
+            })?;
+            if g as usize >= groups {
+                return Err(WorldError::invalid(
+                    format!("faults.robot[{k}].group"),
+                    g,
+                    format!("must name a group that exists (0..{groups})"),
+                ));
+            }
+            RobotFault::Regroup { group: g }
+        }
+    })
 }
 
 impl Faults {
