@@ -248,6 +248,9 @@ fn prob(field: &str, v: f64) -> Result<f64, WorldError> {
     }
 }
 
+/// The distance-dependent extra loss of [`Faults::edge`]: (p_edge, exponent).
+type Edge = (f64, f64);
+
 impl FaultsFile {
     pub fn is_empty(&self) -> bool {
         self == &FaultsFile::default()
@@ -300,7 +303,7 @@ impl FaultsFile {
     }
 
     /// The loss model and its (edge, exponent), if `loss` is given; probabilities checked.
-    fn loss(&self) -> Result<Option<(Loss, (f64, f64))>, WorldError> {
+    fn loss(&self) -> Result<Option<(Loss, Edge)>, WorldError> {
         Ok(match &self.loss {
             None => None,
             Some(LossFile::Bernoulli { p, edge, exponent }) => Some((
