@@ -57,15 +57,6 @@ impl std::ops::AddAssign for Traffic {
     }
 }
 
-/// What every robot's routing of one tick shares (see [`Medium::route`]).
-struct RouteCx<'a> {
-    tick: u64,
-    positions: &'a [Vec3],
-    alive: &'a [bool],
-    faulty: bool,
-    range_senders: u64,
-}
-
 /// A copy in flight, due at `due`.
 #[derive(Debug, Clone)]
 struct Pending<M> {
@@ -168,6 +159,11 @@ impl<M: Clone> Medium<M> {
     /// Route the tick-`tick` broadcasts in `actions` (taking them out of the outboxes) on the
     /// tick-k `positions`; they become the inboxes of tick k + 1. Robots with `alive[i] = false`
     /// neither send nor receive.
+    ///
+    /// A numeric kernel kept whole (~130 lines): it is the engine's hot loop, and a split into
+    /// `#[inline]` helpers over a borrowed context measured 25–30 % slower per tick (radial
+    /// Scenario 2, N = 100 and 1,000, `cargo bench --bench engine_step`, A/B/A in one session:
+    /// 36.4 → 27.4 → 34.1 µs at N = 100).
     pub fn route(
         &mut self,
         tick: u64,
@@ -179,53 +175,6 @@ impl<M: Clone> Medium<M> {
         self.messages.clear();
         self.deliveries.clear();
         let mut t = Traffic::default();
-        let (used, range_senders) = self.take_outboxes(n, alive, actions, &mut t);
-        let faulty = self.faults.any_link_fault();
-        let mut due = if faulty {
-            self.pending.remove(&(tick + 1)).unwrap_or_default()
-        } else {
-            Vec::new()
-        };
-        due.sort_by_key(|p| p.receiver);
-        let mut due_at = 0;
-        self.grid
-            .rebuild(positions, alive, self.comm_radius, self.three_d);
-        self.offsets[0] = 0;
-        let cx = RouteCx {
-            tick,
-            positions,
-            alive,
-            faulty,
-            range_senders,
-        };
-        for i in 0..n {
-            self.generation += 1;
-            self.segment.clear();
-            if alive[i] {
-                for ch in Channel::ALL {
-                    if used[ch.index()] {
-                        self.offer_channel(&cx, i, ch, &mut t);
-                    } // else nobody broadcast on this channel this tick
-                }
-            }
-            self.take_due(i, alive, &due, &mut due_at);
-            self.close_inbox(i, faulty);
-        }
-        t.delivered = self.deliveries.len() as u64;
-        self.last = t;
-        self.total += t;
-    }
-
-    /// Move the outboxes of the `n` robots (the live ones' messages) into `messages`
-    /// and the slot table: (channels used, number of range senders).
-    #[inline]
-    fn take_outboxes(
-        &mut self,
-        n: usize,
-        alive: &[bool],
-        actions: &mut [Action<M>],
-        t: &mut Traffic,
-    ) -> ([bool; Channel::COUNT], u64) {
         let mut used = [false; Channel::COUNT];
         let mut range_senders = 0u64;
         for i in 0..n {
@@ -245,99 +194,109 @@ impl<M: Clone> Medium<M> {
                 }
             }
         }
-        (used, range_senders)
-    }
-
-    /// Offer live robot `i` the broadcasts on `ch` of the robots that reach it on that channel.
-    #[inline]
-    fn offer_channel(&mut self, cx: &RouteCx<'_>, i: usize, ch: Channel, t: &mut Traffic) {
-        let c = ch.index();
-        let (tick, positions, alive, faulty) = (cx.tick, cx.positions, cx.alive, cx.faulty);
-        match ch {
-            Channel::Range => {
-                let mut cand = std::mem::take(&mut self.scratch);
-                self.grid.within(positions, i, self.comm_radius, &mut cand);
-                let mut reached = 0;
-                for &j in &cand {
-                    if self.slot[j as usize][c] != NO_MSG {
-                        reached += 1;
-                        self.offer(tick, i, j as usize, ch, positions, faulty, t);
+        let faulty = self.faults.any_link_fault();
+        let mut due = if faulty {
+            self.pending.remove(&(tick + 1)).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        due.sort_by_key(|p| p.receiver);
+        let mut due_at = 0;
+        self.grid
+            .rebuild(positions, alive, self.comm_radius, self.three_d);
+        self.offsets[0] = 0;
+        for i in 0..n {
+            self.generation += 1;
+            let mut heard = 0;
+            self.segment.clear();
+            if alive[i] {
+                for ch in Channel::ALL {
+                    let c = ch.index();
+                    if !used[c] {
+                        continue; // nobody broadcast on this channel this tick
                     }
-                }
-                let own = u64::from(self.slot[i][c] != NO_MSG);
-                t.dropped_range += cx.range_senders - own - reached;
-                self.scratch = cand;
-            }
-            Channel::Topology => {
-                if let Some(g) = self.topology.take() {
-                    for &j in g.neighbors(i) {
-                        if alive[j as usize] && self.slot[j as usize][c] != NO_MSG {
-                            self.offer(tick, i, j as usize, ch, positions, faulty, t);
+                    match ch {
+                        Channel::Range => {
+                            let mut cand = std::mem::take(&mut self.scratch);
+                            self.grid.within(positions, i, self.comm_radius, &mut cand);
+                            let mut reached = 0;
+                            for &j in &cand {
+                                if self.slot[j as usize][c] != NO_MSG {
+                                    reached += 1;
+                                    self.offer(tick, i, j as usize, ch, positions, faulty, &mut t);
+                                }
+                            }
+                            let own = u64::from(self.slot[i][c] != NO_MSG);
+                            t.dropped_range += range_senders - own - reached;
+                            self.scratch = cand;
+                        }
+                        Channel::Topology => {
+                            if let Some(g) = self.topology.take() {
+                                for &j in g.neighbors(i) {
+                                    if alive[j as usize] && self.slot[j as usize][c] != NO_MSG {
+                                        self.offer(
+                                            tick, i, j as usize, ch, positions, faulty, &mut t,
+                                        );
+                                    }
+                                }
+                                self.topology = Some(g);
+                            }
+                        }
+                        Channel::Group | Channel::Global => {
+                            for j in 0..n {
+                                let same =
+                                    ch == Channel::Global || self.groups[j] == self.groups[i];
+                                if j != i && alive[j] && same && self.slot[j][c] != NO_MSG {
+                                    self.offer(tick, i, j, ch, positions, faulty, &mut t);
+                                }
+                            }
                         }
                     }
-                    self.topology = Some(g);
                 }
             }
-            Channel::Group | Channel::Global => {
-                for j in 0..positions.len() {
-                    let same = ch == Channel::Global || self.groups[j] == self.groups[i];
-                    if j != i && alive[j] && same && self.slot[j][c] != NO_MSG {
-                        self.offer(tick, i, j, ch, positions, faulty, t);
-                    }
+            // copies delayed from earlier ticks that are due now
+            while due_at < due.len() && (due[due_at].receiver as usize) < i {
+                due_at += 1; // receiver died meanwhile: the copy is lost
+            }
+            while due_at < due.len() && due[due_at].receiver as usize == i {
+                let p = &due[due_at];
+                let key = link_key(p.sender, p.receiver, p.channel);
+                if let Some(c) = self.in_flight.get_mut(&key) {
+                    *c = c.saturating_sub(1);
+                }
+                if alive[i] {
+                    self.segment.push((
+                        p.channel as u8,
+                        p.sender,
+                        p.sent_at,
+                        self.messages.len() as u32,
+                    ));
+                    self.messages.push(p.msg.clone());
+                }
+                due_at += 1;
+            }
+            if faulty {
+                self.segment.sort_unstable();
+            }
+            for k in 0..self.segment.len() {
+                let (c, j, _, idx) = self.segment[k];
+                let ch = Channel::from_index(c).expect("valid channel");
+                self.deliveries.push(Delivery {
+                    from: RobotId(j),
+                    channel: ch,
+                    index: idx,
+                });
+                if self.stamp[j as usize] != self.generation {
+                    self.stamp[j as usize] = self.generation;
+                    heard += 1;
                 }
             }
+            self.heard[i] = heard;
+            self.offsets[i + 1] = self.deliveries.len() as u32;
         }
-    }
-
-    /// Add to robot `i`'s segment the copies delayed from earlier ticks that are due now
-    /// (`due` sorted by receiver, `due_at` the cursor into it).
-    #[inline]
-    fn take_due(&mut self, i: usize, alive: &[bool], due: &[Pending<M>], due_at: &mut usize) {
-        while *due_at < due.len() && (due[*due_at].receiver as usize) < i {
-            *due_at += 1; // receiver died meanwhile: the copy is lost
-        }
-        while *due_at < due.len() && due[*due_at].receiver as usize == i {
-            let p = &due[*due_at];
-            let key = link_key(p.sender, p.receiver, p.channel);
-            if let Some(c) = self.in_flight.get_mut(&key) {
-                *c = c.saturating_sub(1);
-            }
-            if alive[i] {
-                self.segment.push((
-                    p.channel as u8,
-                    p.sender,
-                    p.sent_at,
-                    self.messages.len() as u32,
-                ));
-                self.messages.push(p.msg.clone());
-            }
-            *due_at += 1;
-        }
-    }
-
-    /// Turn robot `i`'s segment into its deliveries (sorted when faults may reorder them),
-    /// count the robots it heard from and close its inbox range.
-    #[inline]
-    fn close_inbox(&mut self, i: usize, faulty: bool) {
-        let mut heard = 0;
-        if faulty {
-            self.segment.sort_unstable();
-        }
-        for k in 0..self.segment.len() {
-            let (c, j, _, idx) = self.segment[k];
-            let ch = Channel::from_index(c).expect("valid channel");
-            self.deliveries.push(Delivery {
-                from: RobotId(j),
-                channel: ch,
-                index: idx,
-            });
-            if self.stamp[j as usize] != self.generation {
-                self.stamp[j as usize] = self.generation;
-                heard += 1;
-            }
-        }
-        self.heard[i] = heard;
-        self.offsets[i + 1] = self.deliveries.len() as u32;
+        t.delivered = self.deliveries.len() as u64;
+        self.last = t;
+        self.total += t;
     }
 
     /// Offer j's broadcast on `ch` to i: deliver it now, hold it for later, or drop it.
