@@ -239,7 +239,13 @@ impl<C: Controller> RobotBrain<C> {
         out: &mut Action<C::Msg>,
     ) {
         out.clear();
-        let mut ctx = StepCtx {
+        let (controller, mut ctx) = self.split(dt, obs);
+        controller.round(&mut ctx, round, obs, out);
+    }
+
+    /// The controller and the ctx of this observation, borrowed apart.
+    fn split(&mut self, dt: f64, obs: &Observation<'_, C::Msg>) -> (&mut C, StepCtx<'_>) {
+        let ctx = StepCtx {
             tick: obs.tick,
             time: obs.time,
             dt,
@@ -247,20 +253,13 @@ impl<C: Controller> RobotBrain<C> {
             group: self.group,
             rng: &mut self.rng,
         };
-        self.controller.round(&mut ctx, round, obs, out);
+        (&mut self.controller, ctx)
     }
 
     /// One control step: clear `out`, build the ctx from the observation, call the controller.
     pub fn step(&mut self, dt: f64, obs: &Observation<'_, C::Msg>, out: &mut Action<C::Msg>) {
         out.clear();
-        let mut ctx = StepCtx {
-            tick: obs.tick,
-            time: obs.time,
-            dt,
-            robot: self.robot,
-            group: self.group,
-            rng: &mut self.rng,
-        };
-        self.controller.step(&mut ctx, obs, out);
+        let (controller, mut ctx) = self.split(dt, obs);
+        controller.step(&mut ctx, obs, out);
     }
 }

@@ -42,7 +42,10 @@ fn bench(c: &mut Criterion) {
     g.sample_size(20);
     for (label, f) in [
         ("2D 12x5", scaled("abstraction-4x5.toml", 12, 5, 20.0, 2.0)),
-        ("3D 20x7", scaled("abstraction-3d-5x5.toml", 20, 7, 25.0, 3.0)),
+        (
+            "3D 20x7",
+            scaled("abstraction-3d-5x5.toml", 20, 7, 25.0, 3.0),
+        ),
     ] {
         let n: u32 = f.groups.sizes.iter().sum();
         let mut s = warm(&f, 300);

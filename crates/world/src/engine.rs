@@ -475,22 +475,36 @@ impl<M: Clone> Engine<M> {
     /// observation with the inbox of round `round − 1` (empty at round 0), and the round's
     /// outboxes to fill. Call [`Engine::route_round`] after every round but the last.
     pub fn round_senses(&mut self, round: u32) -> (Senses<'_, M>, &mut [Action<M>], &[bool]) {
-        let medium = self
-            .round_medium
-            .as_ref()
-            .expect("round_senses called for a controller without rounds");
-        let senses = Senses {
+        let senses = Self::round_view(
+            self.tick,
+            &self.scenario,
+            &self.states,
+            self.round_medium.as_ref(),
+            round,
+        );
+        (senses, &mut self.round_actions, &self.roster.active)
+    }
+
+    /// The sense view of round `round`: the rounds' medium, an empty inbox at round 0.
+    fn round_view<'a>(
+        tick: u64,
+        scenario: &'a Scenario,
+        states: &'a [BodyState],
+        medium: Option<&'a Medium<M>>,
+        round: u32,
+    ) -> Senses<'a, M> {
+        let medium = medium.expect("communication rounds asked of a controller without rounds");
+        Senses {
             empty_inbox: round == 0,
             ..Senses::of(
-                self.tick,
-                self.scenario.dt,
-                &self.states,
+                tick,
+                scenario.dt,
+                states,
                 medium,
-                &self.scenario.faults,
-                self.scenario.seed,
+                &scenario.faults,
+                scenario.seed,
             )
-        };
-        (senses, &mut self.round_actions, &self.roster.active)
+        }
     }
 
     /// The round outboxes to fill (a driver that receives them over IPC).
@@ -515,21 +529,13 @@ impl<M: Clone> Engine<M> {
 
     /// Robot i's observation in round `round` (an IPC driver).
     pub fn round_observation(&self, i: usize, round: u32) -> Observation<'_, M> {
-        let medium = self
-            .round_medium
-            .as_ref()
-            .expect("round_observation called for a controller without rounds");
-        Senses {
-            empty_inbox: round == 0,
-            ..Senses::of(
-                self.tick,
-                self.scenario.dt,
-                &self.states,
-                medium,
-                &self.scenario.faults,
-                self.scenario.seed,
-            )
-        }
+        Self::round_view(
+            self.tick,
+            &self.scenario,
+            &self.states,
+            self.round_medium.as_ref(),
+            round,
+        )
         .observation(i)
     }
 
