@@ -306,12 +306,17 @@ impl BridgeConfig {
     }
 
     fn check(&self, path: &str) -> Result<(), ConfigError> {
-        let bad = |field: &str, value: String, constraint: &str| ConfigError::Invalid {
-            path: path.into(),
-            field: field.into(),
-            value,
-            constraint: constraint.into(),
-        };
+        self.check_zenoh(path)?;
+        self.check_defaults(path)?;
+        self.check_positive(path)?;
+        self.check_safety(path)?;
+        self.check_robots(path)
+    }
+
+    /// The zenoh mode, its endpoints and the node name.
+    fn check_zenoh(&self, path: &str) -> Result<(), ConfigError> {
+        let bad =
+            |field: &str, value: String, constraint: &str| invalid(path, field, value, constraint);
         if !matches!(self.zenoh.mode.as_str(), "client" | "peer") {
             return Err(bad(
                 "zenoh.mode",
@@ -349,6 +354,13 @@ impl BridgeConfig {
                 "must be a ROS 2 node name: letters, digits and '_'",
             ));
         }
+        Ok(())
+    }
+
+    /// The default command and feedback message types.
+    fn check_defaults(&self, path: &str) -> Result<(), ConfigError> {
+        let bad =
+            |field: &str, value: String, constraint: &str| invalid(path, field, value, constraint);
         let d = &self.defaults;
         if !matches!(d.command, MsgType::Twist | MsgType::TwistStamped) {
             return Err(bad(
@@ -364,6 +376,14 @@ impl BridgeConfig {
                 "must be \"odometry\" or \"pose_stamped\"",
             ));
         }
+        Ok(())
+    }
+
+    /// The lengths, speeds, gains and periods that must be finite and > 0.
+    fn check_positive(&self, path: &str) -> Result<(), ConfigError> {
+        let bad =
+            |field: &str, value: String, constraint: &str| invalid(path, field, value, constraint);
+        let d = &self.defaults;
         for (f, v) in [
             ("defaults.projection_distance", d.projection_distance),
             ("defaults.wheel_radius", d.wheel_radius),
@@ -385,6 +405,13 @@ impl BridgeConfig {
                 return Err(bad(f, v.to_string(), "must be > 0"));
             }
         }
+        Ok(())
+    }
+
+    /// The stop repeats, the pose age and the arena's corners.
+    fn check_safety(&self, path: &str) -> Result<(), ConfigError> {
+        let bad =
+            |field: &str, value: String, constraint: &str| invalid(path, field, value, constraint);
         if self.safety.stop_repeats == 0 {
             return Err(bad(
                 "safety.stop_repeats",
@@ -418,6 +445,13 @@ impl BridgeConfig {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// No robot id twice.
+    fn check_robots(&self, path: &str) -> Result<(), ConfigError> {
+        let bad =
+            |field: &str, value: String, constraint: &str| invalid(path, field, value, constraint);
         let mut seen = std::collections::BTreeSet::new();
         for (k, r) in self.robots.iter().enumerate() {
             if !seen.insert(r.id) {
@@ -474,6 +508,16 @@ impl BridgeConfig {
             });
         }
         Ok(out)
+    }
+}
+
+/// The [`ConfigError::Invalid`] for `field` of the file at `path`.
+fn invalid(path: &str, field: &str, value: String, constraint: &str) -> ConfigError {
+    ConfigError::Invalid {
+        path: path.into(),
+        field: field.into(),
+        value,
+        constraint: constraint.into(),
     }
 }
 

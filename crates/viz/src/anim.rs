@@ -6,7 +6,7 @@
 //! group colours come out exact. Each frame after the first stores only the rectangle that
 //! changed, with unchanged pixels transparent, which keeps the file small.
 
-use crate::data::Run;
+use crate::data::{Frame, Run};
 use crate::draw::{SceneOpts, draw_scene, equal_chart, rgb, scene_bounds};
 use crate::error::draw_err;
 use crate::palette::{self, group_rgb};
@@ -128,60 +128,13 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
         rgb_buf.fill(255);
         {
             let root = BitMapBackend::with_buffer(&mut rgb_buf, (w, h)).into_drawing_area();
-            let r = (|| {
-                root.fill(&WHITE)?;
-                let (title, rest) = root.split_vertically(TITLE_H);
-                let (plot, legend) = rest.split_vertically(h - TITLE_H - LEGEND_H);
-                let err = run.metrics.col("tick").and_then(|t| {
-                    let i = t.iter().rposition(|v| *v <= frame.tick as f64)?;
-                    run.metrics.col("segregation_error").map(|e| e[i])
-                });
-                let mut text = format!(
-                    "{}  tick {}  t = {:.1} s",
-                    run.scenario.name, frame.tick, frame.time
-                );
-                if let Some(e) = err {
-                    text.push_str(&format!("  error {e:.3}"));
-                }
-                title.draw(&Text::new(text, (12, 12), font(16)))?;
-                let mut chart = equal_chart(&plot, bounds, 8, None)?;
-                draw_scene(&mut chart, run, frame, &opts)?;
-                // One row of group swatches.
-                let per = ((w as i32 - 20) / groups as i32).clamp(14, 70);
-                for k in 0..groups {
-                    let x = 12 + k as i32 * per;
-                    if x + 12 > w as i32 {
-                        break;
-                    }
-                    legend.draw(&Circle::new((x + 5, 14), 5, rgb(group_rgb(k)).filled()))?;
-                    let label = if per >= 70 {
-                        format!("group {}", k + 1)
-                    } else {
-                        format!("{}", k + 1)
-                    };
-                    if per >= 30 {
-                        legend.draw(&Text::new(label, (x + 14, 6), font(13)))?;
-                    }
-                }
-                root.present()
-            })();
-            r.map_err(draw_err(&path))?;
+            draw_frame(&root, run, frame, &opts, bounds).map_err(draw_err(&path))?;
         }
         for (i, px) in rgb_buf.chunks_exact(3).enumerate() {
             idx[i] = q.index((px[0], px[1], px[2]));
         }
         let delay = if n + 1 == frames.len() { 200 } else { delay };
-        let gif_frame = match &prev {
-            None => gif::Frame {
-                width: w as u16,
-                height: h as u16,
-                buffer: Cow::Borrowed(&idx),
-                delay,
-                dispose: gif::DisposalMethod::Keep,
-                ..gif::Frame::default()
-            },
-            Some(p) => delta_frame(p, &idx, w as usize, h as usize, delay),
-        };
+        let gif_frame = gif_frame(prev.as_deref(), &idx, delay);
         enc.write_frame(&gif_frame).map_err(enc_err)?;
         match &mut prev {
             Some(p) => p.copy_from_slice(&idx),
@@ -190,6 +143,82 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
     }
     enc.into_inner().map_err(enc_err)?;
     Ok(path)
+}
+
+/// One frame of the animation on `root`: the title line, the scene and the group swatches.
+fn draw_frame<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    run: &Run,
+    frame: &Frame,
+    opts: &SceneOpts,
+    bounds: [f64; 4],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (_, h) = GIF_SIZE;
+    root.fill(&WHITE)?;
+    let (title, rest) = root.split_vertically(TITLE_H);
+    let (plot, legend) = rest.split_vertically(h - TITLE_H - LEGEND_H);
+    title.draw(&Text::new(frame_title(run, frame), (12, 12), font(16)))?;
+    let mut chart = equal_chart(&plot, bounds, 8, None)?;
+    draw_scene(&mut chart, run, frame, opts)?;
+    draw_swatches(&legend, run.trajectory.group_count.max(1))?;
+    root.present()
+}
+
+/// The title line: scenario, tick, time, and the segregation error at that tick if logged.
+fn frame_title(run: &Run, frame: &Frame) -> String {
+    let err = run.metrics.col("tick").and_then(|t| {
+        let i = t.iter().rposition(|v| *v <= frame.tick as f64)?;
+        run.metrics.col("segregation_error").map(|e| e[i])
+    });
+    let mut text = format!(
+        "{}  tick {}  t = {:.1} s",
+        run.scenario.name, frame.tick, frame.time
+    );
+    if let Some(e) = err {
+        text.push_str(&format!("  error {e:.3}"));
+    }
+    text
+}
+
+/// One row of group swatches, labelled as far as they fit.
+fn draw_swatches<DB: DrawingBackend>(
+    legend: &DrawingArea<DB, plotters::coord::Shift>,
+    groups: usize,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (w, _) = GIF_SIZE;
+    let per = ((w as i32 - 20) / groups as i32).clamp(14, 70);
+    for k in 0..groups {
+        let x = 12 + k as i32 * per;
+        if x + 12 > w as i32 {
+            break;
+        }
+        legend.draw(&Circle::new((x + 5, 14), 5, rgb(group_rgb(k)).filled()))?;
+        let label = if per >= 70 {
+            format!("group {}", k + 1)
+        } else {
+            format!("{}", k + 1)
+        };
+        if per >= 30 {
+            legend.draw(&Text::new(label, (x + 14, 6), font(13)))?;
+        }
+    }
+    Ok(())
+}
+
+/// The GIF frame for `idx`: the whole picture first, then only what changed since `prev`.
+fn gif_frame<'a>(prev: Option<&[u8]>, idx: &'a [u8], delay: u16) -> gif::Frame<'a> {
+    let (w, h) = GIF_SIZE;
+    match prev {
+        None => gif::Frame {
+            width: w as u16,
+            height: h as u16,
+            buffer: Cow::Borrowed(idx),
+            delay,
+            dispose: gif::DisposalMethod::Keep,
+            ..gif::Frame::default()
+        },
+        Some(p) => delta_frame(p, idx, w as usize, h as usize, delay),
+    }
 }
 
 /// The changed rectangle of `cur` against `prev`, unchanged pixels transparent.

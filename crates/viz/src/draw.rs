@@ -206,106 +206,182 @@ pub(crate) fn draw_scene<DB: DrawingBackend>(
     opts: &SceneOpts,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let robots: Vec<_> = frame.robots.iter().filter(|r| finite(r)).collect();
-    let pos = |r: &crate::data::Robot| (r.x as f64, r.y as f64);
     if opts.topology && !run.scenario.topology.is_empty() {
-        let by_id: std::collections::HashMap<u32, (f64, f64)> =
-            robots.iter().map(|r| (r.id, pos(r))).collect();
-        chart.draw_series(run.scenario.topology.iter().filter_map(|(a, b)| {
-            let (pa, pb) = (by_id.get(a)?, by_id.get(b)?);
-            Some(PathElement::new(
-                vec![*pa, *pb],
-                rgb(palette::TOPOLOGY).stroke_width(1),
-            ))
-        }))?;
+        draw_topology(chart, run, &robots)?;
     }
     let rc = run.scenario.comm_radius;
     if opts.links
         && let Some(rc) = rc
         && robots.len() <= MAX_LINK_ROBOTS
     {
-        let mut links = Vec::new();
-        for (i, a) in robots.iter().enumerate() {
-            for b in &robots[i + 1..] {
-                let (dx, dy) = (a.x as f64 - b.x as f64, a.y as f64 - b.y as f64);
-                if dx * dx + dy * dy <= rc * rc {
-                    links.push((pos(a), pos(b)));
-                }
-            }
-        }
-        chart.draw_series(
-            links
-                .iter()
-                .map(|(a, b)| PathElement::new(vec![*a, *b], rgb(palette::LINK).stroke_width(1))),
-        )?;
+        draw_links(chart, &robots, rc)?;
     }
     if opts.circles
         && let Some(c) = run.circle_center(frame)
     {
-        for r in run.circle_radii(frame) {
-            chart.draw_series(std::iter::once(DashedPathElement::new(
-                circle_points(c, r),
-                7,
-                5,
-                rgb(palette::CIRCLE).stroke_width(2),
-            )))?;
-            if opts.circle_labels {
-                let label = match run.scenario.d {
-                    Some(d) => match (r / d).round() as i64 {
-                        1 => "d".to_string(),
-                        k => format!("{k}d"),
-                    },
-                    None => format!("r = {r:.2}"),
-                };
-                // Just outside the circle, up and to the right.
-                let a = std::f64::consts::FRAC_PI_4;
-                chart.draw_series(std::iter::once(Text::new(
-                    label,
-                    (c[0] + r * a.cos(), c[1] + r * a.sin()),
-                    font(15)
-                        .color(&rgb(palette::CIRCLE))
-                        .pos(Pos::new(HPos::Left, VPos::Bottom)),
-                )))?;
-            }
-        }
+        draw_circles(chart, run, frame, opts, c)?;
     }
     if opts.discs {
-        // the projection on x–y of the ball in 3D: the same circle
-        chart.draw_series(group_discs(&frame.robots).iter().map(|d| {
-            PathElement::new(
-                circle_points([d.centre[0], d.centre[1]], d.radius),
-                rgb(group_rgb(d.group as usize)).stroke_width(2),
-            )
-        }))?;
+        draw_discs(chart, frame)?;
     }
     if let (Some(h), Some(rc)) = (opts.highlight, rc)
         && let Some(me) = robots.iter().find(|r| r.id == h)
     {
-        let style = rgb(palette::HIGHLIGHT).stroke_width(2);
-        chart.draw_series(std::iter::once(DashedPathElement::new(
-            circle_points([me.x as f64, me.y as f64], rc),
-            2,
-            4,
-            style,
-        )))?;
-        chart.draw_series(
-            robots
-                .iter()
-                .filter(|o| {
-                    let (dx, dy) = (o.x as f64 - me.x as f64, o.y as f64 - me.y as f64);
-                    o.id != me.id && dx * dx + dy * dy <= rc * rc
-                })
-                .map(|o| PathElement::new(vec![pos(me), pos(o)], style)),
-        )?;
+        draw_highlight(chart, &robots, me, rc)?;
     }
     if let Some(p) = run.scenario.reference_point {
-        let s = opts.marker as i32 + 3;
-        let ink = BLACK.stroke_width(2);
-        chart.draw_series(std::iter::once(
-            EmptyElement::at((p[0], p[1]))
-                + PathElement::new(vec![(-s, 0), (s, 0)], ink)
-                + PathElement::new(vec![(0, -s), (0, s)], ink),
-        ))?;
+        draw_reference(chart, opts, p)?;
     }
+    draw_robots(chart, run, opts, &robots)
+}
+
+/// A robot's position on the chart.
+fn pos(r: &crate::data::Robot) -> (f64, f64) {
+    (r.x as f64, r.y as f64)
+}
+
+/// The fixed topology's edges between the robots in the frame.
+fn draw_topology<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    run: &Run,
+    robots: &[&crate::data::Robot],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let by_id: std::collections::HashMap<u32, (f64, f64)> =
+        robots.iter().map(|r| (r.id, pos(r))).collect();
+    chart.draw_series(run.scenario.topology.iter().filter_map(|(a, b)| {
+        let (pa, pb) = (by_id.get(a)?, by_id.get(b)?);
+        Some(PathElement::new(
+            vec![*pa, *pb],
+            rgb(palette::TOPOLOGY).stroke_width(1),
+        ))
+    }))?;
+    Ok(())
+}
+
+/// A line between every pair of robots within `rc`.
+fn draw_links<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    robots: &[&crate::data::Robot],
+    rc: f64,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut links = Vec::new();
+    for (i, a) in robots.iter().enumerate() {
+        for b in &robots[i + 1..] {
+            let (dx, dy) = (a.x as f64 - b.x as f64, a.y as f64 - b.y as f64);
+            if dx * dx + dy * dy <= rc * rc {
+                links.push((pos(a), pos(b)));
+            }
+        }
+    }
+    chart.draw_series(
+        links
+            .iter()
+            .map(|(a, b)| PathElement::new(vec![*a, *b], rgb(palette::LINK).stroke_width(1))),
+    )?;
+    Ok(())
+}
+
+/// The virtual circles about `c`, with their labels if asked for.
+fn draw_circles<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    run: &Run,
+    frame: &Frame,
+    opts: &SceneOpts,
+    c: [f64; 2],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for r in run.circle_radii(frame) {
+        chart.draw_series(std::iter::once(DashedPathElement::new(
+            circle_points(c, r),
+            7,
+            5,
+            rgb(palette::CIRCLE).stroke_width(2),
+        )))?;
+        if opts.circle_labels {
+            let label = match run.scenario.d {
+                Some(d) => match (r / d).round() as i64 {
+                    1 => "d".to_string(),
+                    k => format!("{k}d"),
+                },
+                None => format!("r = {r:.2}"),
+            };
+            // Just outside the circle, up and to the right.
+            let a = std::f64::consts::FRAC_PI_4;
+            chart.draw_series(std::iter::once(Text::new(
+                label,
+                (c[0] + r * a.cos(), c[1] + r * a.sin()),
+                font(15)
+                    .color(&rgb(palette::CIRCLE))
+                    .pos(Pos::new(HPos::Left, VPos::Bottom)),
+            )))?;
+        }
+    }
+    Ok(())
+}
+
+/// Each group's disc C_φ.
+fn draw_discs<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    frame: &Frame,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    // the projection on x–y of the ball in 3D: the same circle
+    chart.draw_series(group_discs(&frame.robots).iter().map(|d| {
+        PathElement::new(
+            circle_points([d.centre[0], d.centre[1]], d.radius),
+            rgb(group_rgb(d.group as usize)).stroke_width(2),
+        )
+    }))?;
+    Ok(())
+}
+
+/// The highlighted robot's R_com circle and its lines to the robots within it.
+fn draw_highlight<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    robots: &[&crate::data::Robot],
+    me: &crate::data::Robot,
+    rc: f64,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let style = rgb(palette::HIGHLIGHT).stroke_width(2);
+    chart.draw_series(std::iter::once(DashedPathElement::new(
+        circle_points([me.x as f64, me.y as f64], rc),
+        2,
+        4,
+        style,
+    )))?;
+    chart.draw_series(
+        robots
+            .iter()
+            .filter(|o| {
+                let (dx, dy) = (o.x as f64 - me.x as f64, o.y as f64 - me.y as f64);
+                o.id != me.id && dx * dx + dy * dy <= rc * rc
+            })
+            .map(|o| PathElement::new(vec![pos(me), pos(o)], style)),
+    )?;
+    Ok(())
+}
+
+/// The reference point, a black cross.
+fn draw_reference<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    opts: &SceneOpts,
+    p: [f64; 2],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let s = opts.marker as i32 + 3;
+    let ink = BLACK.stroke_width(2);
+    chart.draw_series(std::iter::once(
+        EmptyElement::at((p[0], p[1]))
+            + PathElement::new(vec![(-s, 0), (s, 0)], ink)
+            + PathElement::new(vec![(0, -s), (0, s)], ink),
+    ))?;
+    Ok(())
+}
+
+/// The robots, with a black ring around those with a real (bridged) body.
+fn draw_robots<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    run: &Run,
+    opts: &SceneOpts,
+    robots: &[&crate::data::Robot],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     chart.draw_series(robots.iter().map(|r| {
         Circle::new(
             pos(r),
@@ -350,7 +426,35 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
     } else {
         Vec::new()
     };
-    let scenery = [
+    let scenery = legend_scenery(run, opts);
+    let rows = counts.len() + 1 + scenery.iter().filter(|s| **s).count();
+    let row = ((h as i32 - 24) / rows.max(1) as i32).clamp(8, text_px as i32 + 10);
+    let text_px = text_px.min(row as u32 - 2).max(8);
+    let grid = LegendGrid {
+        x: 14,
+        row,
+        text_px,
+    };
+    let mut y = 16 + row / 2;
+    y = draw_legend_groups(area, run, opts, &counts, &discs, &grid, y)?;
+    y += row / 2;
+    draw_legend_scenery(area, run, opts, &scenery, &grid, y)?;
+    let _ = w;
+    Ok(())
+}
+
+/// Where the legend's entries go: their left edge, the row height and the text size.
+#[derive(Clone, Copy)]
+struct LegendGrid {
+    x: i32,
+    row: i32,
+    text_px: u32,
+}
+
+/// Which scenery entries the legend shows: circles, links, highlight, topology, reference
+/// point, bridged robots, discs.
+fn legend_scenery(run: &Run, opts: &SceneOpts) -> [bool; 7] {
+    [
         opts.circles && run.trajectory.has_radius,
         opts.links && run.scenario.comm_radius.is_some(),
         opts.highlight.is_some() && run.scenario.comm_radius.is_some(),
@@ -358,13 +462,21 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
         run.scenario.reference_point.is_some(),
         !run.bridged().is_empty(),
         opts.discs,
-    ];
-    let rows = counts.len() + 1 + scenery.iter().filter(|s| **s).count();
-    let row = ((h as i32 - 24) / rows.max(1) as i32).clamp(8, text_px as i32 + 10);
-    let text_px = text_px.min(row as u32 - 2).max(8);
+    ]
+}
+
+/// One swatch and label per group from row `y` down; returns the row after the last.
+fn draw_legend_groups<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    run: &Run,
+    opts: &SceneOpts,
+    counts: &[usize],
+    discs: &[crate::data::Disc],
+    grid: &LegendGrid,
+    mut y: i32,
+) -> Result<i32, DrawingAreaErrorKind<DB::ErrorType>> {
+    let LegendGrid { x, row, text_px } = *grid;
     let style = font(text_px);
-    let mut y = 16 + row / 2;
-    let x = 14;
     for (k, n) in counts.iter().enumerate() {
         area.draw(&Circle::new(
             (x + 8, y),
@@ -391,7 +503,20 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
         ))?;
         y += row;
     }
-    y += row / 2;
+    Ok(y)
+}
+
+/// The scenery's entries (those `scenery` switches on) from row `y` down.
+fn draw_legend_scenery<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    run: &Run,
+    opts: &SceneOpts,
+    scenery: &[bool; 7],
+    grid: &LegendGrid,
+    mut y: i32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let LegendGrid { x, row, text_px } = *grid;
+    let style = font(text_px);
     let entry = |y: i32, label: &str| {
         Text::new(
             label.to_string(),
@@ -463,7 +588,6 @@ pub(crate) fn draw_legend<DB: DrawingBackend>(
         ))?;
         area.draw(&entry(y, "disc C_φ, r = (Nσ)^½"))?;
     }
-    let _ = w;
     Ok(())
 }
 

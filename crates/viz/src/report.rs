@@ -6,7 +6,7 @@
 //! about a million robot-positions, which keeps the file well under 20 MB).
 
 use crate::VizError;
-use crate::data::{Run, group_discs, spread};
+use crate::data::{Frame, Run, group_discs, spread};
 use crate::draw::{SceneOpts, scene_bounds};
 use crate::metrics_plot::metrics_svg;
 use crate::palette::{self, group_hex};
@@ -174,80 +174,15 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
     let bounds = scene_bounds(run, &frames, &opts);
     let extent = (bounds[1] - bounds[0]).max(bounds[3] - bounds[2]).max(1e-9);
     let unit = 10f64.powf((extent * 1e-3).log10().floor());
-    let q = |v: f64| -> Value {
-        if v.is_finite() {
-            json!((v / unit).round() as i64)
-        } else {
-            Value::Null
-        }
-    };
-    let mut groups = vec![0u16; n];
-    let mut seen = vec![false; n];
-    for f in &frames {
-        for r in &f.robots {
-            let i = r.id as usize;
-            if !seen[i] {
-                seen[i] = true;
-                groups[i] = r.group;
-            }
-        }
-    }
+    let groups = first_groups(&frames, n);
     let lvl_unit = run.scenario.d.unwrap_or(unit);
-    let mut pos = Vec::with_capacity(frames.len());
-    let mut lvl = Vec::with_capacity(frames.len());
-    let mut centers = Vec::with_capacity(frames.len());
-    let mut discs = Vec::with_capacity(frames.len());
-    for f in &frames {
-        let mut p = vec![Value::Null; 2 * n];
-        let mut l = vec![0i64; n];
-        for r in &f.robots {
-            let i = r.id as usize;
-            p[2 * i] = q(r.x as f64);
-            p[2 * i + 1] = q(r.y as f64);
-            if r.r.is_finite() && r.r > 0.0 {
-                l[i] = (r.r as f64 / lvl_unit).round() as i64;
-            }
-        }
-        pos.push(Value::Array(p));
-        if run.scenario.group_discs {
-            // [group, μx, μy, √(N σ)], lengths in `unit`
-            discs.push(Value::Array(
-                group_discs(&f.robots)
-                    .iter()
-                    .map(|d| json!([d.group, q(d.centre[0]), q(d.centre[1]), q(d.radius)]))
-                    .collect(),
-            ));
-        }
-        lvl.push(json!(l));
-        if run.scenario.reference_point.is_none() && t.has_radius {
-            centers.push(match run.circle_center(f) {
-                Some(c) => json!([q(c[0]), q(c[1])]),
-                None => Value::Null,
-            });
-        }
-    }
-    let m = &run.metrics;
-    let rows = spread(m.rows(), MAX_METRIC_ROWS);
-    let mut metrics = serde_json::Map::new();
-    let mut names = Vec::new();
-    let ticks = m.col("tick").unwrap_or(&[]);
-    metrics.insert(
-        "tick".into(),
-        Value::Array(rows.iter().map(|&i| sig_or_int(ticks[i])).collect()),
-    );
-    let later = m
-        .columns
-        .iter()
-        .filter(|c| c.starts_with("dropped") || *c == "delayed" || *c == "duplicated");
-    for name in READOUT.iter().copied().chain(later.map(String::as_str)) {
-        if let Some(col) = m.col(name) {
-            metrics.insert(
-                name.into(),
-                Value::Array(rows.iter().map(|&i| sig4(col[i])).collect()),
-            );
-            names.push(name);
-        }
-    }
+    let FrameSeries {
+        pos,
+        lvl,
+        centers,
+        discs,
+    } = frame_series(run, &frames, unit, lvl_unit);
+    let (metrics, names) = metrics_data(run);
     json!({
         "name": run.scenario.name,
         "n": n,
@@ -282,6 +217,118 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
             "t1": cursor.ticks.1,
         },
     })
+}
+
+/// `v` in multiples of `unit`, rounded; `null` when not finite.
+fn q(unit: f64, v: f64) -> Value {
+    if v.is_finite() {
+        json!((v / unit).round() as i64)
+    } else {
+        Value::Null
+    }
+}
+
+/// Each robot's group, as first seen in `frames`.
+fn first_groups(frames: &[&Frame], n: usize) -> Vec<u16> {
+    let mut groups = vec![0u16; n];
+    let mut seen = vec![false; n];
+    for f in frames {
+        for r in &f.robots {
+            let i = r.id as usize;
+            if !seen[i] {
+                seen[i] = true;
+                groups[i] = r.group;
+            }
+        }
+    }
+    groups
+}
+
+/// The per-frame series of the replay.
+struct FrameSeries {
+    pos: Vec<Value>,
+    lvl: Vec<Value>,
+    centers: Vec<Value>,
+    discs: Vec<Value>,
+}
+
+/// Positions, levels, circle centres and group discs of every frame, lengths in `unit`.
+fn frame_series(run: &Run, frames: &[&Frame], unit: f64, lvl_unit: f64) -> FrameSeries {
+    let t = &run.trajectory;
+    let n = t.robot_count;
+    let mut pos = Vec::with_capacity(frames.len());
+    let mut lvl = Vec::with_capacity(frames.len());
+    let mut centers = Vec::with_capacity(frames.len());
+    let mut discs = Vec::with_capacity(frames.len());
+    for f in frames {
+        let mut p = vec![Value::Null; 2 * n];
+        let mut l = vec![0i64; n];
+        for r in &f.robots {
+            let i = r.id as usize;
+            p[2 * i] = q(unit, r.x as f64);
+            p[2 * i + 1] = q(unit, r.y as f64);
+            if r.r.is_finite() && r.r > 0.0 {
+                l[i] = (r.r as f64 / lvl_unit).round() as i64;
+            }
+        }
+        pos.push(Value::Array(p));
+        if run.scenario.group_discs {
+            // [group, μx, μy, √(N σ)], lengths in `unit`
+            discs.push(Value::Array(
+                group_discs(&f.robots)
+                    .iter()
+                    .map(|d| {
+                        json!([
+                            d.group,
+                            q(unit, d.centre[0]),
+                            q(unit, d.centre[1]),
+                            q(unit, d.radius)
+                        ])
+                    })
+                    .collect(),
+            ));
+        }
+        lvl.push(json!(l));
+        if run.scenario.reference_point.is_none() && t.has_radius {
+            centers.push(match run.circle_center(f) {
+                Some(c) => json!([q(unit, c[0]), q(unit, c[1])]),
+                None => Value::Null,
+            });
+        }
+    }
+    FrameSeries {
+        pos,
+        lvl,
+        centers,
+        discs,
+    }
+}
+
+/// The metrics' sampled columns (tick, the readout, the later drop counters) and their names.
+fn metrics_data(run: &Run) -> (serde_json::Map<String, Value>, Vec<&str>) {
+    let m = &run.metrics;
+    let rows = spread(m.rows(), MAX_METRIC_ROWS);
+    let mut metrics = serde_json::Map::new();
+    let mut names = Vec::new();
+    let ticks = m.col("tick").unwrap_or(&[]);
+    metrics.insert(
+        "tick".into(),
+        Value::Array(rows.iter().map(|&i| sig_or_int(ticks[i])).collect()),
+    );
+    let later = m
+        .columns
+        .iter()
+        .filter(|c| c.starts_with("dropped") || *c == "delayed" || *c == "duplicated");
+    for name in READOUT.iter().copied().chain(later.map(String::as_str)) {
+        if let Some(col) = m.col(name) {
+            metrics.insert(
+                name.into(),
+                Value::Array(rows.iter().map(|&i| sig4(col[i])).collect()),
+            );
+            names.push(name);
+        }
+    }
+    (metrics, names)
 }
 
 fn sig_or_int(v: f64) -> Value {

@@ -329,13 +329,28 @@ fn draw<DB: DrawingBackend>(
     texts: &Texts,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     root.fill(&WHITE)?;
+    draw_titles(root, layout, texts)?;
+    // Cells, 1 px inset so neighbours are parted by a 2 px white line.
+    for iy in 0..layout.rows() {
+        for ix in 0..layout.columns() {
+            draw_cell(root, layout, counts, ix, iy)?;
+        }
+    }
+    draw_x_axis(root, layout)?;
+    draw_y_axis(root, layout)?;
+    draw_colour_bar(root, layout, counts)
+}
+
+/// The title and the subtitle at the top.
+fn draw_titles<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    layout: &SweepLayout,
+    texts: &Texts,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let (w, _) = layout.size;
     let w = w as i32;
-    let [gx0, gy0, gx1, gy1] = layout.grid;
     let ink = palette::INK;
     let dark = (0x40, 0x40, 0x40);
-
-    // Title and subtitle.
     root.draw(&Text::new(
         texts.title.clone(),
         (18, 14),
@@ -346,57 +361,71 @@ fn draw<DB: DrawingBackend>(
         (18, 48),
         fitted(root, &texts.subtitle, 14, w - 36, dark),
     ))?;
+    Ok(())
+}
 
-    // Cells, 1 px inset so neighbours are parted by a 2 px white line.
-    for iy in 0..layout.rows() {
-        for ix in 0..layout.columns() {
-            let [x0, y0, x1, y1] = layout.cell(ix, iy);
-            let (k, n) = counts[iy][ix];
-            let bg = if n == 0 {
-                NO_RUNS
-            } else {
-                rate_rgb(k as f64 / n as f64)
-            };
-            root.draw(&Rectangle::new(
-                [(x0 + 1, y0 + 1), (x1 - 2, y1 - 2)],
-                rgb(bg).filled(),
-            ))?;
-            let (cw, ch) = (x1 - x0, y1 - y0);
-            let (cx, cy) = layout.cell_center(ix, iy);
-            let fg = if n == 0 { dark } else { ink_on(bg) };
-            // The rate above the centre, the count below, the centre pixel left clear.
-            let big = (f64::from(ch) * 0.26).min(f64::from(cw) * 0.22).min(34.0) as u32;
-            if big < 8 {
-                continue;
-            }
-            let small = (big * 11 / 20).max(10);
-            let gap = (big as i32 / 4).max(6);
-            let with_count = n > 0 && ch >= big as i32 + small as i32 + gap + 10;
-            let main = if n == 0 {
-                "no runs".to_string()
-            } else {
-                percent(k, n)
-            };
-            let style = fitted(root, &main, big, cw - 10, fg);
-            let anchor_y = if with_count { cy - gap / 2 } else { cy - 3 };
-            root.draw(&Text::new(
-                main,
-                (cx, anchor_y),
-                style.pos(Pos::new(HPos::Center, VPos::Bottom)),
-            ))?;
-            if with_count {
-                let s = format!("{k}/{n} runs");
-                let style = fitted(root, &s, small, cw - 10, fg);
-                root.draw(&Text::new(
-                    s,
-                    (cx, cy + gap / 2 + 1),
-                    style.pos(Pos::new(HPos::Center, VPos::Top)),
-                ))?;
-            }
-        }
+/// One cell: its rate's colour, the rate above the centre and the count below.
+fn draw_cell<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    layout: &SweepLayout,
+    counts: &[Vec<(usize, usize)>],
+    ix: usize,
+    iy: usize,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let dark = (0x40, 0x40, 0x40);
+    let [x0, y0, x1, y1] = layout.cell(ix, iy);
+    let (k, n) = counts[iy][ix];
+    let bg = if n == 0 {
+        NO_RUNS
+    } else {
+        rate_rgb(k as f64 / n as f64)
+    };
+    root.draw(&Rectangle::new(
+        [(x0 + 1, y0 + 1), (x1 - 2, y1 - 2)],
+        rgb(bg).filled(),
+    ))?;
+    let (cw, ch) = (x1 - x0, y1 - y0);
+    let (cx, cy) = layout.cell_center(ix, iy);
+    let fg = if n == 0 { dark } else { ink_on(bg) };
+    // The rate above the centre, the count below, the centre pixel left clear.
+    let big = (f64::from(ch) * 0.26).min(f64::from(cw) * 0.22).min(34.0) as u32;
+    if big < 8 {
+        return Ok(());
     }
+    let small = (big * 11 / 20).max(10);
+    let gap = (big as i32 / 4).max(6);
+    let with_count = n > 0 && ch >= big as i32 + small as i32 + gap + 10;
+    let main = if n == 0 {
+        "no runs".to_string()
+    } else {
+        percent(k, n)
+    };
+    let style = fitted(root, &main, big, cw - 10, fg);
+    let anchor_y = if with_count { cy - gap / 2 } else { cy - 3 };
+    root.draw(&Text::new(
+        main,
+        (cx, anchor_y),
+        style.pos(Pos::new(HPos::Center, VPos::Bottom)),
+    ))?;
+    if with_count {
+        let s = format!("{k}/{n} runs");
+        let style = fitted(root, &s, small, cw - 10, fg);
+        root.draw(&Text::new(
+            s,
+            (cx, cy + gap / 2 + 1),
+            style.pos(Pos::new(HPos::Center, VPos::Top)),
+        ))?;
+    }
+    Ok(())
+}
 
-    // x axis: one label under each column, then the description.
+/// The x axis: one label under each column, then the description.
+fn draw_x_axis<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    layout: &SweepLayout,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let [gx0, _, gx1, gy1] = layout.grid;
+    let ink = palette::INK;
     for (ix, v) in layout.x_values.iter().enumerate() {
         let [x0, _, x1, _] = layout.cell(ix, 0);
         let style = fitted(root, v, 15, x1 - x0 - 6, ink);
@@ -416,7 +445,16 @@ fn draw<DB: DrawingBackend>(
         fitted(root, &x_desc, 16, gx1 - gx0, ink).pos(Pos::new(HPos::Center, VPos::Top)),
     ))?;
 
-    // y axis: one label beside each row, then the description, turned upright.
+    Ok(())
+}
+
+/// The y axis: one label beside each row, then the description, turned upright.
+fn draw_y_axis<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    layout: &SweepLayout,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let [_, gy0, _, gy1] = layout.grid;
+    let ink = palette::INK;
     for (iy, v) in layout.y_values.iter().enumerate() {
         let [x0, y0, _, y1] = layout.cell(0, iy);
         let style = fitted(root, v, 15, LEFT - 52, ink);
@@ -434,7 +472,19 @@ fn draw<DB: DrawingBackend>(
         root.draw(&Text::new(d, (18, (gy0 + gy1) / 2), style))?;
     }
 
-    // Colour bar: 0 % at the bottom, 100 % at the top, ticks every 25 %.
+    Ok(())
+}
+
+/// The colour bar: 0 % at the bottom, 100 % at the top, ticks every 25 %; "no runs" if any.
+fn draw_colour_bar<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    layout: &SweepLayout,
+    counts: &[Vec<(usize, usize)>],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (w, _) = layout.size;
+    let w = w as i32;
+    let [_, gy0, gx1, gy1] = layout.grid;
+    let ink = palette::INK;
     let (bx0, bx1) = (gx1 + 34, gx1 + 62);
     let (by0, by1) = (gy0 + 1, gy1 - 2);
     let span = f64::from(by1 - by0);

@@ -314,92 +314,10 @@ fn check_number(arg: &str, value: f64, positive: bool, what: &str) -> Result<(),
 
 fn setup(a: &Args) -> Result<Setup, String> {
     let names = check_names(&a.names)?;
-    for e in &a.connect {
-        check_endpoint("--connect", e)?;
-    }
-    for e in &a.listen {
-        check_endpoint("--listen", e)?;
-    }
-    let connect = if !a.connect.is_empty() {
-        a.connect.clone()
-    } else if a.mode == Mode::Peer && !a.listen.is_empty() {
-        Vec::new()
-    } else {
-        vec![DEFAULT_CONNECT.to_string()]
-    };
-    if !is_token(&a.node_name) {
-        return Err(format!(
-            "--node-name: {:?} is not a ROS 2 node name (letters, digits and '_', not \
-             starting with a digit)",
-            a.node_name
-        ));
-    }
-    if a.namespace != "/" && !is_absolute_name(&a.namespace) {
-        return Err(format!(
-            "--namespace: {:?} is not a ROS 2 namespace (\"/\" or \"/part/part\", parts of \
-             letters, digits and '_')",
-            a.namespace
-        ));
-    }
-    if names.len() > 1 {
-        for (arg, t) in [
-            ("--cmd-topic", &a.cmd_topic),
-            ("--pose-topic", &a.pose_topic),
-        ] {
-            if !t.contains("{name}") {
-                return Err(format!(
-                    "{arg}: template {t:?} has no {{name}}, so all {} robots would share one \
-                     topic",
-                    names.len()
-                ));
-            }
-        }
-    }
-    let poses = match &a.poses {
-        Some(text) => parse_poses(text, names.len())?,
-        None => default_poses(names.len()),
-    };
-    let mut robots = Vec::with_capacity(names.len());
-    for (name, pose) in names.iter().zip(poses) {
-        robots.push(RobotSetup {
-            cmd_topic: resolve_topic("--cmd-topic", &a.cmd_topic, name, &a.namespace)?,
-            pose_topic: resolve_topic("--pose-topic", &a.pose_topic, name, &a.namespace)?,
-            name: name.clone(),
-            pose,
-        });
-    }
-    let mut topics: Vec<&str> = Vec::new();
-    for r in &robots {
-        for t in [&r.cmd_topic, &r.pose_topic] {
-            if topics.contains(&t.as_str()) {
-                return Err(format!(
-                    "--cmd-topic / --pose-topic: topic {t:?} is used twice (robot {:?})",
-                    r.name
-                ));
-            }
-            topics.push(t);
-        }
-    }
-    check_number("rate", a.rate, true, "Hz")?;
-    if a.rate > MAX_RATE {
-        return Err(format!(
-            "--rate: {} Hz is above the {MAX_RATE} Hz this emulator can pace",
-            a.rate
-        ));
-    }
-    check_number("wheel-radius", a.wheel_radius, true, "m")?;
-    check_number("axle-length", a.axle_length, true, "m")?;
-    check_number("max-wheel-speed", a.max_wheel_speed, true, "rad/s")?;
-    check_number("latency-ms", a.latency_ms, false, "ms")?;
-    check_number("pose-noise", a.pose_noise, false, "m, a standard deviation")?;
-    check_number("cmd-timeout", a.cmd_timeout, true, "s")?;
-    check_number("duration", a.duration, false, "s; 0 = until a signal")?;
-    let limits = UnicycleLimits {
-        wheel_radius: a.wheel_radius,
-        axle_length: a.axle_length,
-        max_wheel_speed: a.max_wheel_speed,
-    };
-    limits.validate()?;
+    let connect = connect_endpoints(a)?;
+    check_node_and_templates(a, names.len())?;
+    let robots = robot_setups(a, &names)?;
+    let limits = check_numbers(a)?;
     Ok(Setup {
         zenoh: ZenohFile {
             mode: match a.mode {
@@ -430,6 +348,112 @@ fn setup(a: &Args) -> Result<Setup, String> {
         duration: (a.duration > 0.0).then(|| Duration::from_secs_f64(a.duration)),
         frame_id: a.frame_id.clone(),
     })
+}
+
+/// The `--connect` and `--listen` endpoints; returns where to connect (the default unless a
+/// listening peer).
+fn connect_endpoints(a: &Args) -> Result<Vec<String>, String> {
+    for e in &a.connect {
+        check_endpoint("--connect", e)?;
+    }
+    for e in &a.listen {
+        check_endpoint("--listen", e)?;
+    }
+    Ok(if !a.connect.is_empty() {
+        a.connect.clone()
+    } else if a.mode == Mode::Peer && !a.listen.is_empty() {
+        Vec::new()
+    } else {
+        vec![DEFAULT_CONNECT.to_string()]
+    })
+}
+
+/// The node name, the namespace, and `{name}` in the topic templates when several robots.
+fn check_node_and_templates(a: &Args, robot_count: usize) -> Result<(), String> {
+    if !is_token(&a.node_name) {
+        return Err(format!(
+            "--node-name: {:?} is not a ROS 2 node name (letters, digits and '_', not \
+             starting with a digit)",
+            a.node_name
+        ));
+    }
+    if a.namespace != "/" && !is_absolute_name(&a.namespace) {
+        return Err(format!(
+            "--namespace: {:?} is not a ROS 2 namespace (\"/\" or \"/part/part\", parts of \
+             letters, digits and '_')",
+            a.namespace
+        ));
+    }
+    if robot_count > 1 {
+        for (arg, t) in [
+            ("--cmd-topic", &a.cmd_topic),
+            ("--pose-topic", &a.pose_topic),
+        ] {
+            if !t.contains("{name}") {
+                return Err(format!(
+                    "{arg}: template {t:?} has no {{name}}, so all {} robots would share one \
+                     topic",
+                    robot_count
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Each robot's topics and pose; no topic used twice.
+fn robot_setups(a: &Args, names: &[String]) -> Result<Vec<RobotSetup>, String> {
+    let poses = match &a.poses {
+        Some(text) => parse_poses(text, names.len())?,
+        None => default_poses(names.len()),
+    };
+    let mut robots = Vec::with_capacity(names.len());
+    for (name, pose) in names.iter().zip(poses) {
+        robots.push(RobotSetup {
+            cmd_topic: resolve_topic("--cmd-topic", &a.cmd_topic, name, &a.namespace)?,
+            pose_topic: resolve_topic("--pose-topic", &a.pose_topic, name, &a.namespace)?,
+            name: name.clone(),
+            pose,
+        });
+    }
+    let mut topics: Vec<&str> = Vec::new();
+    for r in &robots {
+        for t in [&r.cmd_topic, &r.pose_topic] {
+            if topics.contains(&t.as_str()) {
+                return Err(format!(
+                    "--cmd-topic / --pose-topic: topic {t:?} is used twice (robot {:?})",
+                    r.name
+                ));
+            }
+            topics.push(t);
+        }
+    }
+    Ok(robots)
+}
+
+/// The rate, the unicycle's limits, latency, noise, timeout and duration; returns the limits.
+fn check_numbers(a: &Args) -> Result<UnicycleLimits, String> {
+    check_number("rate", a.rate, true, "Hz")?;
+    if a.rate > MAX_RATE {
+        return Err(format!(
+            "--rate: {} Hz is above the {MAX_RATE} Hz this emulator can pace",
+            a.rate
+        ));
+    }
+    check_number("wheel-radius", a.wheel_radius, true, "m")?;
+    check_number("axle-length", a.axle_length, true, "m")?;
+    check_number("max-wheel-speed", a.max_wheel_speed, true, "rad/s")?;
+    check_number("latency-ms", a.latency_ms, false, "ms")?;
+    check_number("pose-noise", a.pose_noise, false, "m, a standard deviation")?;
+    check_number("cmd-timeout", a.cmd_timeout, true, "s")?;
+    check_number("duration", a.duration, false, "s; 0 = until a signal")?;
+    let limits = UnicycleLimits {
+        wheel_radius: a.wheel_radius,
+        axle_length: a.axle_length,
+        max_wheel_speed: a.max_wheel_speed,
+    };
+    limits.validate()?;
+    Ok(limits)
 }
 
 // ---------------------------------------------------------------- statistics
@@ -706,6 +730,31 @@ fn main() -> ExitCode {
 
 fn run(s: &Setup, report: &mut Report, quit: &Interrupt) -> anyhow::Result<()> {
     let mut ros = RosNode::open(&s.zenoh)?;
+    let mut robots = open_robots(s, &mut ros)?;
+    let noise = pose_noise(s)?;
+    {
+        let mut out = std::io::stdout().lock();
+        writeln!(out, "READY")?;
+        out.flush()?;
+    }
+    let mut lat = Latencies::default();
+    let t0 = Instant::now();
+    for r in robots.iter_mut() {
+        r.publish(s, noise.as_ref())?;
+    }
+    let stopped_by =
+        step_until_stopped(s, &mut robots, noise.as_ref(), &mut lat, report, quit, t0)?;
+    report.elapsed_s = t0.elapsed().as_secs_f64();
+    report.stopped_by = stopped_by.into();
+    record_robots(report, &robots);
+    report.latency_ms = lat.attachment.summary();
+    report.stamped_latency_ms = lat.stamped.summary();
+    drop(robots);
+    ros.close()
+}
+
+/// One emulated robot per setup entry, its topics open, at rest at its initial pose.
+fn open_robots(s: &Setup, ros: &mut RosNode) -> anyhow::Result<Vec<Robot>> {
     let mut robots = Vec::with_capacity(s.robots.len());
     for (k, r) in s.robots.iter().enumerate() {
         let mut rng = ChaCha8Rng::seed_from_u64(s.seed);
@@ -734,28 +783,35 @@ fn run(s: &Setup, report: &mut Report, quit: &Interrupt) -> anyhow::Result<()> {
             log: VecDeque::new(),
         });
     }
-    let noise = if s.pose_noise > 0.0 {
+    Ok(robots)
+}
+
+/// The pose noise's distribution, if any.
+fn pose_noise(s: &Setup) -> anyhow::Result<Option<Normal<f64>>> {
+    Ok(if s.pose_noise > 0.0 {
         Some(Normal::new(0.0, s.pose_noise).map_err(|e| anyhow!("--pose-noise: {e}"))?)
     } else {
         None
-    };
-    {
-        let mut out = std::io::stdout().lock();
-        writeln!(out, "READY")?;
-        out.flush()?;
-    }
-    let mut lat = Latencies::default();
-    let t0 = Instant::now();
-    for r in robots.iter_mut() {
-        r.publish(s, noise.as_ref())?;
-    }
+    })
+}
+
+/// Step the robots each period from `t0` until a signal or the duration; returns which.
+fn step_until_stopped(
+    s: &Setup,
+    robots: &mut [Robot],
+    noise: Option<&Normal<f64>>,
+    lat: &mut Latencies,
+    report: &mut Report,
+    quit: &Interrupt,
+    t0: Instant,
+) -> anyhow::Result<&'static str> {
     let mut last = t0;
     let mut next = t0 + s.period;
-    let stopped_by = 'run: loop {
+    Ok('run: loop {
         // wait for the next step, taking commands as they arrive
         loop {
             for r in robots.iter_mut() {
-                r.drain(s, &mut lat);
+                r.drain(s, lat);
             }
             if quit.is_set() {
                 break 'run "signal";
@@ -777,7 +833,7 @@ fn run(s: &Setup, report: &mut Report, quit: &Interrupt) -> anyhow::Result<()> {
         last = now;
         for r in robots.iter_mut() {
             r.step(s, now, t0, dt);
-            r.publish(s, noise.as_ref())?;
+            r.publish(s, noise)?;
         }
         report.steps += 1;
         next += s.period;
@@ -787,10 +843,12 @@ fn run(s: &Setup, report: &mut Report, quit: &Interrupt) -> anyhow::Result<()> {
             report.overruns += 1;
             next = after + s.period;
         }
-    };
-    report.elapsed_s = t0.elapsed().as_secs_f64();
-    report.stopped_by = stopped_by.into();
-    for r in &robots {
+    })
+}
+
+/// Each robot's final pose and counters into the report.
+fn record_robots(report: &mut Report, robots: &[Robot]) {
+    for r in robots {
         report
             .final_poses
             .push([r.state.x, r.state.y, r.state.theta]);
@@ -806,10 +864,6 @@ fn run(s: &Setup, report: &mut Report, quit: &Interrupt) -> anyhow::Result<()> {
             .command_log
             .insert(n, r.log.iter().copied().collect());
     }
-    report.latency_ms = lat.attachment.summary();
-    report.stamped_latency_ms = lat.stamped.summary();
-    drop(robots);
-    ros.close()
 }
 
 #[cfg(test)]

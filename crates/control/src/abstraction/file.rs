@@ -160,6 +160,37 @@ pub fn validate(
 ) -> Result<AbstractionParams, Invalid> {
     let _ = comm_radius;
     let f = file;
+    check_dt_dims_groups(f, group_sizes, dt)?;
+    let r = check_potential(f)?;
+    let sigma_des = check_sigma_des(f, group_sizes)?;
+    check_gains(f, group_sizes, dt)?;
+    let (rb, delta) = check_radius_delta(f)?;
+    let p = AbstractionParams {
+        dims: f.dims,
+        d: f.d,
+        r,
+        h: f.h,
+        c: f.c,
+        epsilon: f.epsilon,
+        sigma_des,
+        k1: f.k1,
+        k2: f.k2,
+        robot_radius: rb,
+        delta,
+        dissipation: f.dissipation,
+        dissipation_gain: f.dissipation_gain,
+        slack_penalty: f.slack_penalty,
+        max_message_age: f.max_message_age,
+        substeps: 1,
+        max_speed: None,
+    };
+    check_radius_fits(&p, f.d, group_sizes)?;
+    check_rest(f)?;
+    Ok(p)
+}
+
+/// `dt` finite and > 0, `dims` ∈ {2, 3}, at least one group and ≥ 2 robots in each.
+fn check_dt_dims_groups(f: &AbstractionFile, group_sizes: &[u32], dt: f64) -> Result<(), Invalid> {
     if !dt.is_finite() || dt <= 0.0 {
         return Err(bad("dt", dt, "must be finite and > 0"));
     }
@@ -176,6 +207,11 @@ pub fn validate(
             "every group needs ≥ 2 robots (σ_j ≡ 0 makes Dφ_j Dφ_jᵀ singular, eq. 3.25)",
         ));
     }
+    Ok(())
+}
+
+/// The potential's d, r, h, c and ε; returns r (default 1.4 d).
+fn check_potential(f: &AbstractionFile) -> Result<f64, Invalid> {
     finite_pos("controller.d", f.d)?;
     let r = f.r.unwrap_or(1.4 * f.d);
     if !r.is_finite() {
@@ -200,8 +236,13 @@ pub fn validate(
     }
     finite_pos("controller.c", f.c)?;
     finite_pos("controller.epsilon", f.epsilon)?;
+    Ok(r)
+}
+
+/// σ_des below d²/(4N_j) for the largest group (3.29), or a fraction in (0, 1).
+fn check_sigma_des(f: &AbstractionFile, group_sizes: &[u32]) -> Result<SigmaDes, Invalid> {
     let n_max = *group_sizes.iter().max().unwrap_or(&2);
-    let sigma_des = match f.sigma_des {
+    Ok(match f.sigma_des {
         Some(s) => {
             finite_pos("controller.sigma_des", s)?;
             let bound = f.d * f.d / (4.0 * f64::from(n_max));
@@ -227,7 +268,11 @@ pub fn validate(
             }
             SigmaDes::Fraction(fr)
         }
-    };
+    })
+}
+
+/// k1, k2 > 0, the σ loop stable at dt (Jury), and the velocity consensus stable (dt·M < 2).
+fn check_gains(f: &AbstractionFile, group_sizes: &[u32], dt: f64) -> Result<(), Invalid> {
     finite_pos("controller.k1", f.k1)?;
     finite_pos("controller.k2", f.k2)?;
     if f.k1 * dt >= 2.0 {
@@ -258,6 +303,11 @@ pub fn validate(
             ),
         ));
     }
+    Ok(())
+}
+
+/// R_b and δ finite and ≥ 0; returns (R_b, δ) with δ defaulting to 2 R_b.
+fn check_radius_delta(f: &AbstractionFile) -> Result<(f64, f64), Invalid> {
     let rb = f.robot_radius;
     if !rb.is_finite() || rb < 0.0 {
         return Err(bad("controller.robot_radius", rb, "must be finite and ≥ 0"));
@@ -266,25 +316,12 @@ pub fn validate(
     if !delta.is_finite() || delta < 0.0 {
         return Err(bad("controller.delta", delta, "must be finite and ≥ 0"));
     }
-    let p = AbstractionParams {
-        dims: f.dims,
-        d: f.d,
-        r,
-        h: f.h,
-        c: f.c,
-        epsilon: f.epsilon,
-        sigma_des,
-        k1: f.k1,
-        k2: f.k2,
-        robot_radius: rb,
-        delta,
-        dissipation: f.dissipation,
-        dissipation_gain: f.dissipation_gain,
-        slack_penalty: f.slack_penalty,
-        max_message_age: f.max_message_age,
-        substeps: 1,
-        max_speed: None,
-    };
+    Ok((rb, delta))
+}
+
+/// R_b small enough that (a) each group fits at σ_des and (b) neighbouring discs keep a gap.
+fn check_radius_fits(p: &AbstractionParams, d: f64, group_sizes: &[u32]) -> Result<(), Invalid> {
+    let rb = p.robot_radius;
     // (a) the robots of each group fit at σ_des
     for (j, &n) in group_sizes.iter().enumerate() {
         let sd = p.sigma_des_for(n);
@@ -306,7 +343,7 @@ pub fn validate(
         .map(|&n| (f64::from(n) * p.sigma_des_for(n)).sqrt())
         .collect();
     radii.sort_by(|a, b| b.total_cmp(a));
-    let gap = f.d - radii[0] - radii.get(1).copied().unwrap_or(0.0);
+    let gap = d - radii[0] - radii.get(1).copied().unwrap_or(0.0);
     if group_sizes.len() > 1 && 2.0 * rb >= gap {
         return Err(bad(
             "controller.robot_radius",
@@ -317,6 +354,11 @@ pub fn validate(
             ),
         ));
     }
+    Ok(())
+}
+
+/// The dissipation gain in [0, 1], the slack penalty > 0 and a message age ≥ 1.
+fn check_rest(f: &AbstractionFile) -> Result<(), Invalid> {
     if !f.dissipation_gain.is_finite() || !(0.0..=1.0).contains(&f.dissipation_gain) {
         return Err(bad(
             "controller.dissipation_gain",
@@ -328,7 +370,7 @@ pub fn validate(
     if f.max_message_age == 0 {
         return Err(bad("controller.max_message_age", 0, "must be ≥ 1 tick"));
     }
-    Ok(p)
+    Ok(())
 }
 
 impl AbstractionFile {

@@ -184,6 +184,45 @@ impl EstimatorFile {
     pub fn validate(&self, ctx: &ScenarioCtx<'_>) -> Result<EstimatorParams, Invalid> {
         let f = self;
         let sizes = ctx.group_sizes;
+        f.check_dims_groups(sizes)?;
+        let (d, r) = f.check_potential(ctx.comm_radius)?;
+        let n_max = *sizes.iter().max().unwrap_or(&2);
+        let sigma_des = f.check_sigma_des(d, n_max)?;
+        f.check_robot_radius()?;
+        let gains = f.check_consensus_gains()?;
+        let (n_bound, lambda2, t_max) = f.check_stage(&gains, n_max)?;
+        let (n_s, k) = f.check_rounds_and_age(t_max)?;
+        Ok(EstimatorParams {
+            dims: f.dims,
+            d,
+            r,
+            h: f.h,
+            c: f.c,
+            epsilon: f.epsilon,
+            sigma_des,
+            k1: f.k1,
+            k2: f.k2,
+            robot_radius: f.robot_radius,
+            consensus: gains,
+            consensus_step: f.consensus_step,
+            group_size_bound: n_bound,
+            lambda2,
+            t_max,
+            steps_per_stage: n_s,
+            rounds_per_tick: k,
+            limiter: f.limiter,
+            oracle: f.oracle,
+            telemetry: f.telemetry,
+            extrapolate: f.extrapolate,
+            max_message_age: f.max_message_age,
+            substeps: ctx.integrator.substeps,
+            max_speed: ctx.integrator.max_speed,
+        })
+    }
+
+    /// `dims` ∈ {2, 3}, at least one group and ≥ 2 robots in each.
+    fn check_dims_groups(&self, sizes: &[u32]) -> Result<(), Invalid> {
+        let f = self;
         if f.dims != 2 && f.dims != 3 {
             return Err(bad("controller.dims", f.dims, "must be 2 or 3"));
         }
@@ -197,7 +236,13 @@ impl EstimatorFile {
                 "every group needs ≥ 2 robots (σ_j ≡ 0 makes eq. 3.51 singular)",
             ));
         }
-        let d = f.d.unwrap_or(0.8 * ctx.comm_radius);
+        Ok(())
+    }
+
+    /// The potential's d, r, h, c, ε and the gains k1, k2; returns (d, r) with their defaults.
+    fn check_potential(&self, comm_radius: f64) -> Result<(f64, f64), Invalid> {
+        let f = self;
+        let d = f.d.unwrap_or(0.8 * comm_radius);
         finite_pos("controller.d", d)?;
         let r = f.r.unwrap_or(1.4 * d);
         if !r.is_finite() || r <= d {
@@ -214,8 +259,13 @@ impl EstimatorFile {
         finite_pos("controller.epsilon", f.epsilon)?;
         finite_pos("controller.k1", f.k1)?;
         finite_pos("controller.k2", f.k2)?;
-        let n_max = *sizes.iter().max().unwrap_or(&2);
-        let sigma_des = match f.sigma_des {
+        Ok((d, r))
+    }
+
+    /// σ_des below d²/(4N_j) for the largest group (3.29), or a fraction in (0, 1).
+    fn check_sigma_des(&self, d: f64, n_max: u32) -> Result<SigmaDes, Invalid> {
+        let f = self;
+        Ok(match f.sigma_des {
             Some(s) => {
                 finite_pos("controller.sigma_des", s)?;
                 let bound = d * d / (4.0 * f64::from(n_max));
@@ -239,14 +289,24 @@ impl EstimatorFile {
                 }
                 SigmaDes::Fraction(fr)
             }
-        };
-        if !f.robot_radius.is_finite() || f.robot_radius < 0.0 {
+        })
+    }
+
+    /// `robot_radius` finite and ≥ 0.
+    fn check_robot_radius(&self) -> Result<(), Invalid> {
+        if !self.robot_radius.is_finite() || self.robot_radius < 0.0 {
             return Err(bad(
                 "controller.robot_radius",
-                f.robot_radius,
+                self.robot_radius,
                 "must be finite and ≥ 0",
             ));
         }
+        Ok(())
+    }
+
+    /// α, β > 0, m, n, p, q odd positive with m > n and p < q (3.56); returns the gains.
+    fn check_consensus_gains(&self) -> Result<FixedTime, Invalid> {
+        let f = self;
         finite_pos("controller.alpha", f.alpha)?;
         finite_pos("controller.beta", f.beta)?;
         for (name, v) in [("m", f.m), ("n", f.n), ("p", f.p), ("q", f.q)] {
@@ -266,14 +326,19 @@ impl EstimatorFile {
                 format!("must be < q = {} (p/q < 1, eq. 3.56)", f.q),
             ));
         }
-        let gains = FixedTime {
+        Ok(FixedTime {
             alpha: f.alpha,
             beta: f.beta,
             m: f.m,
             n: f.n,
             p: f.p,
             q: f.q,
-        };
+        })
+    }
+
+    /// The step, N̄_j, λ₂ and T_max (3.57) with its step count; returns (N̄_j, λ₂, T_max).
+    fn check_stage(&self, gains: &FixedTime, n_max: u32) -> Result<(u32, f64, f64), Invalid> {
+        let f = self;
         finite_pos("controller.consensus_step", f.consensus_step)?;
         let n_bound = f.group_size_bound.unwrap_or(n_max);
         if n_bound < n_max {
@@ -317,6 +382,12 @@ impl EstimatorFile {
                 ),
             ));
         }
+        Ok((n_bound, lambda2, t_max))
+    }
+
+    /// Rounds per tick ≥ 1 and a message age ≥ 1; returns (steps per stage, rounds per tick).
+    fn check_rounds_and_age(&self, t_max: f64) -> Result<(u32, u32), Invalid> {
+        let f = self;
         let (n_s, k_default) = EstimatorParams::default_rounds(t_max, f.consensus_step);
         let k = f.rounds_per_tick.unwrap_or(k_default);
         if k == 0 {
@@ -329,31 +400,6 @@ impl EstimatorFile {
         if f.max_message_age == 0 {
             return Err(bad("controller.max_message_age", 0, "must be ≥ 1 tick"));
         }
-        Ok(EstimatorParams {
-            dims: f.dims,
-            d,
-            r,
-            h: f.h,
-            c: f.c,
-            epsilon: f.epsilon,
-            sigma_des,
-            k1: f.k1,
-            k2: f.k2,
-            robot_radius: f.robot_radius,
-            consensus: gains,
-            consensus_step: f.consensus_step,
-            group_size_bound: n_bound,
-            lambda2,
-            t_max,
-            steps_per_stage: n_s,
-            rounds_per_tick: k,
-            limiter: f.limiter,
-            oracle: f.oracle,
-            telemetry: f.telemetry,
-            extrapolate: f.extrapolate,
-            max_message_age: f.max_message_age,
-            substeps: ctx.integrator.substeps,
-            max_speed: ctx.integrator.max_speed,
-        })
+        Ok((n_s, k))
     }
 }
