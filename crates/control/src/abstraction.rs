@@ -28,8 +28,13 @@
 //!   3.40). The derivation (3.39)–(3.43) brakes an approach; a robot already moving away
 //!   (v₀ < 0) needs no braking, so v₀ is read as max(v₀, 0) (otherwise a receding robot would
 //!   be pushed further away for nothing). The constraint is on the whole input
-//!   u_k = S_k + (N û)_k (3.34), with N = I − Dφᵀ(DφDφᵀ)⁻¹Dφ (3.35). A gap at or below zero
-//!   (bodies already overlapping) is floored at 1 % of 2R_b + δ.
+//!   u_k = S_k + (N û)_k (3.34), with N = I − Dφᵀ(DφDφᵀ)⁻¹Dφ (3.35). Safeguard (not in the
+//!   thesis): the braking term is min(v₀²/gap, v₀/dt), i.e. never more than stopping the
+//!   approach within one tick, and for a gap at or below 1 % of 2R_b + δ (bodies in contact)
+//!   just v₀/dt. The former floor (gap at 1 % of the band) asked for v₀²/0.0008 m/s² on
+//!   pairs that start inside 2R_b: in a 12 × 5 run those inputs pumped the group's internal
+//!   velocity (σ'_j 0.06 → 12 in 20 ticks, QP inputs 2.6e4 m/s²), and then the σ-term of
+//!   (3.32) oscillated without bound (test `twelve_groups_starting_in_contact_do_not_diverge`).
 //! * **(3.46)/(3.47).** min Σ_{s∈Ω_p} ‖û_s‖² over the groups of one connected component of the
 //!   collision graph (nodes: groups; edges: imminent pairs, intra-group pairs included, i = j).
 //!   Every robot of the component builds the same problem from the same data in the same order
@@ -757,7 +762,7 @@ impl AbstractionController {
 
     /// One Torricelli row (3.44) for robot k braking against robot l:
     /// (S_k + (N û)_k)·n ≥ max(v₀, 0)²/gap, n = (q_k − q_l)/‖q_k − q_l‖.
-    fn push_row(&mut self, k: usize, l: usize) {
+    fn push_row(&mut self, k: usize, l: usize, dt: f64) {
         let p = self.params;
         let dims = p.dims as usize;
         let dq = self.q[k] - self.q[l];
@@ -769,8 +774,17 @@ impl AbstractionController {
         };
         let v0 = -self.v[k].dot(&n); // (3.42): speed of k towards l
         let band = 2.0 * p.robot_radius + p.delta;
-        let gap = (dist - 2.0 * p.robot_radius).max(0.01 * band); // 2Δs of (3.40)
-        let rhs = v0.max(0.0).powi(2) / gap - self.s[k].dot(&n);
+        let gap = dist - 2.0 * p.robot_radius; // 2Δs of (3.40)
+        let v0 = v0.max(0.0);
+        // (3.44): v₀²/2Δs; safeguards (module docs): never more than stopping the approach
+        // within one tick (v₀/dt), and for bodies already in contact (gap ≤ 1 % of the band)
+        // only that, so that a floored gap cannot ask for v₀²/(0.01 band)
+        let brake = if gap > 0.01 * band {
+            (v0 * v0 / gap).min(v0 / dt)
+        } else {
+            v0 / dt
+        };
+        let rhs = brake - self.s[k].dot(&n);
         let g = self.g[k] as usize;
         let count = f64::from(self.acc[g].count);
         let e_g = self.energy[g];
@@ -797,7 +811,7 @@ impl AbstractionController {
     }
 
     /// Build and solve the QP (3.46) of `self.component`; returns this robot's (N û)_i.
-    fn solve_component(&mut self, me: usize, tick: u64) -> Vec3 {
+    fn solve_component(&mut self, me: usize, tick: u64, dt: f64) -> Vec3 {
         let dims = self.params.dims as usize;
         let mut nvar = 0u32;
         for ci in 0..self.component.len() {
@@ -814,8 +828,8 @@ impl AbstractionController {
             if !c.imminent || !self.component.contains(&self.g[c.a as usize]) {
                 continue;
             }
-            self.push_row(c.a as usize, c.b as usize); // (3.44)
-            self.push_row(c.b as usize, c.a as usize); // (3.45)
+            self.push_row(c.a as usize, c.b as usize, dt); // (3.44)
+            self.push_row(c.b as usize, c.a as usize, dt); // (3.45)
         }
         let outcome = qp::solve(&self.rows, self.params.slack_penalty, &mut self.x);
         self.stats.qp_solves += 1;
@@ -886,7 +900,7 @@ impl AbstractionController {
         self.stats.predicted_pairs += added;
         if self.in_qp[gi] {
             self.component_of(my_group);
-            let nu = self.solve_component(me, tick);
+            let nu = self.solve_component(me, tick, dt);
             self.s[me] + nu // (3.34)/(3.38)
         } else {
             self.s[me] + self.diss[me]
