@@ -201,6 +201,12 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
             "DIVERGED at tick {t}: a robot's state stopped being finite (gains too high for dt? see docs/results.md)"
         ));
     }
+    if let Some(f) = s.final_controller_metrics.get("mean_qp_fallbacks") {
+        console::line(format_args!(
+            "collision-QP fallbacks (soft or failed solves), summed over the robots: {:.0}",
+            f * s.robots as f64
+        ));
+    }
     if let Some(t) = s.disconnected_group_ticks
         && t > 0
     {

@@ -257,6 +257,10 @@ pub struct Summary {
     /// connected (the estimators, Sec. 5.1.2.2); absent for the others.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disconnected_group_ticks: Option<u64>,
+    /// The controller kind's `mean_<column>` metrics at the last tick run (e.g. the Sec. 3.2
+    /// controller's `mean_qp_fallbacks`: cumulative fallbacks per robot, averaged).
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub final_controller_metrics: std::collections::BTreeMap<String, f64>,
     /// Figures specific to the driver (the per-process figures of `swarmseg run`).
     #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
     pub runtime: serde_json::Map<String, serde_json::Value>,
@@ -315,6 +319,17 @@ impl Summary {
             final_disc_overlap: p.last_overlap.map(|o| o.discs),
             diverged_tick: p.diverged_tick,
             disconnected_group_ticks: p.disconnected_group_ticks,
+            final_controller_metrics: match engine.last_metrics() {
+                Some(m) => sc
+                    .controller
+                    .info()
+                    .metric_columns
+                    .iter()
+                    .zip(m.extra)
+                    .map(|(c, v)| (format!("mean_{c}"), v))
+                    .collect(),
+                None => Default::default(),
+            },
             runtime: serde_json::Map::new(),
         }
     }
