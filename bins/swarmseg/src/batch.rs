@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_world::Scenario;
-use swarmseg_world::scenario::ScenarioFile;
+use swarmseg_world::scenario::{ControllerFile, ScenarioFile};
 use swarmseg_world::sim::AnySim;
 
 #[derive(clap::Args, Debug)]
@@ -35,6 +35,10 @@ pub struct BatchArgs {
     /// Keep one value of the error series every K ticks in the series CSV.
     #[arg(long, default_value_t = 50)]
     pub series_every: u64,
+    /// fig-5-18 only: the literal consensus of (4.34), without advancing the neighbours'
+    /// virtual points by one tick (`predict_neighbours = false`, docs/controllers.md).
+    #[arg(long)]
+    pub no_predict: bool,
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -73,7 +77,7 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
         .into());
     }
     let steps = a.steps.unwrap_or(50_000);
-    let cells = cells(a.seed, steps)?;
+    let cells = cells(a.seed, steps, a.no_predict)?;
     let dir = crate::common::claim_table_dir(
         a.out.as_deref(),
         &format!("fig-5-18-seed{}", a.seed),
@@ -104,7 +108,7 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// The 90 validated scenarios: radial Scenario 2 with 2–10 groups × 1–10 robots per group.
-fn cells(seed: u64, steps: u64) -> anyhow::Result<Vec<Scenario>> {
+fn cells(seed: u64, steps: u64, no_predict: bool) -> anyhow::Result<Vec<Scenario>> {
     let base = ScenarioFile::parse(
         include_str!("../../../examples/radial-s2.toml"),
         std::path::Path::new("radial-s2.toml"),
@@ -117,6 +121,9 @@ fn cells(seed: u64, steps: u64) -> anyhow::Result<Vec<Scenario>> {
             f.groups.sizes = vec![n; m as usize];
             f.steps = steps;
             f.seed = seed + 100 * u64::from(m) + u64::from(n);
+            if let (true, ControllerFile::Radial(r)) = (no_predict, &mut f.controller) {
+                r.predict_neighbours = false;
+            }
             cells.push(f.validate()?);
         }
     }
