@@ -23,12 +23,15 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    swarmseg_ipc::quiet_logs();
+    swarmseg_runtime::cli::init();
     let a = Args::parse();
     match run(&a) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("swarmseg-robot {}: {e:#}", a.robot);
+            swarmseg_runtime::console::error(
+                Some(&format!("swarmseg-robot {}", a.robot)),
+                format_args!("{e:#}"),
+            );
             ExitCode::from(
                 if matches!(e.downcast_ref(), Some(swarmseg_ipc::IpcError::WorldGone(_))) {
                     3

@@ -302,13 +302,14 @@ fn print_table(rows: &[Row], steps: u64, wall: f64) {
         .filter(|r| !r.segregated || r.collisions > 0 || r.diverged.is_some())
     {
         println!(
-            "  {} seed {}: segregated {}, final intersection {:.3e}, {} collision pair-ticks (first at {}), min distance {:.4}{}",
+            "  {} seed {}: segregated {}, final intersection {:.3e}, {} collision pair-ticks{}, min distance {:.4}{}",
             r.size,
             r.seed,
             r.segregated,
             r.final_overlap,
             r.collisions,
-            table::opt(r.first_collision),
+            r.first_collision
+                .map_or(String::new(), |t| format!(" (first at tick {t})")),
             r.min_distance,
             r.diverged
                 .map_or(String::new(), |t| format!(", diverged at tick {t}"))
