@@ -706,9 +706,18 @@ fn draw_strip<DB: DrawingBackend>(
     let (title, rest) = root.split_vertically(STRIP_TITLE_H);
     let (w, _) = rest.dim_in_pixel();
     let (panels, legend) = rest.split_horizontally(w - STRIP_LEGEND_W);
+    // the thesis figure the strip is laid out like: Fig. 5.1 for abstraction runs (their
+    // discs), Fig. 5.17 for the radial ones
+    let cf = if run.scenario.group_discs {
+        " (cf. thesis Fig. 5.1)"
+    } else if run.scenario.d.is_some() {
+        " (cf. thesis Fig. 5.17)"
+    } else {
+        ""
+    };
     title.draw(&Text::new(
         format!(
-            "{} — initial, middle and final recorded ticks (cf. thesis Fig. 5.17)",
+            "{} — initial, middle and final recorded ticks{cf}",
             run.scenario.name
         ),
         (16, 10),
