@@ -117,8 +117,8 @@ mod geometry;
 mod qp;
 
 pub use geometry::{
-    GroupState, Lattice, abstractions, ball_intersection_volume, bump, disc_intersection,
-    disc_intersection_area, gamma_alpha, sigma_norm,
+    DiscIntersection, GroupState, Lattice, abstractions, ball_intersection_volume, bump,
+    disc_intersection, disc_intersection_area, disc_intersection_pairs, gamma_alpha, sigma_norm,
 };
 pub use qp::QpOutcome;
 

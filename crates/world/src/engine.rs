@@ -213,6 +213,9 @@ pub struct Engine<M> {
     states: Vec<BodyState>,
     positions: Vec<Vec3>,
     groups: Vec<u16>,
+    /// The same groups as `GroupId`s, for the controller crate's measures (kept in step with
+    /// `groups` on a regroup).
+    group_ids: Vec<swarmseg_core::GroupId>,
     roster: Roster,
     bodies: Bodies,
     measure: Measure,
@@ -243,6 +246,7 @@ impl<M: Clone> Engine<M> {
     pub fn new(scenario: Scenario) -> Self {
         let n = scenario.groups.len();
         let groups: Vec<u16> = scenario.groups.iter().map(|g| g.0).collect();
+        let info = scenario.controller.info();
         let medium = Medium::new(
             n,
             scenario.comm_radius,
@@ -252,7 +256,7 @@ impl<M: Clone> Engine<M> {
             scenario.faults.clone(),
             scenario.seed,
         );
-        let rounds = scenario.controller.info().rounds_per_tick;
+        let rounds = info.rounds_per_tick;
         let round_medium = (rounds > 0).then(|| {
             Medium::new(
                 n,
@@ -278,6 +282,7 @@ impl<M: Clone> Engine<M> {
             tick: 0,
             positions: states.iter().map(|s| s.position).collect(),
             states,
+            group_ids: scenario.groups.clone(),
             groups,
             roster: Roster {
                 active: alive.clone(),
@@ -287,10 +292,9 @@ impl<M: Clone> Engine<M> {
                 external: vec![false; n],
             },
             bodies,
-            measure: scenario.controller.measure(),
-            check_connected_groups: scenario.controller.info().needs_connected_groups,
+            measure: info.measure,
+            check_connected_groups: info.needs_connected_groups,
             metric_columns: {
-                let info = scenario.controller.info();
                 info.metric_columns
                     .iter()
                     .map(|m| {
@@ -319,11 +323,7 @@ impl<M: Clone> Engine<M> {
             scratch: Scratch::default(),
             progress: Progress {
                 min_distance: f64::INFINITY,
-                disconnected_group_ticks: scenario
-                    .controller
-                    .info()
-                    .needs_connected_groups
-                    .then_some(0),
+                disconnected_group_ticks: info.needs_connected_groups.then_some(0),
                 ..Progress::default()
             },
             last_metrics: None,
@@ -436,6 +436,7 @@ impl<M: Clone> Engine<M> {
                 }
                 RobotFault::Regroup { group } => {
                     self.groups[i] = group;
+                    self.group_ids[i] = swarmseg_core::GroupId(group);
                     self.medium.set_group(i, group);
                 }
             }
@@ -638,14 +639,9 @@ impl<M: Clone> Engine<M> {
             extra,
         };
         let disconnected = self.check_connected_groups && {
-            let groups: Vec<swarmseg_core::GroupId> = self
-                .groups
-                .iter()
-                .map(|&g| swarmseg_core::GroupId(g))
-                .collect();
             swarmseg_control::estimator::group_graph_connected(
                 &self.positions,
-                &groups,
+                &self.group_ids,
                 &self.roster.alive,
                 self.scenario.comm_radius,
             )
@@ -841,35 +837,16 @@ impl<M: Clone> Engine<M> {
     /// Abstraction segregation (Sec. 3.2): the summed pairwise intersection of the groups'
     /// discs/balls (3.7, 3.10); the pairs are group pairs, wrong when their discs intersect.
     fn disc_intersection(&self, dims: u8) -> SegregationError {
-        use swarmseg_control::abstraction as ab;
-        let groups: Vec<swarmseg_core::GroupId> = self
-            .groups
-            .iter()
-            .map(|&g| swarmseg_core::GroupId(g))
-            .collect();
-        let abs = ab::abstractions(&self.positions, &groups, &self.roster.alive, dims);
-        let present: Vec<&ab::GroupState> = abs.iter().flatten().collect();
-        let (mut wrong, mut cross, mut value) = (0u64, 0u64, 0.0);
-        for a in 0..present.len() {
-            for b in a + 1..present.len() {
-                let (ga, gb) = (present[a], present[b]);
-                let dist = (ga.mu - gb.mu).norm();
-                let v = if dims == 3 {
-                    ab::ball_intersection_volume(ga.radius(), gb.radius(), dist)
-                } else {
-                    ab::disc_intersection_area(ga.radius(), gb.radius(), dist)
-                };
-                cross += 1;
-                if v > 0.0 {
-                    wrong += 1;
-                    value += v;
-                }
-            }
-        }
+        let d = swarmseg_control::abstraction::disc_intersection_pairs(
+            &self.positions,
+            &self.group_ids,
+            &self.roster.alive,
+            dims,
+        );
         SegregationError {
-            wrong_pairs: wrong,
-            cross_pairs: cross,
-            value,
+            wrong_pairs: d.intersecting_pairs,
+            cross_pairs: d.pairs,
+            value: d.total,
         }
     }
 

@@ -170,21 +170,45 @@ pub fn ball_intersection_volume(r1: f64, r2: f64, dist: f64) -> f64 {
 /// separated from robots of other types") and the "intersection area" of Fig. 5.7 mean every
 /// pair of discs is disjoint, which is what this measures.
 pub fn disc_intersection(positions: &[Vec3], groups: &[GroupId], alive: &[bool], dims: u8) -> f64 {
+    disc_intersection_pairs(positions, groups, alive, dims).total
+}
+
+/// [`disc_intersection`] with its pair counts: the summed intersection, the group pairs whose
+/// discs/balls intersect, and all group pairs (groups with an alive robot).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DiscIntersection {
+    pub total: f64,
+    pub intersecting_pairs: u64,
+    pub pairs: u64,
+}
+
+/// The pairwise disc/ball intersections of (3.7)/(3.10), summed and counted.
+pub fn disc_intersection_pairs(
+    positions: &[Vec3],
+    groups: &[GroupId],
+    alive: &[bool],
+    dims: u8,
+) -> DiscIntersection {
     let abs = abstractions(positions, groups, alive, dims);
     let present: Vec<&GroupState> = abs.iter().flatten().collect();
-    let mut total = 0.0;
+    let mut out = DiscIntersection::default();
     for a in 0..present.len() {
         for b in a + 1..present.len() {
             let (ga, gb) = (present[a], present[b]);
             let dist = (ga.mu - gb.mu).norm();
-            total += if dims == 3 {
+            let v = if dims == 3 {
                 ball_intersection_volume(ga.radius(), gb.radius(), dist)
             } else {
                 disc_intersection_area(ga.radius(), gb.radius(), dist)
             };
+            out.pairs += 1;
+            if v > 0.0 {
+                out.intersecting_pairs += 1;
+                out.total += v;
+            }
         }
     }
-    total
+    out
 }
 
 /// σ-norm (3.11): ‖z‖_σ = (√(1 + ε‖z‖²) − 1)/ε.
