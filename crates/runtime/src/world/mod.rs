@@ -323,60 +323,11 @@ impl WorldDriver {
                     break;
                 }
                 self.link.wait(deadline - now)?;
-                self.receive_round(k, r)?;
+                self.receive_actions(k, Some(r))?;
             }
             if r + 1 < rounds {
                 self.engine.route_round();
             }
-        }
-        Ok(())
-    }
-
-    /// Drain the action service during round `r` of tick `k`: that round's answers fill the
-    /// round outboxes; late tick actions and bridge traffic are handled as in
-    /// [`WorldDriver::receive_actions`].
-    fn receive_round(&mut self, k: u64, r: u32) -> Result<(), RuntimeError> {
-        let Self {
-            engine,
-            link,
-            bridges,
-            got,
-            ..
-        } = self;
-        let mut claims = Vec::new();
-        link.receive(|inc| match inc {
-            Incoming::RoundAction {
-                robot,
-                tick,
-                round,
-                action,
-            } => {
-                let i = robot as usize;
-                if tick == k && round == r && !got[i] {
-                    got[i] = true;
-                    engine.round_actions_mut()[i].outbox = action.outbox;
-                }
-            }
-            Incoming::Action {
-                robot,
-                tick,
-                action,
-            } => {
-                let i = robot as usize;
-                if tick < k && engine.active()[i] {
-                    apply(&mut engine.actions_mut()[i], action);
-                }
-            }
-            Incoming::BridgeClaim(c) => claims.push(c),
-            Incoming::BridgeReport {
-                robot,
-                tick,
-                report,
-            } => bridges.report(robot, tick, report),
-            Incoming::Hello { .. } => {}
-        })?;
-        for c in claims {
-            bridges.claim(c, k + 1);
         }
         Ok(())
     }
@@ -443,13 +394,17 @@ impl WorldDriver {
                 return Ok(());
             }
             self.link.wait(deadline - now)?;
-            self.receive_actions(k)?;
+            self.receive_actions(k, None)?;
         }
     }
 
     /// Drain the action service once: actions of tick ≤ `k` fill their slot (a late one holds
     /// over to this tick), bridge reports and claims go to the bridges (claims from `k + 1`).
-    fn receive_actions(&mut self, k: u64) -> Result<(), RuntimeError> {
+    ///
+    /// During communication round `r` of tick `k` (`round = Some(r)`), that round's answers
+    /// fill the round outboxes and mark `got`; tick actions and bridge traffic are handled
+    /// the same way in both cases.
+    fn receive_actions(&mut self, k: u64, round: Option<u32>) -> Result<(), RuntimeError> {
         self.active.clear();
         self.active.extend_from_slice(self.engine.active());
         let Self {
@@ -464,7 +419,6 @@ impl WorldDriver {
             period,
             ..
         } = self;
-        let actions = engine.actions_mut();
         let mut claims = Vec::new();
         link.receive(|inc| match inc {
             Incoming::BridgeClaim(c) => claims.push(c),
@@ -473,7 +427,19 @@ impl WorldDriver {
                 tick,
                 report,
             } => bridges.report(robot, tick, report),
-            Incoming::Hello { .. } | Incoming::RoundAction { .. } => {}
+            Incoming::Hello { .. } => {}
+            Incoming::RoundAction {
+                robot,
+                tick,
+                round: r,
+                action,
+            } => {
+                let i = robot as usize;
+                if tick == k && round == Some(r) && !got[i] {
+                    got[i] = true;
+                    engine.round_actions_mut()[i].outbox = action.outbox;
+                }
+            }
             Incoming::Action {
                 robot,
                 tick,
@@ -488,12 +454,12 @@ impl WorldDriver {
                     lateness_ms
                         .push(Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3);
                 }
-                if tick == k {
+                if tick == k && round.is_none() {
                     got[i] = true;
                 }
                 bridges.action_arrived(i);
                 if active[i] {
-                    apply(&mut actions[i], action);
+                    apply(&mut engine.actions_mut()[i], action);
                 }
             }
         })?;
