@@ -161,7 +161,7 @@ impl<M: Clone> Medium<M> {
     /// neither send nor receive.
     ///
     /// A numeric kernel kept whole (~130 lines): it is the engine's hot loop, and a split into
-    /// `#[inline]` helpers over a borrowed context measured 25–30 % slower per tick (radial
+    /// `#[inline]` helpers over a borrowed context (commit ce5bb9b) measured 25–30 % slower per tick (radial
     /// Scenario 2, N = 100 and 1,000, `cargo bench --bench engine_step`, A/B/A in one session:
     /// 36.4 → 27.4 → 34.1 µs at N = 100).
     pub fn route(
