@@ -134,6 +134,69 @@ fn when_the_world_dies_every_robot_exits_within_a_second() {
 }
 
 #[test]
+fn when_the_launcher_is_killed_the_world_and_every_robot_exit_within_a_second() {
+    let rt = unique_dir("rt-orphan");
+    let out = unique_dir("run-orphan");
+    let mut child = cmd(
+        &rt,
+        &[
+            "run",
+            "-q",
+            "--out",
+            out.to_str().unwrap(),
+            "--steps",
+            "1000000",
+            "--record-every",
+            "20",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let info = wait_run_info(&rt, 30);
+    let id = info["run_id"].as_str().unwrap().to_string();
+    wait_progress(&out, 2000, 60);
+    assert_eq!(pids_of_run(&id, None).len(), 16, "the world and 15 robots");
+    kill(child.id(), libc::SIGKILL);
+    let _ = child.wait();
+    let t = Instant::now();
+    while !pids_of_run(&id, None).is_empty() {
+        assert!(
+            t.elapsed() < Duration::from_secs(1),
+            "still alive 1 s after the launcher died: {:?}",
+            pids_of_run(&id, None)
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // the world ended the run as interrupted and wrote what it had
+    let s = summary(&out);
+    assert_eq!(s["interrupted"], true);
+    let ticks = s["ticks_run"].as_u64().unwrap();
+    assert!(ticks > 0 && ticks < 1_000_000);
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(traj.ends_with('\n'), "the trajectory ends with a whole row");
+    // every process removed its own shared memory on the way out
+    let prefix = format!("ss_{id}_");
+    let t = Instant::now();
+    while !swarmseg_ipc::services::files_with_prefix(&prefix).is_empty() {
+        assert!(
+            t.elapsed() < Duration::from_secs(2),
+            "shared memory left: {:?}",
+            swarmseg_ipc::services::files_with_prefix(&prefix)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // and the world, last of the run, took its entry out of the registry
+    let entry = rt.join(format!("{id}.json"));
+    let t = Instant::now();
+    while entry.exists() {
+        assert!(t.elapsed() < Duration::from_secs(2), "registry entry left");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
 fn sigint_to_the_launcher_stops_cleanly_with_a_readable_run_directory() {
     let rt = unique_dir("rt-int");
     let out = unique_dir("run-int");
@@ -168,6 +231,128 @@ fn sigint_to_the_launcher_stops_cleanly_with_a_readable_run_directory() {
     assert!(traj.ends_with('\n'), "the trajectory ends with a whole row");
     assert!(pids_of_run(&id, None).is_empty());
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
+}
+
+/// The last tick recorded in `dir/metrics.csv` (0 before the first row).
+fn last_recorded_tick(dir: &std::path::Path) -> u64 {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap_or_default();
+    text.lines()
+        .rev()
+        .find_map(|l| l.split(',').next()?.parse().ok())
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_rogue_process_on_the_action_service_is_refused_and_the_run_equals_sim() {
+    use swarmseg_ipc::wire::{self, ActionWire, Header, Hello, Kind};
+    let rt = unique_dir("rt-rogue");
+    let out = unique_dir("run-rogue");
+    let args = ["--steps", "2500", "--seed", "5", "--record-every", "1"];
+    let mut a = vec!["run", "-q", "--out", out.to_str().unwrap()];
+    a.extend_from_slice(&args);
+    let mut child = cmd(&rt, &a)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let info: swarmseg_ipc::registry::RunInfo =
+        serde_json::from_value(wait_run_info(&rt, 30)).unwrap();
+    wait_progress(&out, 200, 60);
+    let mut rogue = swarmseg_ipc::inject::Injector::open(&info).unwrap();
+    assert!(
+        rogue.try_publish_observations(3).is_err(),
+        "a second publisher of robot 3's observations must be refused"
+    );
+    let mut body = Vec::new();
+    // a plausible action for robot 3: full throttle to the north-east
+    wire::encode(
+        &ActionWire {
+            accel: [5.0, 5.0, 0.0],
+            columns: [0.0; swarmseg_control::MAX_COLUMNS],
+            virtual_point: None,
+            outbox: Default::default(),
+        },
+        &mut body,
+    );
+    let mut hello = Vec::new();
+    wire::encode(
+        &Hello {
+            pid: std::process::id(),
+            protocol: wire::PROTOCOL_VERSION + 1,
+        },
+        &mut hello,
+    );
+    let tag = rogue.tag;
+    let header = |robot, kind: Kind, tick, len: usize| Header {
+        run: tag,
+        tick,
+        seq: 0,
+        robot,
+        kind: kind as u32,
+        body_len: len as u32,
+        round: 0,
+    };
+    let mut rounds = 0;
+    while child.try_wait().unwrap().is_none() {
+        let k = last_recorded_tick(&out);
+        let sends = [
+            // another robot's actions: this tick and the next few, and a replay of tick 0
+            (header(3, Kind::Action, k + 1, body.len()), &body),
+            (header(3, Kind::Action, k + 2, body.len()), &body),
+            (header(0, Kind::Action, 0, body.len()), &body),
+            // a hello of a future protocol version for a robot that is running
+            (header(2, Kind::Hello, u64::MAX, hello.len()), &hello),
+            // a robot that does not exist, another run's tag, a lying length, an unknown kind
+            (header(999, Kind::Action, k, body.len()), &body),
+            (
+                Header {
+                    run: tag ^ 1,
+                    ..header(4, Kind::Action, k, body.len())
+                },
+                &body,
+            ),
+            (header(5, Kind::Action, k, body.len() + 3), &body),
+            (
+                Header {
+                    kind: 77,
+                    ..header(6, Kind::Action, k, body.len())
+                },
+                &body,
+            ),
+        ];
+        for (h, b) in sends {
+            if rogue.send(h, b).is_err() {
+                break; // the run ended under us
+            }
+        }
+        rounds += 1;
+        std::thread::sleep(Duration::from_millis(2));
+        assert!(rounds < 200_000, "the run did not end");
+    }
+    let st = wait_with_watchdog(&mut child, 120);
+    assert!(st.success(), "the run must survive the rogue");
+    drop(rogue);
+    let run_traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    assert!(
+        run_traj == sim_trajectory(&rt, &args),
+        "the rogue changed the run ({rounds} rounds of garbage)"
+    );
+    let s = summary(&out);
+    let why = &s["runtime"]["rejected_by_reason"];
+    for reason in [
+        "foreign_publisher",
+        "wrong_protocol",
+        "unknown_robot",
+        "wrong_run",
+        "bad_length",
+        "unknown_kind",
+    ] {
+        assert!(
+            why[reason].as_u64().unwrap_or(0) > 0,
+            "{reason} not counted: {why}"
+        );
+    }
+    assert_eq!(s["runtime"]["late_actions"], 0);
 }
 
 #[test]
@@ -321,9 +506,13 @@ fn clean_removes_a_dead_runs_memory_and_spares_a_live_run() {
     let info = wait_run_info(&rt, 30);
     let dead_id = info["run_id"].as_str().unwrap().to_string();
     wait_progress(&dead_out, 2000, 60);
+    // the world is stopped first: it would otherwise take the launcher's death signal as an
+    // interrupt and clean up after itself
+    let world = info["world_pid"].as_u64().unwrap() as u32;
+    kill(world, libc::SIGSTOP);
     kill(dead.id(), libc::SIGKILL);
     let _ = dead.wait();
-    kill(info["world_pid"].as_u64().unwrap() as u32, libc::SIGKILL);
+    kill(world, libc::SIGKILL);
     let t = Instant::now();
     while !pids_of_run(&dead_id, None).is_empty() {
         assert!(t.elapsed() < Duration::from_secs(5));

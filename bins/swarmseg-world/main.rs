@@ -40,6 +40,8 @@ fn main() -> ExitCode {
 }
 
 fn run(a: Args) -> anyhow::Result<ExitCode> {
+    // SAFETY: getppid has no preconditions.
+    let launcher = unsafe { libc::getppid() } as u32;
     let interrupt = Interrupt::install().context("installing the signal handler")?;
     let opts = WorldOptions {
         mode: a.mode,
@@ -62,6 +64,9 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     driver.run(&mut progress)?;
     let end = driver.finish()?;
     progress(end.status);
+    if swarmseg_runtime::supervisor::launcher_died(launcher) {
+        swarmseg_runtime::supervisor::clean_up_for_dead_launcher(&a.run, end.robot_pids());
+    }
     Ok(if end.interrupted {
         ExitCode::from(130)
     } else {

@@ -190,7 +190,36 @@ impl Time {
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
     pub stamp: Time,
+    #[serde(deserialize_with = "cdr_string")]
     pub frame_id: String,
+}
+
+/// A CDR string read as what it is on the wire, a u32 length and that many bytes (the last a
+/// NUL), element by element. The `cdr` crate's own string reader allocates the claimed length
+/// before it checks that the payload holds it, so a garbled or hostile length field of ~4e9
+/// made the bridge allocate 4 GB per message (found by tests/props.rs).
+fn cdr_string<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    struct Bytes;
+    impl<'de> serde::de::Visitor<'de> for Bytes {
+        type Value = Vec<u8>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a CDR string")
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<u8>, A::Error> {
+            // grows with what is actually there, never from the claimed length
+            let mut out = Vec::new();
+            while let Some(b) = seq.next_element::<u8>()? {
+                out.push(b);
+            }
+            Ok(out)
+        }
+    }
+    let mut bytes = d.deserialize_seq(Bytes)?;
+    // length 0 (no NUL) is read as the empty string, as the `cdr` crate did
+    if !matches!(bytes.pop(), Some(0) | None) {
+        return Err(serde::de::Error::custom("a CDR string must end in NUL"));
+    }
+    String::from_utf8(bytes).map_err(serde::de::Error::custom)
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -266,6 +295,7 @@ pub struct TwistWithCovariance {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Odometry {
     pub header: Header,
+    #[serde(deserialize_with = "cdr_string")]
     pub child_frame_id: String,
     pub pose: PoseWithCovariance,
     pub twist: TwistWithCovariance,

@@ -82,6 +82,9 @@ pub fn load_scenario(a: &RunArgs) -> anyhow::Result<Scenario> {
         Some(p) => e.in_file(p),
         None => e,
     })?;
+    for w in scenario.warnings() {
+        console::note(format_args!("warning: {w}"));
+    }
     Ok(scenario)
 }
 

@@ -24,5 +24,5 @@ pub use contract::{
 };
 pub use registry::{
     ControllerFile, ControllerKind, ControllerSpec, Invalid, KindInfo, KindVisitor, Measure,
-    Overlay,
+    Overlay, WarnCtx,
 };

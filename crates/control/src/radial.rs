@@ -377,6 +377,56 @@ mod tests {
         }
     }
 
+    /// One eigenmode of the stepped consensus, run for `ticks`: its largest |state|.
+    fn mode_peak(lambda: f64, gamma: f64, dt: f64, ticks: u32) -> f64 {
+        let (mut z, mut v) = (1.0f64, 0.0f64);
+        let mut peak: f64 = 1.0;
+        for _ in 0..ticks {
+            v -= dt * lambda * (z + gamma * v);
+            z += dt * v;
+            peak = peak.max(z.abs()).max(v.abs());
+        }
+        peak
+    }
+
+    #[test]
+    fn the_consensus_stability_limit_separates_decaying_from_growing_modes() {
+        let p = params(RadialScenario::Reference { point: [0.0, 0.0] });
+        for dt in [0.005, 0.02, 0.033, 0.1] {
+            let lim = p.consensus_lambda_limit(dt);
+            assert!(mode_peak(0.99 * lim, p.gamma, dt, 20_000) < 1e3, "dt {dt}");
+            assert!(mode_peak(1.01 * lim, p.gamma, dt, 20_000) > 1e6, "dt {dt}");
+        }
+        // the thesis's dt = 0.02, γ = 5: λ < 19.96
+        assert!((p.consensus_lambda_limit(0.02) - 4.0 / 0.2004).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unstable_gains_at_the_step_are_warned_with_their_numbers() {
+        use crate::registry::WarnCtx;
+        let p = params(RadialScenario::Reference { point: [0.0, 0.0] });
+        let ctx = |robots, lam| WarnCtx {
+            dt: 0.02,
+            robots,
+            topology_lambda_max: lam,
+        };
+        // λ_max(L + I) = k + 1 for k robots in range of one another: 19 of them reach 20
+        assert!(p.warnings(&ctx(18, None)).is_empty());
+        let w = p.warnings(&ctx(20, None));
+        assert_eq!(w.len(), 1);
+        assert!(
+            w[0].contains("controller.gamma = 5") && w[0].contains("19 or more"),
+            "{w:?}"
+        );
+        let s1 = params(RadialScenario::Topology);
+        assert!(
+            s1.warnings(&ctx(100, Some(4.0))).is_empty(),
+            "a ring is fine"
+        );
+        let w = s1.warnings(&ctx(100, Some(25.0)));
+        assert!(w.len() == 1 && w[0].contains("λ_max(L) = 25.000"), "{w:?}");
+    }
+
     fn robot(group: u16, level: u32, theta: f64) -> Radial {
         let mut r = Radial::new(
             params(RadialScenario::Reference { point: [0.0, 0.0] }),
@@ -655,6 +705,55 @@ pub struct RadialFile {
 
 fn yes() -> bool {
     true
+}
+
+impl RadialParams {
+    /// The largest eigenvalue λ of the consensus matrix for which the stepped virtual-point
+    /// consensus (4.33)/(4.34) at step `dt` is stable. Each eigenmode (λ of L, or of L + I with
+    /// the reference point as a fixed leader) follows z̈ = −λ(z + γż); one semi-implicit Euler
+    /// tick, v' = v − dt·λ(z + γv), z' = z + dt·v', has trace 2 − dtγλ − dt²λ and determinant
+    /// 1 − dtγλ, and Jury's test gives stability iff dtγλ < 2 and 2dtγλ + dt²λ < 4. The second
+    /// binds: λ < 4 / (2dtγ + dt²). (With `predict_neighbours` off, neighbours are one tick
+    /// old and the margin is smaller.)
+    pub fn consensus_lambda_limit(&self, dt: f64) -> f64 {
+        4.0 / (2.0 * dt * self.gamma + dt * dt)
+    }
+
+    /// A warning when the gains are unstable at the scenario's step: for Scenario 1 from the
+    /// fixed topology's λ_max(L), for Scenario 2 from the worst case of the range graph, every
+    /// robot within R_com of every other (λ_max(L + I) = N + 1).
+    pub fn warnings(&self, ctx: &crate::registry::WarnCtx) -> Vec<String> {
+        let limit = self.consensus_lambda_limit(ctx.dt);
+        let rule = format!(
+            "the stepped consensus is stable only while λ_max < 4/(2·dt·γ + dt²) = {limit:.3} \
+             (docs/controllers.md, \"Stability of the stepped consensus\"); lower dt or \
+             controller.gamma"
+        );
+        match self.scenario {
+            RadialScenario::Topology => match ctx.topology_lambda_max {
+                Some(lam) if lam >= limit => vec![format!(
+                    "controller.gamma = {} with dt = {}: the consensus (4.33) over the fixed \
+                     topology is unstable: λ_max(L) = {lam:.3}; {rule}",
+                    self.gamma, ctx.dt
+                )],
+                _ => Vec::new(),
+            },
+            RadialScenario::Reference { .. } => {
+                // k robots all within range of one another give λ_max(L + I) = k + 1
+                let k = (limit - 1.0).ceil().max(1.0) as usize;
+                if ctx.robots >= k {
+                    vec![format!(
+                        "controller.gamma = {} with dt = {}: the consensus (4.34) may become \
+                         unstable once {k} or more of the {} robots are within comm_radius of \
+                         one another (λ_max(L + I) = k + 1); {rule}",
+                        self.gamma, ctx.dt, ctx.robots
+                    )]
+                } else {
+                    Vec::new()
+                }
+            }
+        }
+    }
 }
 
 impl RadialFile {

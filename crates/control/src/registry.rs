@@ -59,6 +59,15 @@ pub struct ScenarioCtx<'a> {
     pub integrator: swarmseg_core::dynamics::Integrator,
 }
 
+/// What [`ControllerSpec::warnings`] may look at: the validated scenario's numbers.
+#[derive(Clone, Copy, Debug)]
+pub struct WarnCtx {
+    pub dt: f64,
+    pub robots: usize,
+    /// λ_max of the fixed topology's Laplacian, when the scenario has a topology.
+    pub topology_lambda_max: Option<f64>,
+}
+
 /// What building one robot's controller may look at.
 #[derive(Debug)]
 pub struct BuildCtx<'a> {
@@ -222,6 +231,17 @@ impl ControllerSpec {
             ControllerSpec::Curve(s) => v.visit::<CurveController>(s),
             ControllerSpec::Abstraction(s) => v.visit::<AbstractionController>(s),
             ControllerSpec::Estimator(s) => v.visit::<EstimatorController>(s),
+        }
+    }
+
+    /// Warnings about a valid scenario that is likely to misbehave (e.g. gains unstable at its
+    /// step); each names the fields, the numbers and the rule. Empty for most scenarios.
+    pub fn warnings(&self, ctx: &WarnCtx) -> Vec<String> {
+        match self {
+            ControllerSpec::Radial(p) => p.warnings(ctx),
+            // the others refuse unstable gains outright at validation (docs/controllers.md)
+            ControllerSpec::Curve(_) | ControllerSpec::Abstraction(_) => Vec::new(),
+            ControllerSpec::Estimator(_) => Vec::new(),
         }
     }
 

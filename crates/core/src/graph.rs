@@ -150,10 +150,36 @@ impl Graph {
     /// λ2, the second-smallest eigenvalue of the graph Laplacian L = D − A (Fiedler's algebraic
     /// connectivity): positive iff the graph is connected. O(n³); meant for scenario checks.
     pub fn algebraic_connectivity(&self) -> f64 {
-        let n = self.adj.len();
-        if n < 2 {
+        if self.adj.len() < 2 {
             return 0.0;
         }
+        self.laplacian_spectrum()[1].max(0.0)
+    }
+
+    /// λ_max of the graph Laplacian: exact (O(n³)) up to [`Self::EXACT_SPECTRUM_UP_TO`] nodes,
+    /// above that the Anderson–Morley bound max over edges (i, j) of d_i + d_j (an upper
+    /// bound; 0 for a graph without edges). What a stepped consensus's stability depends on.
+    pub fn laplacian_lambda_max(&self) -> f64 {
+        if self.adj.len() <= Self::EXACT_SPECTRUM_UP_TO {
+            return self
+                .laplacian_spectrum()
+                .last()
+                .copied()
+                .unwrap_or(0.0)
+                .max(0.0);
+        }
+        self.edges()
+            .iter()
+            .map(|&(a, b)| (self.adj[a as usize].len() + self.adj[b as usize].len()) as f64)
+            .fold(0.0, f64::max)
+    }
+
+    /// Graphs up to this many nodes get an exact Laplacian spectrum.
+    pub const EXACT_SPECTRUM_UP_TO: usize = 400;
+
+    /// The Laplacian's eigenvalues, ascending.
+    fn laplacian_spectrum(&self) -> Vec<f64> {
+        let n = self.adj.len();
         let mut l = DMatrix::<f64>::zeros(n, n);
         for (i, nb) in self.adj.iter().enumerate() {
             l[(i, i)] = nb.len() as f64;
@@ -163,13 +189,32 @@ impl Graph {
         }
         let mut ev: Vec<f64> = l.symmetric_eigen().eigenvalues.iter().copied().collect();
         ev.sort_by(f64::total_cmp);
-        ev[1].max(0.0)
+        ev
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lambda_max_of_a_ring_a_complete_graph_and_the_bound_of_a_large_ring() {
+        // ring C_n: eigenvalues 2 − 2cos(2πk/n), λ_max = 4 for even n
+        assert!((Graph::ring(8).laplacian_lambda_max() - 4.0).abs() < 1e-9);
+        // complete graph K_n: λ_max = n
+        let n = 6u32;
+        let edges: Vec<(u32, u32)> = (0..n)
+            .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+            .collect();
+        let k6 = Graph::from_edges(n as usize, &edges).unwrap();
+        assert!((k6.laplacian_lambda_max() - 6.0).abs() < 1e-9);
+        // above the exact size: Anderson–Morley gives d_i + d_j = 4 on a ring, which is tight
+        assert_eq!(Graph::ring(1000).laplacian_lambda_max(), 4.0);
+        assert_eq!(
+            Graph::from_edges(3, &[]).unwrap().laplacian_lambda_max(),
+            0.0
+        );
+    }
     use crate::rng::scenario_rng;
 
     #[test]

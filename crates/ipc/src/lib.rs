@@ -13,6 +13,7 @@
 //! parallel tests never meet. See `docs/protocol.md`.
 
 pub mod bridge;
+pub mod inject;
 pub mod registry;
 pub mod robot;
 pub mod services;

@@ -7,6 +7,7 @@ use crate::wire::{
     self, ActionWire, BridgeClaim, BridgeCommand, BridgeReport, Header, Hello, Kind, ObservationRef,
 };
 use crate::{IpcError, ice};
+use iceoryx2::identifiers::UniquePublisherId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -44,6 +45,185 @@ pub enum Incoming {
     },
 }
 
+/// Why the world refused a sample of the action service (`rejected_by_reason` in
+/// `summary.json`; docs/protocol.md, "What the world refuses").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reject {
+    /// The header's run tag is another run's.
+    WrongRun,
+    /// A robot id the run does not have (or a bridge claim naming one).
+    UnknownRobot,
+    /// `Header::body_len` differs from the payload's length.
+    BadLength,
+    /// A kind the world does not take.
+    UnknownKind,
+    /// The body does not decode as its kind's type.
+    Undecodable,
+    /// A hello or bridge claim of another protocol version.
+    WrongProtocol,
+    /// An acceleration or a reported state that is not finite.
+    NonFinite,
+    /// An action (or hello) for robot i from another publisher than the one robot i said hello
+    /// from: another process speaking for robot i.
+    ForeignPublisher,
+}
+
+impl Reject {
+    pub const ALL: [Reject; 8] = [
+        Reject::WrongRun,
+        Reject::UnknownRobot,
+        Reject::BadLength,
+        Reject::UnknownKind,
+        Reject::Undecodable,
+        Reject::WrongProtocol,
+        Reject::NonFinite,
+        Reject::ForeignPublisher,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Reject::WrongRun => "wrong_run",
+            Reject::UnknownRobot => "unknown_robot",
+            Reject::BadLength => "bad_length",
+            Reject::UnknownKind => "unknown_kind",
+            Reject::Undecodable => "undecodable",
+            Reject::WrongProtocol => "wrong_protocol",
+            Reject::NonFinite => "non_finite",
+            Reject::ForeignPublisher => "foreign_publisher",
+        }
+    }
+}
+
+/// Refused samples counted by [`Reject`] reason.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Rejections([u64; Reject::ALL.len()]);
+
+impl Rejections {
+    pub fn add(&mut self, why: Reject) {
+        self.0[why as usize] += 1;
+    }
+
+    pub fn get(&self, why: Reject) -> u64 {
+        self.0[why as usize]
+    }
+
+    pub fn total(&self) -> u64 {
+        self.0.iter().sum()
+    }
+
+    /// (reason, count) for every reason that occurred.
+    pub fn nonzero(&self) -> impl Iterator<Item = (&'static str, u64)> + '_ {
+        Reject::ALL
+            .iter()
+            .map(|&r| (r.name(), self.get(r)))
+            .filter(|&(_, c)| c > 0)
+    }
+}
+
+/// What the world checks a sample of the action service against.
+struct Gate {
+    tag: u64,
+    robots: u32,
+    /// The publisher each robot said hello from: its actions are taken from it alone.
+    owners: Vec<Option<UniquePublisherId>>,
+    /// Robots whose hello did not decode or named another protocol version.
+    bad_hellos: Vec<u32>,
+}
+
+impl Gate {
+    /// One sample of the action service: to `f`, or the reason it is refused.
+    fn accept(
+        &mut self,
+        h: &Header,
+        body: &[u8],
+        from: UniquePublisherId,
+        f: &mut impl FnMut(Incoming),
+    ) -> Result<(), Reject> {
+        if h.run != self.tag {
+            return Err(Reject::WrongRun);
+        }
+        if h.robot >= self.robots {
+            return Err(Reject::UnknownRobot);
+        }
+        if h.body_len as usize != body.len() {
+            return Err(Reject::BadLength);
+        }
+        let owner = &mut self.owners[h.robot as usize];
+        let owned = *owner == Some(from);
+        match Kind::from_u32(h.kind).ok_or(Reject::UnknownKind)? {
+            Kind::Hello => {
+                let hello = wire::decode::<Hello>(body).map_err(|_| Reject::Undecodable);
+                match hello {
+                    Ok(hello) if hello.protocol == wire::PROTOCOL_VERSION => {
+                        match owner {
+                            None => *owner = Some(from),
+                            Some(_) if owned => {}
+                            Some(_) => return Err(Reject::ForeignPublisher),
+                        }
+                        f(Incoming::Hello {
+                            robot: h.robot,
+                            pid: hello.pid,
+                        });
+                    }
+                    Ok(_) if owner.is_some() => return Err(Reject::WrongProtocol),
+                    other => {
+                        // before the run: a robot binary of another version (an error that
+                        // ends the start-up, see `wait_ready`)
+                        self.bad_hellos.push(h.robot);
+                        return Err(other.map_or(Reject::Undecodable, |_| Reject::WrongProtocol));
+                    }
+                }
+            }
+            Kind::Action | Kind::RoundAction if !owned => return Err(Reject::ForeignPublisher),
+            Kind::Action => {
+                let a = wire::decode::<ActionWire>(body).map_err(|_| Reject::Undecodable)?;
+                if !a.accel.iter().all(|x| x.is_finite()) {
+                    return Err(Reject::NonFinite);
+                }
+                f(Incoming::Action {
+                    robot: h.robot,
+                    tick: h.tick,
+                    action: a,
+                });
+            }
+            Kind::RoundAction => {
+                let a = wire::decode::<ActionWire>(body).map_err(|_| Reject::Undecodable)?;
+                f(Incoming::RoundAction {
+                    robot: h.robot,
+                    tick: h.tick,
+                    round: h.round,
+                    action: a,
+                });
+            }
+            Kind::BridgeClaim => {
+                let c = wire::decode::<BridgeClaim>(body).map_err(|_| Reject::Undecodable)?;
+                if c.protocol != wire::PROTOCOL_VERSION {
+                    return Err(Reject::WrongProtocol);
+                }
+                if !c.robots.iter().all(|&r| r < self.robots) {
+                    return Err(Reject::UnknownRobot);
+                }
+                f(Incoming::BridgeClaim(c));
+            }
+            Kind::BridgeReport => {
+                let r = wire::decode::<BridgeReport>(body).map_err(|_| Reject::Undecodable)?;
+                if !r.position.iter().chain(&r.velocity).all(|x| x.is_finite()) {
+                    return Err(Reject::NonFinite);
+                }
+                f(Incoming::BridgeReport {
+                    robot: h.robot,
+                    tick: h.tick,
+                    report: r,
+                });
+            }
+            Kind::Observation | Kind::Stop | Kind::BridgeCommand | Kind::RoundObservation => {
+                return Err(Reject::UnknownKind);
+            }
+        }
+        Ok(())
+    }
+}
+
 pub struct WorldLink {
     obs_pubs: Vec<Publisher<ipc::Service, [u8], Header>>,
     act_sub: Subscriber<ipc::Service, [u8], Header>,
@@ -57,10 +237,10 @@ pub struct WorldLink {
     robots: u32,
     seq: u64,
     buf: Vec<u8>,
-    /// Samples rejected: wrong run, bad header, bad length, undecodable body.
-    pub rejected: u64,
-    /// Robots whose hello did not decode or named another protocol version.
-    bad_hellos: Vec<u32>,
+    /// Samples refused, by reason.
+    pub rejected: Rejections,
+
+    gate: Gate,
     /// Bridge claims that arrived while waiting for the robots' hellos.
     pub early_claims: Vec<BridgeClaim>,
 }
@@ -133,8 +313,13 @@ impl WorldLink {
             robots: info.robots,
             seq: 0,
             buf: Vec::new(),
-            rejected: 0,
-            bad_hellos: Vec::new(),
+            rejected: Rejections::default(),
+            gate: Gate {
+                tag: wire::run_tag(&info.run_id),
+                robots: info.robots,
+                owners: vec![None; n],
+                bad_hellos: Vec::new(),
+            },
             early_claims: Vec::new(),
         })
     }
@@ -270,58 +455,9 @@ impl WorldLink {
             };
             let h = *sample.user_header();
             let body: &[u8] = sample.payload();
-            if h.run != self.tag || h.robot >= self.robots || h.body_len as usize != body.len() {
-                self.rejected += 1;
-                continue;
-            }
-            match Kind::from_u32(h.kind) {
-                Some(Kind::Hello) => match wire::decode::<Hello>(body) {
-                    Ok(hello) if hello.protocol == wire::PROTOCOL_VERSION => f(Incoming::Hello {
-                        robot: h.robot,
-                        pid: hello.pid,
-                    }),
-                    _ => {
-                        self.rejected += 1;
-                        self.bad_hellos.push(h.robot);
-                    }
-                },
-                Some(Kind::Action) => match wire::decode::<ActionWire>(body) {
-                    Ok(a) if a.accel.iter().all(|x| x.is_finite()) => f(Incoming::Action {
-                        robot: h.robot,
-                        tick: h.tick,
-                        action: a,
-                    }),
-                    _ => self.rejected += 1,
-                },
-                Some(Kind::RoundAction) => match wire::decode::<ActionWire>(body) {
-                    Ok(a) => f(Incoming::RoundAction {
-                        robot: h.robot,
-                        tick: h.tick,
-                        round: h.round,
-                        action: a,
-                    }),
-                    _ => self.rejected += 1,
-                },
-                Some(Kind::BridgeClaim) => match wire::decode::<BridgeClaim>(body) {
-                    Ok(c)
-                        if c.protocol == wire::PROTOCOL_VERSION
-                            && c.robots.iter().all(|&r| r < self.robots) =>
-                    {
-                        f(Incoming::BridgeClaim(c))
-                    }
-                    _ => self.rejected += 1,
-                },
-                Some(Kind::BridgeReport) => match wire::decode::<BridgeReport>(body) {
-                    Ok(r) if r.position.iter().chain(&r.velocity).all(|x| x.is_finite()) => {
-                        f(Incoming::BridgeReport {
-                            robot: h.robot,
-                            tick: h.tick,
-                            report: r,
-                        })
-                    }
-                    _ => self.rejected += 1,
-                },
-                _ => self.rejected += 1,
+            let from = sample.header().publisher_id();
+            if let Err(why) = self.gate.accept(&h, body, from, &mut f) {
+                self.rejected.add(why);
             }
         }
     }
@@ -358,7 +494,7 @@ impl WorldLink {
                 _ => {}
             })?;
             self.early_claims.extend(claims);
-            if let Some(&r) = self.bad_hellos.first() {
+            if let Some(&r) = self.gate.bad_hellos.first() {
                 return Err(IpcError::Malformed(format!(
                     "robot {r} said hello in another protocol than this world's (version {}): \
                      rebuild the robot binary from this swarmseg",

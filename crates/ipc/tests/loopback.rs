@@ -171,7 +171,7 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
         let stats = r.unwrap_or_else(|e| panic!("robot {k}: {e}"));
         assert_eq!((stats.ticks, stats.rejected), (TICKS, 0), "robot {k}");
     }
-    assert_eq!(world.rejected, 0);
+    assert_eq!(world.rejected.total(), 0);
     drop(world);
     let _ = swarmseg_ipc::services::clean_prefix(&info.prefix, true);
     info.remove();

@@ -25,6 +25,62 @@ const GRACE: Duration = Duration::from_secs(3);
 /// A bridge gets SIGTERM first (it stops its robots) and this long before SIGKILL.
 const BRIDGE_GRACE: Duration = Duration::from_secs(2);
 
+/// A child that follows its launcher: when the launcher dies (kill -9, the OOM killer), the
+/// kernel sends the child `sig` (`PR_SET_PDEATHSIG`), and a child whose launcher died before it
+/// could ask (between fork and prctl) exits at once. The world and the bridge take SIGTERM as
+/// an interrupt: the world ends the run as interrupted, tells every robot to stop and removes
+/// its shared memory; robots need no signal of their own, as they leave within 200 ms of
+/// the world's Stop or death.
+trait FollowLauncher {
+    fn follow_launcher(&mut self, sig: libc::c_int) -> &mut Self;
+}
+
+impl FollowLauncher for Command {
+    fn follow_launcher(&mut self, sig: libc::c_int) -> &mut Self {
+        let launcher = std::process::id() as libc::pid_t;
+        // SAFETY: the closure runs in the forked child before exec; prctl(2), getppid(2) and
+        // _exit(2) are async-signal-safe and nothing here allocates or takes a lock.
+        unsafe {
+            self.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, sig as libc::c_ulong, 0, 0, 0) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                if libc::getppid() != launcher {
+                    libc::_exit(128 + sig);
+                }
+                Ok(())
+            })
+        }
+    }
+}
+
+/// The world's part when its launcher died (the world was told by `PR_SET_PDEATHSIG` and
+/// ended the run): nobody else will see the robots go or remove the run's last shared memory
+/// (the node-counter segment) and registry entry, so the world waits up to `GRACE` for the
+/// robot processes `pids` (they leave on the world's Stop) and does what the launcher would
+/// have. Returns whether every robot was gone.
+pub fn clean_up_for_dead_launcher(run_id: &str, pids: &[u32]) -> bool {
+    let t = Instant::now();
+    while pids.iter().any(|&p| p != 0 && swarmseg_ipc::pid_alive(p)) {
+        if t.elapsed() > GRACE {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = swarmseg_ipc::services::clean_prefix(&RunInfo::prefix_for(run_id), true);
+    if let Ok(info) = RunInfo::load(run_id) {
+        info.remove();
+    }
+    true
+}
+
+/// Has the process that started this one died? (`launcher`: the parent pid read at start.)
+pub fn launcher_died(launcher: u32) -> bool {
+    // SAFETY: getppid has no preconditions.
+    let now = unsafe { libc::getppid() } as u32;
+    now != launcher
+}
+
 /// What to start.
 #[derive(Clone, Debug)]
 pub struct Launch {
@@ -135,6 +191,7 @@ impl Supervisor {
             .args(["--failed-body", cli::fate_str(launch.failed_body)])
             .stdout(Stdio::piped())
             .process_group(0)
+            .follow_launcher(libc::SIGTERM)
             .spawn()
             .map_err(RuntimeError::io(format!(
                 "spawning {}",
@@ -227,6 +284,7 @@ impl Supervisor {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .process_group(0)
+            .follow_launcher(libc::SIGTERM)
             .spawn()
             .map_err(RuntimeError::io(format!("spawning {}", b.bin.display())))?;
         self.bridge = Some(child);

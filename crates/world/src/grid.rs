@@ -48,9 +48,15 @@ impl Dense {
     }
 }
 
+/// Cell coordinates are clamped to ±2^60, so that a neighbour cell (±1) and a box extent
+/// never overflow however small the cell or far the robot (a clamped robot shares the edge
+/// cell with others; the exact distance check keeps the answer right). Clamping is monotone
+/// and never separates two points closer than a cell, so no neighbour is lost. NaN maps to 0.
+const CELL_LIMIT: f64 = (1u64 << 60) as f64;
+
 #[inline]
 fn cell_coord(x: f64, cell: f64) -> i64 {
-    (x / cell).floor() as i64
+    (x / cell).floor().clamp(-CELL_LIMIT, CELL_LIMIT) as i64
 }
 
 #[inline]
@@ -218,6 +224,30 @@ impl Grid {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// A cell of 1e-308 (comm_radius so small), or robots at ±1e300: cell coordinates out of
+    /// any integer range. Found by the scenario property test (crates/world/tests).
+    #[test]
+    fn a_tiny_cell_or_a_far_robot_neither_overflows_nor_loses_a_neighbour() {
+        let pts = [
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(1e300, -1e300, 0.0),
+            Vec3::new(1e300, -1e300, 0.0),
+            Vec3::new(f64::MAX, 0.0, 0.0),
+        ];
+        let include = [true; 5];
+        let mut g = Grid::default();
+        let mut out = Vec::new();
+        for (cell, three_d) in [(1e-308, false), (1e-308, true), (1.5, false), (1.5, true)] {
+            g.rebuild(&pts, &include, cell, three_d);
+            g.within(&pts, 2, cell, &mut out);
+            assert_eq!(out, vec![3], "cell {cell}");
+            g.within(&pts, 0, cell, &mut out);
+            let want: Vec<u32> = if cell >= 1.0 { vec![1] } else { vec![] };
+            assert_eq!(out, want, "cell {cell}");
+        }
+    }
 
     #[test]
     fn grid_matches_brute_force() {

@@ -258,9 +258,13 @@ pub struct Summary {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub disconnected_group_ticks: Option<u64>,
     /// The controller kind's `mean_<column>` metrics at the last tick run (e.g. the Sec. 3.2
-    /// controller's `mean_qp_fallbacks`: cumulative fallbacks per robot, averaged).
+    /// controller's `mean_qp_fallbacks`: cumulative fallbacks per robot, averaged); only the
+    /// finite ones.
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub final_controller_metrics: std::collections::BTreeMap<String, f64>,
+    /// What [`Scenario::warnings`](crate::Scenario::warnings) said of the scenario.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub warnings: Vec<String>,
     /// Figures specific to the driver (the per-process figures of `swarmseg run`).
     #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
     pub runtime: serde_json::Map<String, serde_json::Value>,
@@ -326,10 +330,14 @@ impl Summary {
                     .metric_columns
                     .iter()
                     .zip(m.extra)
+                    // a column undefined at the last tick (NaN: e.g. the estimator's errors
+                    // without telemetry) is left out rather than written as null
+                    .filter(|(_, v)| v.is_finite())
                     .map(|(c, v)| (format!("mean_{c}"), v))
                     .collect(),
                 None => Default::default(),
             },
+            warnings: sc.warnings(),
             runtime: serde_json::Map::new(),
         }
     }

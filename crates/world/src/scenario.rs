@@ -265,6 +265,19 @@ pub struct Scenario {
     pub unicycle: Option<UnicycleBody>,
 }
 
+impl Scenario {
+    /// Warnings about this valid scenario (gains likely unstable at its step, …), each with
+    /// its fields and numbers; the command line prints them and `summary.json` keeps them.
+    pub fn warnings(&self) -> Vec<String> {
+        self.controller
+            .warnings(&swarmseg_control::registry::WarnCtx {
+                dt: self.dt,
+                robots: self.groups.len(),
+                topology_lambda_max: self.topology.as_ref().map(Graph::laplacian_lambda_max),
+            })
+    }
+}
+
 /// A scenario file whose every constraint holds, before its seeded draws
 /// ([`ScenarioFile::build`]).
 #[derive(Clone, Debug)]
@@ -647,13 +660,29 @@ impl ScenarioFile {
     /// `[initial]`: σ ≥ 0, min < max, one explicit position per robot.
     fn check_initial(&self, n: usize) -> Result<(), WorldError> {
         match &self.initial {
-            InitialFile::Normal { std, .. } => {
+            InitialFile::Normal { std, mean } => {
                 if !(std.is_finite() && *std >= 0.0) {
                     return Err(WorldError::invalid("initial.std", std, "must be ≥ 0"));
+                }
+                for k in 0..2 {
+                    if !mean[k].is_finite() {
+                        return Err(WorldError::invalid(
+                            format!("initial.mean[{k}]"),
+                            mean[k],
+                            "must be finite",
+                        ));
+                    }
                 }
             }
             InitialFile::Uniform { min, max } => {
                 for k in 0..2 {
+                    if !(max[k] - min[k]).is_finite() {
+                        return Err(WorldError::invalid(
+                            format!("initial.max[{k}] − initial.min[{k}]"),
+                            max[k] - min[k],
+                            "must be finite (both bounds finite, their distance too)",
+                        ));
+                    }
                     if !(min[k] < max[k]) {
                         return Err(WorldError::invalid(
                             format!("initial.min[{k}]"),
@@ -664,6 +693,16 @@ impl ScenarioFile {
                 }
             }
             InitialFile::Explicit { positions } => {
+                if let Some(i) = positions
+                    .iter()
+                    .position(|p| !p.iter().all(|v| v.is_finite()))
+                {
+                    return Err(WorldError::invalid(
+                        format!("initial.positions[{i}]"),
+                        format!("{:?}", positions[i]),
+                        "must be finite",
+                    ));
+                }
                 if positions.len() != n {
                     return Err(WorldError::invalid(
                         "initial.positions",

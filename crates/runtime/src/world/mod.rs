@@ -49,10 +49,18 @@ pub struct Status {
 }
 
 /// How the run ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Finished {
+    pids: Vec<u32>,
     pub status: Status,
     pub interrupted: bool,
+}
+
+impl Finished {
+    /// The robot processes' pids (from their hellos).
+    pub fn robot_pids(&self) -> &[u32] {
+        &self.pids
+    }
 }
 
 /// The run's services exist (robots may connect); nothing has ticked yet.
@@ -589,6 +597,7 @@ impl WorldDriver {
         let status = self.status();
         self.rec.finish(&summary)?;
         Ok(Finished {
+            pids: self.pids.clone(),
             status,
             interrupted: self.interrupted,
         })
@@ -612,7 +621,8 @@ impl WorldDriver {
             late_actions: late_total,
             late_fraction: late_total as f64 / (ticks * n as f64),
             late_actions_per_robot: self.late.clone(),
-            rejected_payloads: self.link.rejected,
+            rejected_payloads: self.link.rejected.total(),
+            rejected_by_reason: self.link.rejected.nonzero().collect(),
             bridges: BridgeStats::of(&self.bridges),
             robot_pids: self.pids.clone(),
         }

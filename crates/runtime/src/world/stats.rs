@@ -18,8 +18,10 @@ pub struct RuntimeStats {
     /// `late_actions` over robot-ticks run.
     pub late_fraction: f64,
     pub late_actions_per_robot: Vec<u64>,
-    /// Samples the world refused (wrong run, bad header or length, undecodable).
+    /// Samples the world refused (wrong run, bad header or length, undecodable, another
+    /// process speaking for a robot), and how many for each reason that occurred.
     pub rejected_payloads: u64,
+    pub rejected_by_reason: std::collections::BTreeMap<&'static str, u64>,
     #[serde(flatten)]
     pub bridges: Option<BridgeStats>,
     pub robot_pids: Vec<u32>,
@@ -138,6 +140,7 @@ mod tests {
             late_fraction: 0.0,
             late_actions_per_robot: vec![0, 0],
             rejected_payloads: 0,
+            rejected_by_reason: Default::default(),
             bridges: None,
             robot_pids: vec![10, 11],
         }
@@ -151,6 +154,7 @@ mod tests {
             "late_actions_per_robot",
             "late_fraction",
             "ready_seconds",
+            "rejected_by_reason",
             "rejected_payloads",
             "robot_pids",
             "robot_processes",

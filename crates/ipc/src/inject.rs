@@ -1,0 +1,84 @@
+//! What any process of the machine's user can do to a running run: open its action service
+//! (the one service with spare publishers, for bridges and tools) and publish samples with any
+//! header. The robustness tests play the rogue process with it (tests/runtime.rs); see
+//! docs/protocol.md, "Trust", for what the world refuses and what it cannot.
+
+use crate::registry::RunInfo;
+use crate::services::{self, EVENT_ACTION, Event, PubSub};
+use crate::wire::{self, Header};
+use crate::{IpcError, ice};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+/// A publisher on a run's action service, outside the run's own processes.
+pub struct Injector {
+    publisher: Publisher<ipc::Service, [u8], Header>,
+    done: Notifier<ipc::Service>,
+    node: Node<ipc::Service>,
+    _services: (PubSub, Event),
+    /// The run's tag and size, as the registry tells any local process.
+    pub tag: u64,
+    pub robots: u32,
+}
+
+impl Injector {
+    /// Open the run that `info` (its registry entry, readable by any local process) names.
+    pub fn open(info: &RunInfo) -> Result<Self, IpcError> {
+        let n = info.robots as usize;
+        let cfg = services::config(&info.prefix)?;
+        let node = ice!(
+            NodeBuilder::new()
+                .name(&ice!(NodeName::new("swarmseg-injector"), "node name")?)
+                .config(&cfg)
+                .signal_handling_mode(SignalHandlingMode::Disabled)
+                .create::<ipc::Service>(),
+            "injector node"
+        )?;
+        let actions = services::action_service(&node, n)?;
+        let publisher = ice!(
+            actions
+                .publisher_builder()
+                .initial_max_slice_len(1024)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                .max_loaned_samples(2)
+                .create(),
+            "injector publisher"
+        )?;
+        ice!(publisher.update_connections(), "connect injector")?;
+        let done_service = services::done_service(&node, n)?;
+        let done = ice!(
+            done_service.notifier_builder().create(),
+            "injector notifier"
+        )?;
+        Ok(Self {
+            publisher,
+            done,
+            node,
+            _services: (actions, done_service),
+            tag: wire::run_tag(&info.run_id),
+            robots: info.robots,
+        })
+    }
+
+    /// Publish `body` under `header` as given (its `body_len` may lie) and wake the world.
+    pub fn send(&mut self, header: Header, body: &[u8]) -> Result<(), IpcError> {
+        let mut s = ice!(self.publisher.loan_slice_uninit(body.len()), "loan")?;
+        *s.user_header_mut() = header;
+        ice!(s.write_from_slice(body).send(), "send")?;
+        ice!(
+            self.done
+                .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
+            "notify"
+        )?;
+        Ok(())
+    }
+
+    /// Try to become robot `i`'s observation publisher (the world's own role): refused by
+    /// iceoryx2, as the service allows one publisher.
+    pub fn try_publish_observations(&self, i: usize) -> Result<(), IpcError> {
+        let s = services::observation_service(&self.node, i)?;
+        ice!(s.publisher_builder().create(), "observation publisher").map(drop)
+    }
+}
