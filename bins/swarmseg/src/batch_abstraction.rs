@@ -177,6 +177,7 @@ fn cells(
                 InitialFile::Uniform {
                     min: [-0.5 * side; 2],
                     max: [0.5 * side; 2],
+                    min_separation: None,
                 }
             };
             cells.push((label, side, f.validate()?));

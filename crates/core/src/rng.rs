@@ -21,6 +21,10 @@ pub enum Purpose {
     Controller = 2,
     /// Scenario generation (topology, group sizes in batch tables).
     Scenario = 3,
+    /// Redraws of an initial position that fell closer than `initial.min_separation` to an
+    /// earlier robot's (the first draw stays on `Initial`, so scenarios without a minimum
+    /// separation keep their positions).
+    Placement = 4,
 }
 
 /// SplitMix64 finaliser: a bijective 64-bit mixer (Steele, Lea & Flood 2014).

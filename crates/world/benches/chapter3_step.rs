@@ -25,6 +25,7 @@ fn scaled(name: &str, groups: usize, per: u32, base_n: f64, dims: f64) -> Scenar
     f.initial = InitialFile::Uniform {
         min: [-side / 2.0; 2],
         max: [side / 2.0; 2],
+        min_separation: None,
     };
     f
 }
@@ -63,6 +64,7 @@ fn bench(c: &mut Criterion) {
         f.initial = InitialFile::Uniform {
             min: [-3.0, -3.0],
             max: [3.0, 3.0],
+            min_separation: None,
         };
         if let ControllerFile::Estimator(e) = &mut f.controller {
             e.rounds_per_tick = Some(k);

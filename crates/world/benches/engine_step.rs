@@ -37,7 +37,7 @@ fn bench(c: &mut Criterion) {
     let mut f = ScenarioFile::load(std::path::Path::new(path)).unwrap();
     f.groups.sizes = vec![10; 10];
     f.steps = u64::MAX;
-    if let swarmseg_world::scenario::InitialFile::Uniform { min, max } = &mut f.initial {
+    if let swarmseg_world::scenario::InitialFile::Uniform { min, max, .. } = &mut f.initial {
         *min = [-2.5, -2.5];
         *max = [2.5, 2.5];
     }

@@ -97,9 +97,21 @@ pub struct GroupsFile {
 #[serde(deny_unknown_fields, tag = "distribution", rename_all = "snake_case")]
 pub enum InitialFile {
     /// Each coordinate ~ N(mean, std²), independently per robot.
-    Normal { mean: [f64; 2], std: f64 },
+    Normal {
+        mean: [f64; 2],
+        std: f64,
+        /// See [`InitialFile::min_separation`].
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        min_separation: Option<f64>,
+    },
     /// Each coordinate uniform in [min, max).
-    Uniform { min: [f64; 2], max: [f64; 2] },
+    Uniform {
+        min: [f64; 2],
+        max: [f64; 2],
+        /// See [`InitialFile::min_separation`].
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        min_separation: Option<f64>,
+    },
     /// Explicit positions, one per robot, in robot-id order.
     Explicit { positions: Vec<[f64; 2]> },
 }
@@ -109,6 +121,26 @@ impl Default for InitialFile {
         InitialFile::Normal {
             mean: [0.0, 0.0],
             std: 5.0,
+            min_separation: None,
+        }
+    }
+}
+
+/// Redraws per robot before `initial.min_separation` is reported unreachable.
+pub const PLACEMENT_ATTEMPTS: u32 = 100_000;
+
+impl InitialFile {
+    /// `min_separation` (m) of a random distribution: robot i (in id order) is redrawn, from
+    /// its own `Placement` stream, while it is closer than this to a robot placed before it
+    /// (in 3D, z included). Without it two robots may start in contact: the curve law's
+    /// potential (4.8) is 0 below c_in, and its collision-free argument (4.24)–(4.29) assumes
+    /// every pair starts beyond c_in. The first draw of every robot is the same as without
+    /// the option, so only the robots that were too close move.
+    pub fn min_separation(&self) -> Option<f64> {
+        match self {
+            InitialFile::Normal { min_separation, .. }
+            | InitialFile::Uniform { min_separation, .. } => *min_separation,
+            InitialFile::Explicit { .. } => None,
         }
     }
 }
@@ -356,10 +388,13 @@ impl ScenarioFile {
                     InitialFile::Normal { std, .. } => Normal::new(0.0, *std)
                         .map(|d| d.sample(&mut rng))
                         .unwrap_or(0.0),
-                    InitialFile::Uniform { min, max } => rng.random_range(min[1]..max[1]),
+                    InitialFile::Uniform { min, max, .. } => rng.random_range(min[1]..max[1]),
                     InitialFile::Explicit { .. } => 0.0,
                 };
             }
+        }
+        if let Some(sep) = self.initial.min_separation() {
+            self.separate(&mut initial, sep, dims)?;
         }
         for &(_, r, f) in &c.faults.robots {
             if let RobotFault::Join { position: Some(p) } = f {
@@ -646,13 +681,22 @@ impl ScenarioFile {
 
     /// `[initial]`: σ ≥ 0, min < max, one explicit position per robot.
     fn check_initial(&self, n: usize) -> Result<(), WorldError> {
+        if let Some(sep) = self.initial.min_separation()
+            && !(sep.is_finite() && sep >= 0.0)
+        {
+            return Err(WorldError::invalid(
+                "initial.min_separation",
+                sep,
+                "must be a distance ≥ 0 (m)",
+            ));
+        }
         match &self.initial {
             InitialFile::Normal { std, .. } => {
                 if !(std.is_finite() && *std >= 0.0) {
                     return Err(WorldError::invalid("initial.std", std, "must be ≥ 0"));
                 }
             }
-            InitialFile::Uniform { min, max } => {
+            InitialFile::Uniform { min, max, .. } => {
                 for k in 0..2 {
                     if !(min[k] < max[k]) {
                         return Err(WorldError::invalid(
@@ -676,11 +720,74 @@ impl ScenarioFile {
         Ok(())
     }
 
+    /// [`InitialFile::min_separation`]: redraw robot i from its `Placement` stream (x, y by the
+    /// distribution, z in 3D as the first draw does) while it is within `sep` of a robot j < i.
+    fn separate(&self, initial: &mut [BodyState], sep: f64, dims: u8) -> Result<(), WorldError> {
+        let draw = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec3 {
+            let (x, y, z_range) = match &self.initial {
+                InitialFile::Normal { mean, std, .. } => {
+                    let normal = Normal::new(0.0, *std).expect("checked: std ≥ 0");
+                    let x = mean[0] + normal.sample(rng);
+                    let y = mean[1] + normal.sample(rng);
+                    (x, y, None)
+                }
+                InitialFile::Uniform { min, max, .. } => (
+                    rng.random_range(min[0]..max[0]),
+                    rng.random_range(min[1]..max[1]),
+                    Some((min[1], max[1])),
+                ),
+                InitialFile::Explicit { .. } => unreachable!("no min_separation"),
+            };
+            let z = if dims == 3 {
+                match (z_range, &self.initial) {
+                    (Some((lo, hi)), _) => rng.random_range(lo..hi),
+                    (None, InitialFile::Normal { std, .. }) => Normal::new(0.0, *std)
+                        .map(|d| d.sample(rng))
+                        .unwrap_or(0.0),
+                    _ => 0.0,
+                }
+            } else {
+                0.0
+            };
+            Vec3::new(x, y, z)
+        };
+        for i in 1..initial.len() {
+            let clear = |p: &Vec3, placed: &[BodyState]| {
+                placed.iter().all(|q| (q.position - p).norm() >= sep)
+            };
+            let (placed, rest) = initial.split_at_mut(i);
+            if clear(&rest[0].position, placed) {
+                continue;
+            }
+            let mut rng = robot_rng(self.seed, i as u32, Purpose::Placement);
+            let mut attempts = 0;
+            loop {
+                let p = draw(&mut rng);
+                if clear(&p, placed) {
+                    rest[0].position = p;
+                    break;
+                }
+                attempts += 1;
+                if attempts == PLACEMENT_ATTEMPTS {
+                    return Err(WorldError::invalid(
+                        "initial.min_separation",
+                        sep,
+                        format!(
+                            "could not place robot {i} at least {sep} m from robots 0..{i} in \
+                             {PLACEMENT_ATTEMPTS} draws: enlarge the initial region or lower it"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The initial states of a checked `[initial]`, from each robot's `Initial` stream.
     fn initial_states(&self, n: usize) -> Result<Vec<BodyState>, WorldError> {
         let mut out = Vec::with_capacity(n);
         match &self.initial {
-            InitialFile::Normal { mean, std } => {
+            InitialFile::Normal { mean, std, .. } => {
                 let normal = Normal::new(0.0, *std)
                     .map_err(|e| WorldError::invalid("initial.std", std, e.to_string()))?;
                 for i in 0..n {
@@ -696,7 +803,7 @@ impl ScenarioFile {
                     });
                 }
             }
-            InitialFile::Uniform { min, max } => {
+            InitialFile::Uniform { min, max, .. } => {
                 for i in 0..n {
                     let mut rng = robot_rng(self.seed, i as u32, Purpose::Initial);
                     let p = Vec3::new(
