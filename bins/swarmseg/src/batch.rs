@@ -51,9 +51,12 @@ struct Row {
     first: Option<u64>,
     settled: Option<u64>,
     final_error: f64,
+    /// The Groß error on the author's scale (ordered pairs over N²).
+    final_thesis: f64,
     info: f64,
     wall: f64,
     series: Vec<f64>,
+    series_thesis: Vec<f64>,
 }
 
 pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
@@ -101,8 +104,21 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
         |r| &r.series,
         every,
     )?;
+    // the same on the author's scale, to lay beside the thesis's figure
+    table::write_mean_series(
+        &dir.join("fig-5-18-series-thesis-scale.csv"),
+        &columns,
+        &rows,
+        |r| r.groups,
+        |r| &r.series_thesis,
+        every,
+    )?;
     print_table(&rows, wall);
     table::report_figure(swarmseg_viz::render_fig_5_18(&dir), "Fig. 5.18");
+    table::report_figure(
+        swarmseg_viz::render_fig_5_18_thesis_scale(&dir),
+        "Fig. 5.18 (thesis scale)",
+    );
     println!("tables: {}", dir.display());
     Ok(ExitCode::SUCCESS)
 }
@@ -138,10 +154,16 @@ fn simulate(sc: Scenario, steps: u64, every: u64) -> Row {
     let seed = sc.seed;
     let mut sim = AnySim::new(sc);
     let mut series = Vec::with_capacity((steps / every + 1) as usize);
+    let mut series_thesis = Vec::with_capacity((steps / every + 1) as usize);
+    let thesis = |e: &swarmseg_world::engine::SegregationError| {
+        e.gross_thesis_scale()
+            .expect("fig-5-18 runs the radial measure")
+    };
     while !sim.is_done() {
         let m = sim.step(None).expect("no recorder, no I/O error");
         if m.tick % every == 0 {
             series.push(m.segregation.value());
+            series_thesis.push(thesis(&m.segregation));
         }
     }
     let p = sim.progress();
@@ -153,9 +175,11 @@ fn simulate(sc: Scenario, steps: u64, every: u64) -> Row {
         first: p.first_segregated_tick,
         settled: p.settled_tick,
         final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
+        final_thesis: p.last.map_or(f64::NAN, |(e, _)| thesis(&e)),
         info: p.information_sum / p.ticks_run.max(1) as f64,
         wall: t.elapsed().as_secs_f64(),
         series,
+        series_thesis,
     }
 }
 
@@ -165,12 +189,12 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
     let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
     writeln!(
         csv,
-        "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,information_fraction,wall_seconds"
+        "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,final_error_thesis_scale,information_fraction,wall_seconds"
     )?;
     for r in rows {
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{},{},{},{},{:.3}",
             r.groups,
             r.per_group,
             r.seed,
@@ -178,6 +202,7 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             opt(r.first),
             opt(r.settled),
             r.final_error,
+            r.final_thesis,
             r.info,
             r.wall
         )?;
@@ -188,7 +213,7 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
 /// Print the console table (one line per group count), the total and the failures.
 fn print_table(rows: &[Row], wall: f64) {
     println!(
-        "groups  segregated  median first tick  max settled tick  mean final error  mean info %"
+        "groups  segregated  median first tick  max settled tick  mean final error  (thesis scale)  mean info %"
     );
     for m in 2..=10 {
         let sel: Vec<&Row> = rows.iter().filter(|r| r.groups == m).collect();
@@ -200,9 +225,10 @@ fn print_table(rows: &[Row], wall: f64) {
             .max()
             .map_or("-".into(), |t| t.to_string());
         let err = sel.iter().map(|r| r.final_error).sum::<f64>() / sel.len() as f64;
+        let thesis = sel.iter().map(|r| r.final_thesis).sum::<f64>() / sel.len() as f64;
         let info = 100.0 * sel.iter().map(|r| r.info).sum::<f64>() / sel.len() as f64;
         println!(
-            "{m:>6}  {seg:>7}/{:<2}  {med:>17}  {settled:>16}  {err:>16.4}  {info:>11.1}",
+            "{m:>6}  {seg:>7}/{:<2}  {med:>17}  {settled:>16}  {err:>16.4}  {thesis:>14.4}  {info:>11.1}",
             sel.len()
         );
     }
@@ -215,8 +241,8 @@ fn print_table(rows: &[Row], wall: f64) {
     );
     for r in rows.iter().filter(|r| !r.segregated) {
         println!(
-            "  not segregated: {} groups × {} robots, seed {}, final error {:.4}",
-            r.groups, r.per_group, r.seed, r.final_error
+            "  not segregated: {} groups × {} robots, seed {}, final error {:.4} (thesis scale {:.4})",
+            r.groups, r.per_group, r.seed, r.final_error, r.final_thesis
         );
     }
 }

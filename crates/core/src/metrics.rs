@@ -5,6 +5,8 @@
 //!   the robot of the lower group is not strictly nearer the centre. 0 = radially segregated,
 //!   1 = every cross-group pair reversed. Normalised by the number of cross-group pairs
 //!   (Σ_{a<b} n_a n_b), so it spans 0..1 for any group sizes. O(N log N) with a Fenwick tree.
+//!   [`RadialError::thesis_scale`] is the same count on the author's scale (ordered pairs over
+//!   N²): ours × (1 − Σ n_g² / N²).
 //! - [`uniformity_error`]: how far each group is from equal spacing on its circle (after the
 //!   uniformity notion of Wilson et al. 2004, which the thesis plots but does not define). For a
 //!   group of n ≥ 2 robots with sorted polar angles and gaps g_1..g_n (Σ g = 2π):
@@ -22,6 +24,8 @@ pub struct RadialError {
     pub wrong_pairs: u64,
     /// All cross-group pairs.
     pub cross_pairs: u64,
+    /// The robots counted (N).
+    pub robots: u64,
 }
 
 impl RadialError {
@@ -36,6 +40,22 @@ impl RadialError {
 
     pub fn segregated(&self) -> bool {
         self.wrong_pairs == 0
+    }
+
+    /// The error on the scale of the thesis's Figs. 5.17–5.18, as the author's script computes
+    /// it (`radial_consensus_v104.m` of eferreirafilho/swarm_segregation_cdc2019, read for its
+    /// definition): every *ordered* pair (i, j) of robots of different groups that is out of
+    /// order counts once, and the count is divided by N², the number of all ordered pairs,
+    /// self-pairs included. An unordered wrong pair is counted twice, so this is
+    /// 2·wrong / N² = [`value`](Self::value) × 2·cross / N² = value × (1 − Σ n_g² / N²):
+    /// half of ours for two equal groups, (1 − 1/M) of ours for M equal groups, and it never
+    /// reaches 1. 0 when there are no robots.
+    pub fn thesis_scale(&self) -> f64 {
+        if self.robots == 0 {
+            0.0
+        } else {
+            2.0 * self.wrong_pairs as f64 / (self.robots as f64 * self.robots as f64)
+        }
     }
 }
 
@@ -106,6 +126,7 @@ pub fn radial_error(
     RadialError {
         wrong_pairs: cross - good,
         cross_pairs: cross,
+        robots: n,
     }
 }
 
@@ -321,6 +342,50 @@ mod tests {
             let e2 = radial_error(&moved, &g, &alive, &(c + t), &mut s);
             assert_eq!(e.wrong_pairs, e2.wrong_pairs);
         }
+    }
+
+    /// The author's count (`radial_consensus_v104.m`), restated: every ordered pair (i, j)
+    /// with h_i < h_j and ‖q_i‖ ≥ ‖q_j‖, or h_i > h_j and ‖q_i‖ ≤ ‖q_j‖, counts once; the sum
+    /// is divided by N². Checked against `thesis_scale` and the factor 1 − Σ n_g² / N².
+    #[test]
+    fn thesis_scale_is_the_ordered_pair_count_over_n_squared() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut s = Scratch::default();
+        for _ in 0..50 {
+            let n = rng.random_range(2..30);
+            let p: Vec<Vec3> = (0..n)
+                .map(|_| {
+                    Vec3::new(
+                        rng.random_range(-3.0..3.0),
+                        rng.random_range(-3.0..3.0),
+                        0.0,
+                    )
+                })
+                .collect();
+            let g: Vec<u16> = (0..n).map(|_| rng.random_range(0..4)).collect();
+            let r = |i: usize| p[i].norm();
+            let mut ordered = 0u64;
+            for i in 0..n {
+                for j in 0..n {
+                    if (g[i] < g[j] && r(i) >= r(j)) || (g[i] > g[j] && r(i) <= r(j)) {
+                        ordered += 1;
+                    }
+                }
+            }
+            let e = radial_error(&p, &g, &vec![true; n], &Vec3::zeros(), &mut s);
+            let n2 = (n * n) as f64;
+            assert!((e.thesis_scale() - ordered as f64 / n2).abs() < 1e-15);
+            let sq: f64 = (0..4)
+                .map(|k| g.iter().filter(|&&x| x == k).count() as f64)
+                .map(|c| c * c)
+                .sum();
+            assert!((e.thesis_scale() - e.value() * (1.0 - sq / n2)).abs() < 1e-12);
+        }
+        // two equal groups, fully reversed: ours 1, the thesis's scale 1/2
+        let (p, g) = ring_layout(&[4, 4], |k| 2.0 - k as f64, 0.0);
+        let e = radial_error(&p, &g, &[true; 8], &Vec3::zeros(), &mut s);
+        assert_eq!((e.value(), e.thesis_scale()), (1.0, 0.5));
     }
 
     #[test]

@@ -40,7 +40,9 @@ pub enum VizError {
 fn written_by(path: &std::path::Path) -> &'static str {
     match path.file_name().and_then(|n| n.to_str()) {
         Some("sweep.csv") => "a sweep directory written by `swarmseg sweep`",
-        Some("fig-5-18-series.csv") => "a batch directory written by `swarmseg batch fig-5-18`",
+        Some("fig-5-18-series.csv" | "fig-5-18-series-thesis-scale.csv") => {
+            "a batch directory written by `swarmseg batch fig-5-18`"
+        }
         _ => "a run directory written by `swarmseg sim` / `swarmseg run`",
     }
 }

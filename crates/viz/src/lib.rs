@@ -96,6 +96,15 @@ pub fn render_fig_5_18(batch_dir: &Path) -> Result<PathBuf, VizError> {
     metrics_plot::render_fig_5_18(batch_dir)
 }
 
+/// Write `fig-5-18-thesis-scale.png` into `batch_dir` from its
+/// `fig-5-18-series-thesis-scale.csv`: Fig. 5.18 with the Groß error on the scale of the
+/// author's script (ordered pairs over N², i.e. ours × (1 − 1/M) for M equal groups), to lay
+/// beside the thesis's figure.
+pub fn render_fig_5_18_thesis_scale(batch_dir: &Path) -> Result<PathBuf, VizError> {
+    ensure_font()?;
+    metrics_plot::render_fig_5_18_thesis_scale(batch_dir)
+}
+
 /// Write `fig-5-14.png` into `batch_dir` from its `fig-5-14-series.csv`: the mean summed hull
 /// overlap per iteration for curves A, B, C, like thesis Fig. 5.14.
 pub fn render_fig_5_14(batch_dir: &Path) -> Result<PathBuf, VizError> {

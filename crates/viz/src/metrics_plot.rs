@@ -328,6 +328,13 @@ const FIG_5_18: SeriesFig = SeriesFig {
     y_desc: "mean segregation error",
 };
 
+const FIG_5_18_THESIS_SCALE: SeriesFig = SeriesFig {
+    csv: "fig-5-18-series-thesis-scale.csv",
+    png: "fig-5-18-thesis-scale.png",
+    caption: "Mean segregation error, thesis scale (ordered pairs / N²; cf. Fig. 5.18)",
+    y_desc: "mean segregation error (× (1 − 1/M))",
+};
+
 const FIG_5_14: SeriesFig = SeriesFig {
     csv: "fig-5-14-series.csv",
     png: "fig-5-14.png",
@@ -401,6 +408,11 @@ where
 /// Write `fig-5-18.png` into `batch_dir`.
 pub(crate) fn render_fig_5_18(batch_dir: &Path) -> Result<PathBuf, VizError> {
     render_series(batch_dir, &FIG_5_18)
+}
+
+/// Write `fig-5-18-thesis-scale.png` into `batch_dir`.
+pub(crate) fn render_fig_5_18_thesis_scale(batch_dir: &Path) -> Result<PathBuf, VizError> {
+    render_series(batch_dir, &FIG_5_18_THESIS_SCALE)
 }
 
 /// Write `fig-5-14.png` (mean hull overlap per curve) into `batch_dir`.

@@ -53,6 +53,8 @@ pub struct SegregationError {
     pub wrong_pairs: u64,
     pub cross_pairs: u64,
     value: f64,
+    /// The radial measure's Groß error on the thesis's scale ([`Self::gross_thesis_scale`]).
+    thesis_scale: Option<f64>,
 }
 
 impl SegregationError {
@@ -62,7 +64,23 @@ impl SegregationError {
             wrong_pairs: e.wrong_pairs,
             cross_pairs: e.cross_pairs,
             value: e.value(),
+            thesis_scale: None,
         }
+    }
+
+    /// The Groß error (Sec. 5.2.2): the value is wrong / cross, and the thesis-scale value of
+    /// [`RadialError::thesis_scale`] is kept beside it.
+    pub fn gross(e: RadialError) -> Self {
+        Self {
+            thesis_scale: Some(e.thesis_scale()),
+            ..Self::from_pairs(e)
+        }
+    }
+
+    /// The Groß error on the scale of the author's script (ordered pairs over N²), for the
+    /// radial measure; `None` for the other measures.
+    pub fn gross_thesis_scale(&self) -> Option<f64> {
+        self.thesis_scale
     }
 
     /// The headline number written as `segregation_error` (0 = segregated).
@@ -605,7 +623,7 @@ impl<M: Clone> Engine<M> {
                     &centre,
                     &mut self.scratch,
                 );
-                (SegregationError::from_pairs(e), 0)
+                (SegregationError::gross(e), 0)
             }
             Measure::DiscIntersection { dims, robot_radius } => {
                 let (_, c) = self.cluster_pairs(robot_radius);
@@ -829,6 +847,7 @@ impl<M: Clone> Engine<M> {
             RadialError {
                 wrong_pairs: wrong,
                 cross_pairs: cross,
+                robots: n,
             },
             collisions,
         )
@@ -847,6 +866,7 @@ impl<M: Clone> Engine<M> {
             wrong_pairs: d.intersecting_pairs,
             cross_pairs: d.pairs,
             value: d.total,
+            thesis_scale: None,
         }
     }
 

@@ -229,6 +229,11 @@ pub struct Summary {
     pub settled_tick: Option<u64>,
     /// The segregation error at the last tick run.
     pub final_error: f64,
+    /// The radial measure only: the Groß error of the last tick on the scale of the thesis's
+    /// Figs. 5.17–5.18 (the author's script: ordered pairs over N²), `final_error` × (1 − Σ n_g²
+    /// / N²). See `swarmseg_core::metrics::RadialError::thesis_scale`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gross_error_thesis_scale: Option<f64>,
     pub final_uniformity_error: f64,
     pub min_distance: f64,
     /// Mean over ticks of the mean fraction of the other robots a robot received from.
@@ -287,6 +292,7 @@ impl Summary {
             first_segregated_tick: p.first_segregated_tick,
             settled_tick: p.settled_tick,
             final_error,
+            gross_error_thesis_scale: p.last.and_then(|(e, _)| e.gross_thesis_scale()),
             final_uniformity_error: final_uniformity,
             min_distance: p.min_distance,
             mean_information_fraction: if p.ticks_run == 0 {

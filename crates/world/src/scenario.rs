@@ -741,9 +741,9 @@ impl ScenarioFile {
             let z = if dims == 3 {
                 match (z_range, &self.initial) {
                     (Some((lo, hi)), _) => rng.random_range(lo..hi),
-                    (None, InitialFile::Normal { std, .. }) => Normal::new(0.0, *std)
-                        .map(|d| d.sample(rng))
-                        .unwrap_or(0.0),
+                    (None, InitialFile::Normal { std, .. }) => {
+                        Normal::new(0.0, *std).map(|d| d.sample(rng)).unwrap_or(0.0)
+                    }
                     _ => 0.0,
                 }
             } else {

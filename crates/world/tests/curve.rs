@@ -152,10 +152,7 @@ fn the_fig_5_15_examples_segregate_without_a_collision_over_ten_seeds() {
                 })
             })
             .collect();
-        halves
-            .into_iter()
-            .flat_map(|h| h.join().unwrap())
-            .collect()
+        halves.into_iter().flat_map(|h| h.join().unwrap()).collect()
     });
     assert_eq!(results.len(), 20);
     for (ex, seed, seg, collisions, first) in results {
@@ -189,7 +186,11 @@ fn min_separation_removes_the_initial_contact_and_moves_only_the_robots_too_clos
     let moved: Vec<usize> = (0..a.initial.len())
         .filter(|&i| a.initial[i] != b.initial[i])
         .collect();
-    assert_eq!(moved, vec![18], "only the later robot of the pair is redrawn");
+    assert_eq!(
+        moved,
+        vec![18],
+        "only the later robot of the pair is redrawn"
+    );
     // the old start collides at tick 0
     let mut sim = Sim::<swarmseg_control::curve::CurveController>::new(a);
     sim.step(None).unwrap();

@@ -138,3 +138,28 @@ fn unicycle_bodies_segregate_and_respect_the_wheel_limit() {
         assert!((p - s.position).norm() < 1e-12);
     }
 }
+
+/// `summary.json` carries the Groß error twice for a radial run: `final_error` (wrong /
+/// cross-group pairs) and `gross_error_thesis_scale` (the author's ordered pairs over N²), which
+/// differ by the factor 1 − Σ n_g² / N²; a curve run (another measure) has no thesis-scale value.
+#[test]
+fn the_summary_reports_the_gross_error_on_both_scales() {
+    let mut f = example("radial-s2.toml");
+    f.groups.sizes = vec![2, 3, 4];
+    f.steps = 40; // still mixed: the error is not 0
+    let sim = run_to_end(&f);
+    let s = swarmseg_world::recorder::Summary::from_engine(&sim.engine, "sim", 0.0, false);
+    assert!(s.final_error > 0.0, "{}", s.final_error);
+    let factor = 1.0 - (4.0 + 9.0 + 16.0) / 81.0;
+    let thesis = s.gross_error_thesis_scale.expect("radial measure");
+    assert!(
+        (thesis - s.final_error * factor).abs() < 1e-12,
+        "{thesis} vs {} × {factor}",
+        s.final_error
+    );
+    let curve = example("curve-a.toml");
+    let mut c = Sim::<swarmseg_control::curve::CurveController>::new(curve.validate().unwrap());
+    c.step(None).unwrap();
+    let s = swarmseg_world::recorder::Summary::from_engine(&c.engine, "sim", 0.0, false);
+    assert_eq!(s.gross_error_thesis_scale, None);
+}
