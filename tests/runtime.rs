@@ -245,6 +245,7 @@ fn last_recorded_tick(dir: &std::path::Path) -> u64 {
 #[test]
 fn a_rogue_process_on_the_action_service_is_refused_and_the_run_equals_sim() {
     use swarmseg_ipc::wire::{self, ActionWire, Header, Hello, Kind};
+    swarmseg_ipc::quiet_logs();
     let rt = unique_dir("rt-rogue");
     let out = unique_dir("run-rogue");
     let args = ["--steps", "2500", "--seed", "5", "--record-every", "1"];
@@ -258,6 +259,14 @@ fn a_rogue_process_on_the_action_service_is_refused_and_the_run_equals_sim() {
     let info: swarmseg_ipc::registry::RunInfo =
         serde_json::from_value(wait_run_info(&rt, 30)).unwrap();
     wait_progress(&out, 200, 60);
+    // the run's shared memory is its user's alone (another user cannot even open it)
+    use std::os::unix::fs::PermissionsExt;
+    for f in swarmseg_ipc::services::files_with_prefix(&info.prefix) {
+        if let Ok(m) = std::fs::metadata(&f) {
+            let mode = m.permissions().mode();
+            assert_eq!(mode & 0o077, 0, "{} is {mode:o}", f.display());
+        }
+    }
     let mut rogue = swarmseg_ipc::inject::Injector::open(&info).unwrap();
     assert!(
         rogue.try_publish_observations(3).is_err(),

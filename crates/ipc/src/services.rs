@@ -213,3 +213,24 @@ pub fn files_with_prefix(prefix: &str) -> Vec<std::path::PathBuf> {
     walk(std::path::Path::new("/tmp/iceoryx2"), prefix, &mut out);
     out
 }
+
+/// Take group and other permissions off every file of this prefix. iceoryx2 0.10 creates its
+/// service segments owner-only, but the node-counter segment (`…global_mgmt`) `rw-rw-rw-`;
+/// every process of a run is the same user, so none of them needs more than the owner's
+/// bits. Returns how many files were changed.
+pub fn restrict_to_owner(prefix: &str) -> usize {
+    use std::os::unix::fs::PermissionsExt;
+    let mut n = 0;
+    for p in files_with_prefix(prefix) {
+        if let Ok(m) = std::fs::metadata(&p) {
+            let mode = m.permissions().mode();
+            if mode & 0o077 != 0
+                && std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode & !0o077))
+                    .is_ok()
+            {
+                n += 1;
+            }
+        }
+    }
+    n
+}

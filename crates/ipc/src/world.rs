@@ -300,6 +300,7 @@ impl WorldLink {
         )?;
         let bw = services::bridge_wake_service(&node)?;
         let bridge_wake = ice!(bw.notifier_builder().create(), "bridge wake notifier")?;
+        services::restrict_to_owner(&info.prefix);
         Ok(Self {
             obs_pubs,
             act_sub,

@@ -704,7 +704,7 @@ impl ScenarioFile {
             ));
         }
         match &self.initial {
-            InitialFile::Normal { std, mean } => {
+            InitialFile::Normal { std, mean, .. } => {
                 if !(std.is_finite() && *std >= 0.0) {
                     return Err(WorldError::invalid("initial.std", std, "must be ≥ 0"));
                 }
