@@ -71,7 +71,6 @@ fn a_killed_robot_is_marked_failed_and_the_run_goes_on() {
     .unwrap();
     let info = wait_run_info(&rt, 30);
     let id = info["run_id"].as_str().unwrap().to_string();
-    wait_progress(&out, 2000, 60);
     let victims = pids_of_run(&id, Some("--robot 3"));
     assert_eq!(victims.len(), 1, "robot 3 of run {id}: {victims:?}");
     kill(victims[0], libc::SIGKILL);
@@ -93,26 +92,8 @@ fn a_killed_robot_is_marked_failed_and_the_run_goes_on() {
 fn when_the_world_dies_every_robot_exits_within_a_second() {
     let rt = unique_dir("rt-world");
     let out = unique_dir("run-world");
-    let mut child = cmd(
-        &rt,
-        &[
-            "run",
-            "-q",
-            "--out",
-            out.to_str().unwrap(),
-            "--steps",
-            "1000000",
-            "--record-every",
-            "20",
-        ],
-    )
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
-    let info = wait_run_info(&rt, 30);
+    let (mut child, info) = start_long_run(&rt, &out);
     let id = info["run_id"].as_str().unwrap().to_string();
-    wait_progress(&out, 2000, 60);
     assert_eq!(pids_of_run(&id, Some("--robot")).len(), 15);
     kill(info["world_pid"].as_u64().unwrap() as u32, libc::SIGKILL);
     let t = Instant::now();
@@ -137,26 +118,8 @@ fn when_the_world_dies_every_robot_exits_within_a_second() {
 fn when_the_launcher_is_killed_the_world_and_every_robot_exit_within_a_second() {
     let rt = unique_dir("rt-orphan");
     let out = unique_dir("run-orphan");
-    let mut child = cmd(
-        &rt,
-        &[
-            "run",
-            "-q",
-            "--out",
-            out.to_str().unwrap(),
-            "--steps",
-            "1000000",
-            "--record-every",
-            "20",
-        ],
-    )
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
-    let info = wait_run_info(&rt, 30);
+    let (mut child, info) = start_long_run(&rt, &out);
     let id = info["run_id"].as_str().unwrap().to_string();
-    wait_progress(&out, 2000, 60);
     assert_eq!(pids_of_run(&id, None).len(), 16, "the world and 15 robots");
     kill(child.id(), libc::SIGKILL);
     let _ = child.wait();
@@ -200,25 +163,8 @@ fn when_the_launcher_is_killed_the_world_and_every_robot_exit_within_a_second() 
 fn sigint_to_the_launcher_stops_cleanly_with_a_readable_run_directory() {
     let rt = unique_dir("rt-int");
     let out = unique_dir("run-int");
-    let mut child = cmd(
-        &rt,
-        &[
-            "run",
-            "-q",
-            "--out",
-            out.to_str().unwrap(),
-            "--steps",
-            "1000000",
-            "--record-every",
-            "20",
-        ],
-    )
-    .stdout(Stdio::null())
-    .spawn()
-    .unwrap();
-    let info = wait_run_info(&rt, 30);
+    let (mut child, info) = start_long_run(&rt, &out);
     let id = info["run_id"].as_str().unwrap().to_string();
-    wait_progress(&out, 2000, 60);
     kill(child.id(), libc::SIGINT);
     let st = wait_with_watchdog(&mut child, 30);
     assert_eq!(st.code(), Some(130));
@@ -495,26 +441,8 @@ fn clean_removes_a_dead_runs_memory_and_spares_a_live_run() {
     let rt = unique_dir("rt-clean");
     let dead_out = unique_dir("run-dead");
     // a run whose launcher and world are both killed -9 leaves its shared memory behind
-    let mut dead = cmd(
-        &rt,
-        &[
-            "run",
-            "-q",
-            "--out",
-            dead_out.to_str().unwrap(),
-            "--steps",
-            "1000000",
-            "--record-every",
-            "20",
-        ],
-    )
-    .stdout(Stdio::null())
-    .stderr(Stdio::null())
-    .spawn()
-    .unwrap();
-    let info = wait_run_info(&rt, 30);
+    let (mut dead, info) = start_long_run(&rt, &dead_out);
     let dead_id = info["run_id"].as_str().unwrap().to_string();
-    wait_progress(&dead_out, 2000, 60);
     // the world is stopped first: it would otherwise take the launcher's death signal as an
     // interrupt and clean up after itself
     let world = info["world_pid"].as_u64().unwrap() as u32;

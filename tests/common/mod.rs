@@ -130,6 +130,32 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
+/// `swarmseg run` of the default scenario for a million ticks (the test stops it), recording
+/// every 20th tick into `out`, once it is under way: the launcher and its registry entry.
+/// Its stdout and stderr are discarded.
+pub fn start_long_run(runtime: &Path, out: &Path) -> (Child, serde_json::Value) {
+    let child = cmd(
+        runtime,
+        &[
+            "run",
+            "-q",
+            "--out",
+            out.to_str().unwrap(),
+            "--steps",
+            "1000000",
+            "--record-every",
+            "20",
+        ],
+    )
+    .stdout(Stdio::null())
+    .stderr(Stdio::null())
+    .spawn()
+    .unwrap();
+    let info = wait_run_info(runtime, 30);
+    wait_progress(out, 2000, 60);
+    (child, info)
+}
+
 /// Wait until `dir/trajectory.csv` has more than `bytes` bytes (the run is under way).
 pub fn wait_progress(dir: &Path, bytes: u64, secs: u64) {
     let deadline = Instant::now() + Duration::from_secs(secs);

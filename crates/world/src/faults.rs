@@ -540,7 +540,12 @@ impl Faults {
         match self.delay {
             None => 0,
             Some(Delay::Fixed(t)) => t,
-            Some(Delay::Uniform(a, b)) => a + ((u * f64::from(b - a + 1)) as u32).min(b - a),
+            Some(Delay::Uniform(a, b)) => {
+                // the span in u64: max − min + 1 overflows u32 for max = u32::MAX (found by
+                // the scenario property test)
+                let span = u64::from(b - a);
+                a + ((u * (span + 1) as f64) as u64).min(span) as u32
+            }
             Some(Delay::Exponential { mean, min }) => {
                 // inverse CDF of Exp(mean), rounded down to whole ticks
                 let x = -mean * (1.0 - u).ln();
@@ -643,6 +648,22 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("faults.partition[0].from"), "{e}");
+    }
+
+    /// Found by the scenario property test: `max = u32::MAX` overflowed the span.
+    #[test]
+    fn a_uniform_delay_up_to_u32_max_does_not_overflow() {
+        let f = Faults {
+            delay: Some(Delay::Uniform(0, u32::MAX)),
+            ..Faults::default()
+        };
+        assert_eq!(f.delay_ticks(0.0), 0);
+        assert_eq!(f.delay_ticks(0.999_999_999_999), u32::MAX);
+        let g = Faults {
+            delay: Some(Delay::Uniform(u32::MAX, u32::MAX)),
+            ..Faults::default()
+        };
+        assert_eq!(g.delay_ticks(0.5), u32::MAX);
     }
 
     #[test]
