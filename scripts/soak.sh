@@ -82,10 +82,11 @@ zombies() {
 shm_left() { ls -R /dev/shm /tmp/iceoryx2 2>/dev/null | grep -- "ss_$1_" || true; }
 sample() { # sample <csv> <t> <pid> <role>
     local rss fds
-    rss=$(awk '/^VmRSS:/ {print $2}' "/proc/$3/status" 2>/dev/null) || return 0
+    # VmRSS, and its parts: RssAnon (heap), RssShmem (touched shared memory, e.g. iceoryx2 segments)
+    rss=$(awk '/^VmRSS:/ {r=$2} /^RssAnon:/ {a=$2} /^RssShmem:/ {s=$2} END {if (r != "") print r "," a "," s}' "/proc/$3/status" 2>/dev/null) || return 0
     [[ -n $rss ]] || return 0
     fds=$(ls "/proc/$3/fd" 2>/dev/null | wc -l)
-    echo "$2,$3,$4,$rss,$fds" >>"$1"
+    echo "$2,$3,$4,${rss%%,*},$fds,${rss#*,}" >>"$1"
 }
 
 # ---------------------------------------------------------------------------------------------
@@ -161,7 +162,7 @@ PY
     local crashed frozen sampled
     crashed=$(cat "$dir/crashed.txt"); frozen=$(cat "$dir/frozen.txt"); sampled=$(cat "$dir/sampled.txt")
     local csv=$dir/samples.csv
-    echo "t_s,pid,role,rss_kb,fds" >"$csv"
+    echo "t_s,pid,role,rss_kb,fds,rss_anon_kb,rss_shmem_kb" >"$csv"
     echo "== phase A: $N robots ($groups groups), $MINUTES min = $ticks ticks at $RATE Hz, run id $id"
     echo "   crashes (robot@tick): $(grep -c 'kind = "crash"' "$dir/scenario.toml"), freezes: $(grep -c 'kind = "freeze"' "$dir/scenario.toml") of ${FREEZE_S}s; sampled robots: $sampled"
     local cmd=("$SS" run -q --no-viz --mode realtime --rate "$RATE" --run-id "$id" --out "$dir/run" "$dir/scenario.toml")
@@ -264,9 +265,10 @@ PY
     slopes=$(python3 - "$csv" <<'PY'
 import csv, sys
 rows = list(csv.DictReader(open(sys.argv[1])))
-by = {}
+by, parts = {}, {}
 for r in rows:
     by.setdefault((r["role"], r["pid"]), []).append((float(r["t_s"]) / 60, int(r["rss_kb"]), int(r["fds"])))
+    parts.setdefault((r["role"], r["pid"]), []).append((float(r["t_s"]) / 60, int(r["rss_anon_kb"] or 0), int(r["rss_shmem_kb"] or 0)))
 def slope(pts):
     n = len(pts)
     if n < 2: return float("nan")
@@ -280,6 +282,10 @@ for (role, pid), pts in sorted(by.items(), key=lambda kv: (order.get(kv[0][0], 2
     rs = slope([(t, r) for t, r, _ in pts]); rh = slope([(t, r) for t, r, _ in half])
     fs = slope([(t, f) for t, _, f in pts])
     print(f"{role:<11}{pid:>8}{len(pts):>5}{pts[0][1]:>11}→{pts[-1][1]:<10}{rs:>9.1f}{rh:>16.1f}{pts[0][2]:>7}→{pts[-1][2]:<7}{fs:>9.2f}{max(r for _, r, _ in pts):>10}")
+print("RSS parts (RssAnon = heap, RssShmem = touched shared memory):")
+for (role, pid), pts in sorted(parts.items(), key=lambda kv: (order.get(kv[0][0], 2), kv[0][0])):
+    a = slope([(t, x) for t, x, _ in pts]); sh = slope([(t, y) for t, _, y in pts])
+    print(f"  {role:<11} anon {pts[0][1]}→{pts[-1][1]} KB ({a:.1f} KB/min), shmem {pts[0][2]}→{pts[-1][2]} KB ({sh:.1f} KB/min)")
 PY
 )
     while IFS= read -r line; do say "   $line"; done <<<"$slopes"

@@ -71,6 +71,9 @@ fn a_killed_robot_is_marked_failed_and_the_run_goes_on() {
     .unwrap();
     let info = wait_run_info(&rt, 30);
     let id = info["run_id"].as_str().unwrap().to_string();
+    // the registry has the world's pid as soon as it is spawned; the robots are there (and
+    // have said hello) once the run is under way
+    wait_progress(&out, 200, 60);
     let victims = pids_of_run(&id, Some("--robot 3"));
     assert_eq!(victims.len(), 1, "robot 3 of run {id}: {victims:?}");
     kill(victims[0], libc::SIGKILL);

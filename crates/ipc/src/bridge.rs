@@ -14,7 +14,6 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
@@ -66,18 +65,7 @@ impl BridgeLink {
         let info = RunInfo::load(run_id)?;
         check_claim(&info, robots).map_err(IpcError::Malformed)?;
         let n = info.robots as usize;
-        let cfg = services::config(&info.prefix)?;
-        let node = ice!(
-            NodeBuilder::new()
-                .name(&ice!(
-                    NodeName::new(&format!("swarmseg-bridge-{name}")),
-                    "node name"
-                )?)
-                .config(&cfg)
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>(),
-            "bridge node"
-        )?;
+        let node = services::node(&info.prefix, &format!("swarmseg-bridge-{name}"))?;
         let cmds = services::bridge_service(&node)?;
         let cmd_sub = ice!(
             cmds.subscriber_builder().buffer_size(8).create(),
@@ -86,18 +74,9 @@ impl BridgeLink {
         let wake = services::bridge_wake_service(&node)?;
         let cmd_listener = ice!(wake.listener_builder().create(), "bridge wake listener")?;
         let actions = services::action_service(&node, n)?;
-        let rep_pub = ice!(
-            actions
-                .publisher_builder()
-                .initial_max_slice_len(256)
-                .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                .max_loaned_samples(2)
-                .create(),
-            "report publisher"
-        )?;
+        let rep_pub = services::action_publisher(&actions, 256)?;
         let done = services::done_service(&node, n)?;
         let done_notifier = ice!(done.notifier_builder().create(), "done notifier")?;
-        ice!(rep_pub.update_connections(), "connect report publisher")?;
         let mut link = Self {
             tag: wire::run_tag(&info.run_id),
             info,

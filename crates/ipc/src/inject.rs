@@ -9,7 +9,6 @@ use crate::wire::{self, Header};
 use crate::{IpcError, ice};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 /// A publisher on a run's action service, outside the run's own processes.
@@ -27,26 +26,9 @@ impl Injector {
     /// Open the run that `info` (its registry entry, readable by any local process) names.
     pub fn open(info: &RunInfo) -> Result<Self, IpcError> {
         let n = info.robots as usize;
-        let cfg = services::config(&info.prefix)?;
-        let node = ice!(
-            NodeBuilder::new()
-                .name(&ice!(NodeName::new("swarmseg-injector"), "node name")?)
-                .config(&cfg)
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>(),
-            "injector node"
-        )?;
+        let node = services::node(&info.prefix, "swarmseg-injector")?;
         let actions = services::action_service(&node, n)?;
-        let publisher = ice!(
-            actions
-                .publisher_builder()
-                .initial_max_slice_len(1024)
-                .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                .max_loaned_samples(2)
-                .create(),
-            "injector publisher"
-        )?;
-        ice!(publisher.update_connections(), "connect injector")?;
+        let publisher = services::action_publisher(&actions, 1024)?;
         let done_service = services::done_service(&node, n)?;
         let done = ice!(
             done_service.notifier_builder().create(),

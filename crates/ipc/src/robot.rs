@@ -11,7 +11,6 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use std::time::Duration;
 use swarmseg_control::{Action, Channel, Controller, Delivery, Inbox, Observation, RobotBrain};
@@ -53,38 +52,18 @@ impl RobotLink {
             )));
         }
         let n = info.robots as usize;
-        let cfg = services::config(&info.prefix)?;
-        let node = ice!(
-            NodeBuilder::new()
-                .name(&ice!(
-                    NodeName::new(&format!("swarmseg-robot-{robot}")),
-                    "node name"
-                )?)
-                .config(&cfg)
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>(),
-            "robot node"
-        )?;
+        let node = services::node(&info.prefix, &format!("swarmseg-robot-{robot}"))?;
         let obs = services::observation_service(&node, robot as usize)?;
         let obs_sub = ice!(
             obs.subscriber_builder().buffer_size(4).create(),
             "observation subscriber"
         )?;
         let actions = services::action_service(&node, n)?;
-        let act_pub = ice!(
-            actions
-                .publisher_builder()
-                .initial_max_slice_len(1024)
-                .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                .max_loaned_samples(2)
-                .create(),
-            "action publisher"
-        )?;
+        let act_pub = services::action_publisher(&actions, 1024)?;
         let wake = services::wake_service(&node, robot as usize)?;
         let tick_listener = ice!(wake.listener_builder().create(), "wake listener")?;
         let done = services::done_service(&node, n)?;
         let done_notifier = ice!(done.notifier_builder().create(), "done notifier")?;
-        ice!(act_pub.update_connections(), "connect action publisher")?;
         let mut link = Self {
             tag: wire::run_tag(&info.run_id),
             info,

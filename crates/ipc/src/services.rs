@@ -28,6 +28,40 @@ pub fn config(prefix: &str) -> Result<Config, IpcError> {
     Ok(c)
 }
 
+/// A node of the run with iceoryx2 prefix `prefix`, named `name` (as `iox2 node list` shows
+/// it); its signal handling off (the binaries own SIGINT/SIGTERM).
+pub fn node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, IpcError> {
+    let cfg = config(prefix)?;
+    ice!(
+        NodeBuilder::new()
+            .name(&ice!(NodeName::new(name), "node name")?)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>(),
+        "node"
+    )
+}
+
+/// A publisher on the action service (robots, bridges, tools), its samples starting at
+/// `initial_len` bytes and growing by powers of two, already connected to the world.
+pub fn action_publisher(
+    actions: &PubSub,
+    initial_len: usize,
+) -> Result<iceoryx2::port::publisher::Publisher<ipc::Service, [u8], Header>, IpcError> {
+    use iceoryx2::port::update_connections::UpdateConnections;
+    let p = ice!(
+        actions
+            .publisher_builder()
+            .initial_max_slice_len(initial_len)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(2)
+            .create(),
+        "action publisher"
+    )?;
+    ice!(p.update_connections(), "connect action publisher")?;
+    Ok(p)
+}
+
 /// The services of one run, opened (or created) with the scenario's sizes.
 pub struct Services {
     pub observations: Vec<PubSub>,

@@ -248,15 +248,7 @@ pub struct WorldLink {
 impl WorldLink {
     pub fn create(info: &RunInfo) -> Result<Self, IpcError> {
         let n = info.robots as usize;
-        let cfg = services::config(&info.prefix)?;
-        let node = ice!(
-            NodeBuilder::new()
-                .name(&ice!(NodeName::new("swarmseg-world"), "node name")?)
-                .config(&cfg)
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>(),
-            "world node"
-        )?;
+        let node = services::node(&info.prefix, "swarmseg-world")?;
         let mut obs_services = Vec::with_capacity(n);
         let mut obs_pubs = Vec::with_capacity(n);
         for i in 0..n {
