@@ -15,7 +15,8 @@
 # Env (same meaning, flags win): SOAK_N (300), SOAK_MINUTES (10), SOAK_RATE (50), SOAK_PHASES (AB),
 #   SOAK_GROUP_SIZE (10), SOAK_SAMPLE_S (10), SOAK_ROBOT_SAMPLE (5), SOAK_FREEZE_S (2),
 #   SOAK_SEED (1), SOAK_BIN (target/release), SOAK_OUT (/tmp/soak-<time>),
-#   SOAK_FULL_SIZE (2m), SOAK_FULL_STEPS (200000), SOAK_FULL_TIMEOUT (300 s).
+#   SOAK_FULL_SIZE (2m), SOAK_FULL_STEPS (200000), SOAK_FULL_TIMEOUT (300 s),
+#   SOAK_STALL_S (60: a world with no CPU time for this long counts as hung; evidence in hang.txt).
 # Exit code: 0 if every check passed, 1 otherwise.
 set -uo pipefail
 
@@ -43,6 +44,7 @@ OUT=${SOAK_OUT:-/tmp/soak-$(date +%Y%m%d-%H%M%S)}
 FULL_SIZE=${SOAK_FULL_SIZE:-2m}
 FULL_STEPS=${SOAK_FULL_STEPS:-200000}
 FULL_TIMEOUT=${SOAK_FULL_TIMEOUT:-300}
+STALL_S=${SOAK_STALL_S:-60}
 
 # Gilbert–Elliott: stationary P(bad) = p_gb / (p_gb + p_bg) = 0.02 / 0.20 = 0.1;
 # stationary loss = 0.9 · 0.02 + 0.1 · 0.82 = 0.018 + 0.082 = 0.100; mean burst 1/p_bg = 5.6 ticks.
@@ -75,9 +77,10 @@ trap 'echo "soak: interrupted" >&2; exit 130' INT TERM
 
 # Processes of run $1: every process whose command line names it (world, robots), one pid a line.
 run_pids() { pgrep -f -- "--run $1( |\$)" || true; }
-# Zombies of the run: state Z with a swarmseg command name, or whose parent was our launcher.
+# Zombies of the run: state Z, pid or parent pid among the run's pids seen (file $1, one a line).
 zombies() {
-    ps -eo pid=,ppid=,stat=,comm= | awk -v l="${2:-0}" '$3 ~ /^Z/ && ($4 ~ /^swarmseg/ || $2 == l)'
+    ps -eo pid=,ppid=,stat=,comm= | awk -v f="$1" 'BEGIN {while ((getline p < f) > 0) seen[p] = 1}
+        $3 ~ /^Z/ && (($1 in seen) || ($2 in seen))'
 }
 shm_left() { ls -R /dev/shm /tmp/iceoryx2 2>/dev/null | grep -- "ss_$1_" || true; }
 sample() { # sample <csv> <t> <pid> <role>
@@ -186,7 +189,8 @@ PY
         kill -0 "$launcher" 2>/dev/null || break
         sleep 0.25
     done
-    local spawn_s=$((SECONDS - t0))
+    local spawn_s=$((SECONDS - t0)) pidf=$dir/pids.txt
+    { echo "$launcher"; [[ -n $world ]] && echo "$world"; pgrep -f -- "--run $id --robot " ; } >"$pidf"
     echo "   $n_up robot processes up after ${spawn_s}s; world pid $world, launcher pid $launcher"
     declare -A rpid=()
     local r p
@@ -194,13 +198,37 @@ PY
         p=$(pgrep -f -- "--run $id --robot $r( |\$)" | head -1)
         [[ -n $p ]] && rpid[$r]=$p || fail "phase A: robot $r process not found"
     done
-    local deadline=$((t0 + MINUTES * 60 * 3 + 600)) hung=0 ts
+    local deadline=$((t0 + MINUTES * 60 * 3 + 600)) hung=0 ts still=0 last_cpu=""
     while kill -0 "$launcher" 2>/dev/null; do
         ts=$((SECONDS - t0))
         sample "$csv" "$ts" "$launcher" launcher
         [[ -n $world ]] && sample "$csv" "$ts" "$world" world
         for r in "${!rpid[@]}"; do sample "$csv" "$ts" "${rpid[$r]}" "robot$r"; done
         echo "$ts,$(pgrep -fc -- "--run $id --robot " || true)" >>"$dir/alive.csv"
+        # stall: the world used no CPU for STALL_S seconds (a realtime world wakes every tick)
+        if [[ -n $world && -r /proc/$world/stat ]]; then
+            local cpu; cpu=$(awk '{print $14 + $15}' "/proc/$world/stat" 2>/dev/null)
+            if [[ $cpu == "${last_cpu:-}" ]]; then
+                ((still += SAMPLE_S))
+            else
+                still=0; last_cpu=$cpu
+            fi
+            if ((still >= STALL_S)); then
+                hung=1
+                fail "phase A: world $world used no CPU for ${still}s at t=${ts}s (last metrics tick $(tail -n 1 "$dir/run/metrics.csv" 2>/dev/null | cut -d, -f1), buffered): hung"
+                { echo "== world $world stalled at t=${ts}s"; echo "syscall: $(cat /proc/$world/syscall)"; cat "/proc/$world/stack" 2>/dev/null
+                  command -v gdb >/dev/null && timeout 60 gdb -p "$world" -batch -ex 'thread apply all bt 12' 2>&1 | grep -E '^#|^Thread' | cut -c1-200; } >"$dir/hang.txt" 2>&1
+                say "   HANG: world $world idle ${still}s at t=${ts}s; evidence in $dir/hang.txt: $(cat /proc/$world/syscall 2>/dev/null | cut -d' ' -f1-4) (syscall nr, fd, buf, len)"
+                kill -INT "$launcher"; sleep 20
+                if kill -0 "$world" 2>/dev/null; then
+                    say "   HANG: SIGINT to the launcher did not stop the world within 20 s; SIGKILL to the world $world"
+                    kill -KILL "$world"
+                fi
+                for ((i = 0; i < 120; i++)); do kill -0 "$launcher" 2>/dev/null || break; sleep 0.5; done
+                kill -0 "$launcher" 2>/dev/null && kill -KILL "$launcher"
+                break
+            fi
+        fi
         if ((SECONDS > deadline)); then
             hung=1; fail "phase A: run still going after $((SECONDS - t0))s: SIGINT to the launcher"
             kill -INT "$launcher"; sleep 30; kill -0 "$launcher" 2>/dev/null && kill -KILL "$launcher"
@@ -214,7 +242,7 @@ PY
     local wall=$((SECONDS - t0))
     sleep 1
     local left zomb shm
-    left=$(run_pids "$id"); zomb=$(zombies "$id" 0); shm=$(shm_left "$id")
+    left=$(run_pids "$id"); zomb=$(zombies "$pidf"); shm=$(shm_left "$id")
     [[ $rc -eq 0 ]] || fail "phase A: launcher exit code $rc"
     [[ -z $left ]] || { fail "phase A: processes of the run left: $(echo $left)"; ps -o pid,stat,args -p "$(echo $left | tr ' ' ,)" >&2; }
     [[ -z $zomb ]] || fail "phase A: zombies: $zomb"
@@ -303,7 +331,12 @@ phase_b() {
     echo "== phase B: disk full: tmpfs size=$FULL_SIZE at $full_mnt, run id $id"
     echo "   SWARMSEG_RUNTIME_DIR=$SWARMSEG_RUNTIME_DIR timeout -s INT $FULL_TIMEOUT ${cmd[*]}"
     local t0=$SECONDS
-    timeout -s INT -k 30 "$FULL_TIMEOUT" "${cmd[@]}" >"$dir/stdout.txt" 2>"$dir/stderr.txt"
+    local pidf=$dir/pids.txt
+    timeout -s INT -k 30 "$FULL_TIMEOUT" "${cmd[@]}" >"$dir/stdout.txt" 2>"$dir/stderr.txt" &
+    local tpid=$!
+    echo "$tpid" >"$pidf"
+    while kill -0 "$tpid" 2>/dev/null; do pgrep -P "$tpid" >>"$pidf"; run_pids "$id" >>"$pidf"; sleep 0.05; done
+    wait "$tpid"
     local rc=$? wall=$((SECONDS - t0))
     sleep 1
     ((rc == 124 || rc == 137)) && fail "phase B: hung, killed by timeout after ${wall}s (exit $rc)"
@@ -313,7 +346,7 @@ phase_b() {
     [[ -n $line ]] || fail "phase B: no 'No space left' on stderr"
     grep -q panicked "$dir/stderr.txt" && fail "phase B: 'panicked' in stderr"
     local left zomb shm
-    left=$(run_pids "$id"); zomb=$(zombies "$id" 0); shm=$(shm_left "$id")
+    left=$(run_pids "$id"); zomb=$(zombies "$pidf"); shm=$(shm_left "$id")
     [[ -z $left ]] || fail "phase B: processes of the run left: $(echo $left)"
     [[ -z $zomb ]] || fail "phase B: zombies: $zomb"
     [[ -z $shm ]] || fail "phase B: shared-memory files left: $(echo "$shm" | wc -l)"
