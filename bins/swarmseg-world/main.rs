@@ -61,7 +61,10 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         let _ = writeln!(out, "T {} {}", s.tick, s.alive);
         let _ = out.flush();
     };
-    driver.run(&mut progress)?;
+    if let Err(e) = driver.run(&mut progress) {
+        driver.abort();
+        return Err(e.into());
+    }
     let end = driver.finish()?;
     progress(end.status);
     if swarmseg_runtime::supervisor::launcher_died(launcher) {

@@ -150,7 +150,8 @@ impl BridgeLink {
             |e| {
                 let _ = e.id == EventId::new(EVENT_STOP);
             },
-            timeout,
+            // a zero timeval means "forever" to the socket under iceoryx2 (see WorldLink::wait)
+            timeout.max(Duration::from_micros(1)),
         ) {
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
             Err(e) => {

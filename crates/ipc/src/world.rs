@@ -224,6 +224,9 @@ impl Gate {
     }
 }
 
+/// The longest single wait of the world for its robots (it loops to its deadline).
+const MAX_WAIT: Duration = Duration::from_millis(100);
+
 pub struct WorldLink {
     obs_pubs: Vec<Publisher<ipc::Service, [u8], Header>>,
     act_sub: Subscriber<ipc::Service, [u8], Header>,
@@ -423,7 +426,18 @@ impl WorldLink {
     /// Block until a robot notifies (or `timeout`); true if something arrived.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
         let mut any = false;
-        match self.done_listener.timed_wait(|_| any = true, timeout) {
+        // iceoryx2 0.10 turns the timeout into a socket timeval truncated to whole
+        // microseconds, and a zero timeval means "wait forever": a deadline less than 1 µs
+        // away blocked the world for good once every robot had answered (the soak of issue
+        // 14 caught it). Under a millisecond the world only looks; and no wait is longer than
+        // `MAX_WAIT`, so an interrupt flag raised during a restarted system call is still seen.
+        let result = if timeout < Duration::from_millis(1) {
+            self.done_listener.try_wait(|_| any = true)
+        } else {
+            self.done_listener
+                .timed_wait(|_| any = true, timeout.min(MAX_WAIT))
+        };
+        match result {
             // a signal (Ctrl-C) cut the wait short: the caller checks its flag
             Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(any),
             Err(e) => Err(IpcError::Iceoryx {

@@ -22,10 +22,11 @@ pub enum WorldError {
     },
     #[error("run directory {0} already holds a run (pass --force to overwrite it)")]
     RunExists(PathBuf),
-    #[error("cannot write {path}: {source}")]
+    /// (`error`, not `source`: a source would print the OS error twice in an error chain)
+    #[error("cannot write {path}: {error}")]
     Write {
         path: PathBuf,
-        source: std::io::Error,
+        error: std::io::Error,
     },
 }
 

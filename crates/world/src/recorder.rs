@@ -24,9 +24,9 @@ pub const TRAJECTORY_HEADER: &str = "tick,time,robot,group,x,y,z,vx,vy,vz";
 pub const METRICS_HEADER: &str = "tick,time,segregation_error,wrong_pairs,cross_pairs,uniformity_error,min_distance,information_fraction,sent,delivered,alive,dropped_range,dropped_loss,dropped_partition,dropped_overflow,delayed,duplicated,collisions,hull_overlap,disc_overlap";
 
 fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> WorldError + '_ {
-    move |source| WorldError::Write {
+    move |error| WorldError::Write {
         path: path.to_path_buf(),
-        source,
+        error,
     }
 }
 
@@ -49,6 +49,9 @@ pub fn claim_run_dir(dir: &Path, force: bool) -> Result<(), WorldError> {
 
 pub struct Recorder {
     dir: PathBuf,
+    /// `trajectory.csv` and `metrics.csv`, for the errors.
+    trajectory_path: PathBuf,
+    metrics_path: PathBuf,
     trajectory: BufWriter<File>,
     metrics: BufWriter<File>,
     columns: usize,
@@ -96,6 +99,8 @@ impl Recorder {
         writeln!(metrics, "{METRICS_HEADER}").map_err(write_err(&mp))?;
         Ok(Self {
             dir: dir.to_path_buf(),
+            trajectory_path: tp,
+            metrics_path: mp,
             trajectory,
             metrics,
             columns: columns.len(),
@@ -135,7 +140,7 @@ impl Recorder {
             l.push('\n');
             self.trajectory
                 .write_all(l.as_bytes())
-                .map_err(write_err(&self.dir))?;
+                .map_err(write_err(&self.trajectory_path))?;
         }
         Ok(())
     }
@@ -175,7 +180,7 @@ impl Recorder {
             hull,
             discs
         )
-        .map_err(write_err(&self.dir))?;
+        .map_err(write_err(&self.metrics_path))?;
         let l = &mut self.line;
         l.clear();
         for v in &m.extra[..self.extra] {
@@ -184,12 +189,14 @@ impl Recorder {
         l.push('\n');
         self.metrics
             .write_all(l.as_bytes())
-            .map_err(write_err(&self.dir))
+            .map_err(write_err(&self.metrics_path))
     }
 
     pub fn flush(&mut self) -> Result<(), WorldError> {
-        self.trajectory.flush().map_err(write_err(&self.dir))?;
-        self.metrics.flush().map_err(write_err(&self.dir))
+        self.trajectory
+            .flush()
+            .map_err(write_err(&self.trajectory_path))?;
+        self.metrics.flush().map_err(write_err(&self.metrics_path))
     }
 
     /// Flush the CSVs and write `summary.json`.

@@ -6,7 +6,9 @@
 mod bridges;
 mod stats;
 
-pub use stats::{BridgeClaimStats, BridgeStats, LostBridgeStats, RealtimeStats, RuntimeStats};
+pub use stats::{
+    BridgeClaimStats, BridgeStats, LatenessHistogram, LostBridgeStats, RealtimeStats, RuntimeStats,
+};
 
 use crate::RuntimeError;
 use crate::cli::{self, Interrupt, Mode};
@@ -139,7 +141,7 @@ impl WorldStart {
             got: vec![false; n],
             active: Vec::with_capacity(n),
             late: vec![0; n],
-            lateness_ms: Vec::new(),
+            lateness_ms: LatenessHistogram::new(),
             thaw: Vec::new(),
             deliveries: Vec::new(),
             t0: Instant::now(),
@@ -191,7 +193,7 @@ pub struct WorldDriver {
     got: Vec<bool>,
     active: Vec<bool>,
     late: Vec<u64>,
-    lateness_ms: Vec<f64>,
+    lateness_ms: LatenessHistogram,
     /// Frozen robot processes to continue: (tick, pid).
     thaw: Vec<(u64, u32)>,
     deliveries: Vec<DeliveryWire>,
@@ -581,6 +583,20 @@ impl WorldDriver {
 
     /// End the run: continue frozen robots, tell every process to stop, write
     /// `summary.json` with the runtime figures.
+    /// After an error that ends the run (a full disk, a lost service): tell the robots and the
+    /// bridges to stop, and try to keep the summary, marked interrupted, beside what the CSVs
+    /// already hold (with a full disk that may fail too: the caller reports the first error).
+    pub fn abort(mut self) {
+        let _ = self.link.stop_all(self.engine.tick());
+        self.interrupted = true;
+        let wall = self.t0.elapsed().as_secs_f64();
+        let mut summary =
+            Summary::from_engine(&self.engine, self.opts.mode.as_str(), wall, true);
+        self.stats().write_into(&mut summary.runtime);
+        let _ = self.rec.flush();
+        let _ = swarmseg_world::recorder::write_summary(self.rec.dir(), &summary);
+    }
+
     pub fn finish(mut self) -> Result<Finished, RuntimeError> {
         let wall = self.t0.elapsed().as_secs_f64();
         for &(_, pid) in &self.thaw {
@@ -610,8 +626,8 @@ impl WorldDriver {
         let ticks = self.engine.progress().ticks_run.max(1) as f64;
         let realtime = (self.opts.mode == Mode::Realtime).then(|| RealtimeStats {
             rate_hz: self.opts.rate,
-            lateness_ms_p50: swarmseg_core::metrics::percentile(&mut self.lateness_ms, 0.5),
-            lateness_ms_p99: swarmseg_core::metrics::percentile(&mut self.lateness_ms, 0.99),
+            lateness_ms_p50: self.lateness_ms.quantile(0.5),
+            lateness_ms_p99: self.lateness_ms.quantile(0.99),
         });
         RuntimeStats {
             robot_processes: n,

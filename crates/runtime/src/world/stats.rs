@@ -27,6 +27,68 @@ pub struct RuntimeStats {
     pub robot_pids: Vec<u32>,
 }
 
+/// How late actions arrived in real-time mode, in constant memory: bins 1 % wide on a log scale
+/// from 1 µs to 10⁶ ms, and one bin for "on time" (≤ 1 µs). A quantile is read at its bin's
+/// geometric centre, within 0.5 % of the exact order statistic. (The world used to keep every
+/// lateness: 8 bytes per action, 7 MB a minute at 300 robots and 50 Hz, found by the soak of
+/// issue 14.)
+#[derive(Clone, Debug)]
+pub struct LatenessHistogram {
+    bins: Vec<u64>,
+    count: u64,
+}
+
+impl LatenessHistogram {
+    const LO_MS: f64 = 1e-3;
+    const RATIO: f64 = 1.01;
+    /// ⌈ln(10⁶ / 10⁻³) / ln 1.01⌉ bins above the first.
+    const BINS: usize = 2084;
+
+    pub fn new() -> Self {
+        Self {
+            bins: vec![0; Self::BINS + 1],
+            count: 0,
+        }
+    }
+
+    pub fn push(&mut self, ms: f64) {
+        let k = if ms.is_nan() || ms <= Self::LO_MS {
+            0
+        } else {
+            let k = 1.0 + ((ms / Self::LO_MS).ln() / Self::RATIO.ln()).floor();
+            (k as usize).min(Self::BINS)
+        };
+        self.bins[k] += 1;
+        self.count += 1;
+    }
+
+    /// The q-quantile (0 without samples), ranked as `metrics::percentile` ranks.
+    pub fn quantile(&self, q: f64) -> f64 {
+        if self.count == 0 {
+            return 0.0;
+        }
+        let rank = ((self.count - 1) as f64 * q.clamp(0.0, 1.0)).round() as u64;
+        let mut seen = 0;
+        for (k, &c) in self.bins.iter().enumerate() {
+            seen += c;
+            if seen > rank {
+                return if k == 0 {
+                    0.0
+                } else {
+                    Self::LO_MS * Self::RATIO.powf(k as f64 - 0.5)
+                };
+            }
+        }
+        unreachable!("the ranks are below the count")
+    }
+}
+
+impl Default for LatenessHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 /// Real-time mode only.
 #[derive(Clone, Debug, Serialize)]
 pub struct RealtimeStats {
@@ -117,6 +179,37 @@ impl RuntimeStats {
         if let Ok(serde_json::Value::Object(m)) = serde_json::to_value(self) {
             map.extend(m);
         }
+    }
+}
+
+#[cfg(test)]
+mod lateness_tests {
+    use super::LatenessHistogram;
+
+    #[test]
+    fn quantiles_of_the_histogram_are_within_half_a_percent_of_the_exact_ones() {
+        let mut h = LatenessHistogram::new();
+        let mut exact = Vec::new();
+        // lateness from 0 to ~500 ms, skewed, plus exact zeros (on time)
+        for i in 0..20_000u32 {
+            let u = f64::from(i.wrapping_mul(2_654_435_761) % 10_007) / 10_007.0;
+            let ms = if i % 5 == 0 { 0.0 } else { 500.0 * u * u * u };
+            h.push(ms);
+            exact.push(ms);
+        }
+        for q in [0.1, 0.5, 0.9, 0.99, 1.0] {
+            let want = swarmseg_core::metrics::percentile(&mut exact, q);
+            let got = h.quantile(q);
+            if want <= 1e-3 {
+                assert_eq!(got, 0.0, "q {q}");
+            } else {
+                assert!((got / want - 1.0).abs() < 0.005, "q {q}: {got} vs {want}");
+            }
+        }
+        assert_eq!(LatenessHistogram::new().quantile(0.5), 0.0);
+        let mut far = LatenessHistogram::new();
+        far.push(1e12);
+        assert!(far.quantile(0.5) > 9e5, "beyond the range lands in the last bin");
     }
 }
 
