@@ -143,6 +143,9 @@ pub struct Progress {
 pub enum Bodies {
     /// The double integrator of eq. (4.1): the state is the body.
     DoubleIntegrator(Integrator),
+    /// The double integrator driven by velocity commands, the author's Robotarium
+    /// discretisation (`[physics] integrator = "velocity_command"`).
+    VelocityCommand(swarmseg_core::dynamics::VelocityCommand),
     /// Differential-drive robots (App. A.1.2): each [`UnicycleState`] is the pose; the
     /// engine's `BodyState` is the controlled point at d_a ahead of the axle and its velocity.
     Unicycle {
@@ -157,7 +160,10 @@ impl Bodies {
     /// their controlled point where the scenario put the robot (velocities are set to zero).
     fn new(scenario: &Scenario, states: &mut [BodyState]) -> Self {
         let Some(body) = scenario.unicycle else {
-            return Bodies::DoubleIntegrator(scenario.integrator);
+            return match scenario.velocity_command {
+                Some(cmd) => Bodies::VelocityCommand(cmd),
+                None => Bodies::DoubleIntegrator(scenario.integrator),
+            };
         };
         let d = body.projection_distance;
         let poses = states
@@ -180,6 +186,7 @@ impl Bodies {
     fn step(&mut self, i: usize, state: &mut BodyState, u: &Vec3) {
         match self {
             Bodies::DoubleIntegrator(integ) => integ.step(state, u),
+            Bodies::VelocityCommand(cmd) => cmd.step(state, u),
             Bodies::Unicycle { body, dt, poses } => {
                 let d = body.projection_distance;
                 let pose = &mut poses[i];
@@ -204,7 +211,7 @@ impl Bodies {
     fn unicycles(&self) -> &[UnicycleState] {
         match self {
             Bodies::Unicycle { poses, .. } => poses,
-            Bodies::DoubleIntegrator(_) => &[],
+            Bodies::DoubleIntegrator(_) | Bodies::VelocityCommand(_) => &[],
         }
     }
 }

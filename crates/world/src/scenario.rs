@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use swarmseg_control::registry::ScenarioCtx;
 pub use swarmseg_control::registry::{ControllerFile, ControllerSpec, Overlay};
-use swarmseg_core::dynamics::{BodyState, Integrator};
+use swarmseg_core::dynamics::{BodyState, Integrator, VelocityCommand};
 use swarmseg_core::graph::Graph;
 use swarmseg_core::rng::{Purpose, robot_rng, scenario_rng};
 use swarmseg_core::{GroupId, Vec3};
@@ -158,6 +158,29 @@ pub struct PhysicsFile {
     pub body: BodyKind,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unicycle: Option<UnicycleFile>,
+    /// How a double-integrator body turns the acceleration (4.40) into motion:
+    /// `semi_implicit_euler` (default, [`Integrator`]) or `velocity_command`, the author's
+    /// Robotarium discretisation ([`VelocityCommand`]).
+    #[serde(default, skip_serializing_if = "IntegratorKind::is_default")]
+    pub integrator: IntegratorKind,
+    /// g of `velocity_command`: the fraction of the command the robot executes and reports
+    /// (the script's single-integrator-to-unicycle gain, 0.75); default 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_gain: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IntegratorKind {
+    #[default]
+    SemiImplicitEuler,
+    VelocityCommand,
+}
+
+impl IntegratorKind {
+    fn is_default(&self) -> bool {
+        *self == IntegratorKind::SemiImplicitEuler
+    }
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -242,6 +265,8 @@ impl Default for PhysicsFile {
             max_speed: None,
             body: BodyKind::DoubleIntegrator,
             unicycle: None,
+            integrator: IntegratorKind::SemiImplicitEuler,
+            command_gain: None,
         }
     }
 }
@@ -295,6 +320,9 @@ pub struct Scenario {
     pub bridge: Option<BridgeFile>,
     /// Some: every simulated body is a unicycle (App. A.1.2); None: the double integrator.
     pub unicycle: Option<UnicycleBody>,
+    /// Some: the double integrator is stepped as a velocity command (`[physics] integrator =
+    /// "velocity_command"`) instead of by `integrator`.
+    pub velocity_command: Option<VelocityCommand>,
 }
 
 impl Scenario {
@@ -318,6 +346,7 @@ pub struct Checked {
     pub controller: ControllerSpec,
     pub integrator: Integrator,
     pub unicycle: Option<UnicycleBody>,
+    pub velocity_command: Option<VelocityCommand>,
     pub faults: Faults,
     pub bridge: Option<BridgeFile>,
 }
@@ -372,6 +401,7 @@ impl ScenarioFile {
             .map_err(WorldError::from)?;
         let dims = controller.info().dims;
         let (integrator, unicycle) = self.check_physics(dims)?;
+        let velocity_command = self.check_velocity_command()?;
         self.check_initial(n)?;
         let faults = self.faults.validate(n, self.groups.sizes.len())?;
         let bridge = self.check_bridge(n)?;
@@ -380,6 +410,7 @@ impl ScenarioFile {
             controller,
             integrator,
             unicycle,
+            velocity_command,
             faults,
             bridge,
         })
@@ -443,6 +474,7 @@ impl ScenarioFile {
             dims,
             faults: c.faults,
             bridge: c.bridge,
+            velocity_command: c.velocity_command,
             unicycle: c.unicycle,
         })
     }
@@ -586,6 +618,50 @@ impl ScenarioFile {
             max_speed: self.physics.max_speed,
         };
         Ok((integrator, unicycle))
+    }
+
+    /// `[physics] integrator` and `command_gain`: the velocity command needs the double
+    /// integrator, one substep (the command is held over the tick) and g in (0, 1].
+    fn check_velocity_command(&self) -> Result<Option<VelocityCommand>, WorldError> {
+        let ph = &self.physics;
+        if ph.integrator == IntegratorKind::SemiImplicitEuler {
+            if let Some(g) = ph.command_gain {
+                return Err(WorldError::invalid(
+                    "physics.command_gain",
+                    g,
+                    "is only read with physics.integrator = \"velocity_command\"",
+                ));
+            }
+            return Ok(None);
+        }
+        if ph.body != BodyKind::DoubleIntegrator {
+            return Err(WorldError::invalid(
+                "physics.integrator",
+                "\"velocity_command\"",
+                "needs physics.body = \"double_integrator\" (a unicycle takes velocities \
+                 through physics.unicycle.mode)",
+            ));
+        }
+        if ph.substeps != 1 {
+            return Err(WorldError::invalid(
+                "physics.substeps",
+                ph.substeps,
+                "must be 1 with physics.integrator = \"velocity_command\" (one command per tick)",
+            ));
+        }
+        let gain = ph.command_gain.unwrap_or(1.0);
+        if !(gain.is_finite() && gain > 0.0 && gain <= 1.0) {
+            return Err(WorldError::invalid(
+                "physics.command_gain",
+                gain,
+                "must be in (0, 1]",
+            ));
+        }
+        Ok(Some(VelocityCommand {
+            dt: self.dt,
+            max_speed: ph.max_speed,
+            gain,
+        }))
     }
 
     /// `[bridge]`: distinct robot ids in range, positive timeouts.
