@@ -36,7 +36,10 @@ fn gamma_8_at_the_robotarium_step_stays_finite_capped_and_segregates() {
     assert!(fastest > 0.5 * 0.75 * 0.15, "the cap is reached: {fastest}");
     let first = p.first_segregated_tick.expect("segregates at some tick");
     // seed 1 reaches radial order at tick 1,310 (43 s); docs/results.md, Fig. 5.19
-    assert!(first < 3030, "first segregated at tick {first}, after 100 s");
+    assert!(
+        first < 3030,
+        "first segregated at tick {first}, after 100 s"
+    );
 }
 
 #[test]
