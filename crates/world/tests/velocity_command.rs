@@ -15,7 +15,7 @@ fn example(name: &str) -> ScenarioFile {
 }
 
 fn error_of(f: &ScenarioFile) -> String {
-    f.validate().err().expect("must be refused").to_string()
+    f.validate().expect_err("must be refused").to_string()
 }
 
 #[test]
@@ -114,8 +114,7 @@ fn bad_velocity_command_fields_are_refused_with_field_value_and_constraint() {
     .unwrap()
     .replace("\"velocity_command\"", "\"velocity\"");
     let e = ScenarioFile::parse(&text, std::path::Path::new("x.toml"))
-        .err()
-        .unwrap()
+        .unwrap_err()
         .to_string();
     assert!(e.contains("velocity_command"), "{e}");
 }
