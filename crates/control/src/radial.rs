@@ -409,9 +409,25 @@ mod tests {
             dt: 0.02,
             robots,
             topology_lambda_max: lam,
+            command_gain: None,
         };
         // λ_max(L + I) = k + 1 for k robots in range of one another: 19 of them reach 20
         assert!(p.warnings(&ctx(18, None)).is_empty());
+        // the velocity-command step with g = 0.75 at γ = 8, dt = 0.033: λ < 8.820, k = 8
+        let mut p8 = p;
+        p8.gamma = 8.0;
+        let vc = |robots| WarnCtx {
+            dt: 0.033,
+            robots,
+            topology_lambda_max: None,
+            command_gain: Some(0.75),
+        };
+        assert!(p8.warnings(&vc(7)).is_empty());
+        let w = p8.warnings(&vc(8));
+        assert!(
+            w.len() == 1 && w[0].contains("8 or more") && w[0].contains("8.820"),
+            "{w:?}"
+        );
         let w = p.warnings(&ctx(20, None));
         assert_eq!(w.len(), 1);
         assert!(
@@ -723,12 +739,29 @@ impl RadialParams {
     /// fixed topology's λ_max(L), for Scenario 2 from the worst case of the range graph, every
     /// robot within R_com of every other (λ_max(L + I) = N + 1).
     pub fn warnings(&self, ctx: &crate::registry::WarnCtx) -> Vec<String> {
-        let limit = self.consensus_lambda_limit(ctx.dt);
-        let rule = format!(
-            "the stepped consensus is stable only while λ_max < 4/(2·dt·γ + dt²) = {limit:.3} \
-             (docs/controllers.md, \"Stability of the stepped consensus\"); lower dt or \
-             controller.gamma"
-        );
+        let (limit, rule) = match ctx.command_gain {
+            None => {
+                let limit = self.consensus_lambda_limit(ctx.dt);
+                let rule = format!(
+                    "the stepped consensus is stable only while λ_max < 4/(2·dt·γ + dt²) = \
+                     {limit:.3} (docs/controllers.md, \"Stability of the stepped consensus\"); \
+                     lower dt or controller.gamma"
+                );
+                (limit, rule)
+            }
+            Some(g) => {
+                // the velocity-command step (docs/controllers.md, "The velocity-command step")
+                let dt = ctx.dt;
+                let limit = 2.0 * (1.0 + g) / (g * (2.0 * dt * self.gamma + dt * dt));
+                let rule = format!(
+                    "the velocity-command step with physics.command_gain g = {g} is stable only \
+                     while λ_max < 2(1 + g)/(g·(2·dt·γ + dt²)) = {limit:.3} (docs/controllers.md, \
+                     \"The velocity-command step\"); beyond it the speed cap bounds a chatter; \
+                     lower dt or controller.gamma"
+                );
+                (limit, rule)
+            }
+        };
         match self.scenario {
             RadialScenario::Topology => match ctx.topology_lambda_max {
                 Some(lam) if lam >= limit => vec![format!(

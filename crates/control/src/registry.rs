@@ -66,6 +66,9 @@ pub struct WarnCtx {
     pub robots: usize,
     /// λ_max of the fixed topology's Laplacian, when the scenario has a topology.
     pub topology_lambda_max: Option<f64>,
+    /// Some(g): the bodies are stepped as velocity commands with gain g (`[physics] integrator
+    /// = "velocity_command"`); None: semi-implicit Euler.
+    pub command_gain: Option<f64>,
 }
 
 /// What building one robot's controller may look at.

@@ -334,6 +334,7 @@ impl Scenario {
                 dt: self.dt,
                 robots: self.groups.len(),
                 topology_lambda_max: self.topology.as_ref().map(Graph::laplacian_lambda_max),
+                command_gain: self.velocity_command.map(|c| c.gain),
             })
     }
 }
