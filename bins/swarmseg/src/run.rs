@@ -254,11 +254,23 @@ fn add_launcher_stats(dir: &Path, done: &Supervised) -> anyhow::Result<serde_jso
             path.display()
         );
     };
-    let mut summary: serde_json::Value = serde_json::from_str(&text)?;
+    let mut summary: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "the world process ended ({}) with an unreadable {}: {e}",
+            done.world_status,
+            path.display()
+        )
+    })?;
     if let Some(rt) = summary.get_mut("runtime").and_then(|v| v.as_object_mut()) {
         done.stats.write_into(rt);
     }
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)? + "\n")?;
+    let tmp = dir.join(".summary.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&summary)? + "\n")
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            anyhow::anyhow!("cannot write {}: {e}", path.display())
+        })?;
     Ok(summary)
 }
 

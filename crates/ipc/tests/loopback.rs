@@ -172,6 +172,22 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
         assert_eq!((stats.ticks, stats.rejected), (TICKS, 0), "robot {k}");
     }
     assert_eq!(world.rejected.total(), 0);
+    // nobody will notify any more: waits shorter than a microsecond (a zero socket timeout to
+    // iceoryx2, i.e. "forever") and longer ones must all return. A watchdog aborts the test
+    // binary rather than let it hang (the soak of issue 14 caught the world blocked for good).
+    let returned = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = returned.clone();
+    std::thread::spawn(move || {
+        std::thread::sleep(WATCHDOG);
+        if !flag.load(std::sync::atomic::Ordering::SeqCst) {
+            eprintln!("watchdog: WorldLink::wait did not return");
+            std::process::abort();
+        }
+    });
+    for t in [0, 1, 500, 999, 1_000, 1_500_000, 250_000_000] {
+        assert!(!world.wait(Duration::from_nanos(t)).unwrap(), "{t} ns");
+    }
+    returned.store(true, std::sync::atomic::Ordering::SeqCst);
     drop(world);
     let _ = swarmseg_ipc::services::clean_prefix(&info.prefix, true);
     info.remove();

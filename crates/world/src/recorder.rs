@@ -206,10 +206,17 @@ impl Recorder {
     }
 }
 
+/// Write `summary.json` whole or not at all: to a temporary file, then renamed (a full disk
+/// leaves no half-written summary for a reader to trip over).
 pub fn write_summary(dir: &Path, summary: &Summary) -> Result<(), WorldError> {
     let p = dir.join("summary.json");
+    let tmp = dir.join(".summary.json.tmp");
     let text = serde_json::to_string_pretty(summary).expect("a summary always serialises");
-    std::fs::write(&p, text + "\n").map_err(write_err(&p))
+    let written = std::fs::write(&tmp, text + "\n").and_then(|()| std::fs::rename(&tmp, &p));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written.map_err(write_err(&p))
 }
 
 #[derive(Clone, Debug, Serialize)]

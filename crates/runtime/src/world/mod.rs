@@ -590,8 +590,7 @@ impl WorldDriver {
         let _ = self.link.stop_all(self.engine.tick());
         self.interrupted = true;
         let wall = self.t0.elapsed().as_secs_f64();
-        let mut summary =
-            Summary::from_engine(&self.engine, self.opts.mode.as_str(), wall, true);
+        let mut summary = Summary::from_engine(&self.engine, self.opts.mode.as_str(), wall, true);
         self.stats().write_into(&mut summary.runtime);
         let _ = self.rec.flush();
         let _ = swarmseg_world::recorder::write_summary(self.rec.dir(), &summary);

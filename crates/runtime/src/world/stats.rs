@@ -209,7 +209,10 @@ mod lateness_tests {
         assert_eq!(LatenessHistogram::new().quantile(0.5), 0.0);
         let mut far = LatenessHistogram::new();
         far.push(1e12);
-        assert!(far.quantile(0.5) > 9e5, "beyond the range lands in the last bin");
+        assert!(
+            far.quantile(0.5) > 9e5,
+            "beyond the range lands in the last bin"
+        );
     }
 }
 
