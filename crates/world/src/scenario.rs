@@ -128,6 +128,9 @@ impl Default for InitialFile {
 
 /// Redraws per robot before `initial.min_separation` is reported unreachable.
 pub const PLACEMENT_ATTEMPTS: u32 = 100_000;
+/// Redraws over all robots before `initial.min_separation` is reported unreachable (a region
+/// that nearly holds the swarm would otherwise cost up to N · PLACEMENT_ATTEMPTS draws).
+pub const PLACEMENT_ATTEMPTS_TOTAL: u64 = 10 * PLACEMENT_ATTEMPTS as u64;
 
 impl InitialFile {
     /// `min_separation` (m) of a random distribution: robot i (in id order) is redrawn, from
@@ -839,6 +842,9 @@ impl ScenarioFile {
     /// [`InitialFile::min_separation`]: redraw robot i from its `Placement` stream (x, y by the
     /// distribution, z in 3D as the first draw does) while it is within `sep` of a robot j < i.
     fn separate(&self, initial: &mut [BodyState], sep: f64, dims: u8) -> Result<(), WorldError> {
+        if !(sep > 0.0) {
+            return Ok(()); // nothing is closer than 0
+        }
         let draw = |rng: &mut rand_chacha::ChaCha8Rng| -> Vec3 {
             let (x, y, z_range) = match &self.initial {
                 InitialFile::Normal { mean, std, .. } => {
@@ -867,23 +873,65 @@ impl ScenarioFile {
             };
             Vec3::new(x, y, z)
         };
-        for i in 1..initial.len() {
-            let clear = |p: &Vec3, placed: &[BodyState]| {
-                placed.iter().all(|q| (q.position - p).norm() >= sep)
+        // the robots placed so far, hashed by cells of side `sep`: a robot closer than `sep`
+        // is in one of the 3×3(×3) cells around, so a check costs O(1), not O(i) (the
+        // scenario property test found 10⁶ robots with a separation taking O(N²))
+        let cell = |p: &Vec3| {
+            const LIMIT: f64 = (1u64 << 60) as f64;
+            let c = |x: f64| (x / sep).floor().clamp(-LIMIT, LIMIT) as i64;
+            (c(p.x), c(p.y), c(p.z))
+        };
+        let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>> =
+            std::collections::HashMap::new();
+        let clear =
+            |p: &Vec3,
+             initial: &[BodyState],
+             cells: &std::collections::HashMap<(i64, i64, i64), Vec<u32>>| {
+                let (cx, cy, cz) = cell(p);
+                let dz = if dims == 3 { -1..=1 } else { 0..=0 };
+                dz.clone().all(|z| {
+                    (-1..=1).all(|y| {
+                        (-1..=1).all(|x| {
+                            cells.get(&(cx + x, cy + y, cz + z)).is_none_or(|js| {
+                                js.iter()
+                                    .all(|&j| (initial[j as usize].position - p).norm() >= sep)
+                            })
+                        })
+                    })
+                })
             };
-            let (placed, rest) = initial.split_at_mut(i);
-            if clear(&rest[0].position, placed) {
+        if let Some(first) = initial.first() {
+            cells.entry(cell(&first.position)).or_default().push(0);
+        }
+        let mut total = 0u64;
+        for i in 1..initial.len() {
+            let here = initial[i].position;
+            if clear(&here, initial, &cells) {
+                cells.entry(cell(&here)).or_default().push(i as u32);
                 continue;
             }
             let mut rng = robot_rng(self.seed, i as u32, Purpose::Placement);
             let mut attempts = 0;
             loop {
                 let p = draw(&mut rng);
-                if clear(&p, placed) {
-                    rest[0].position = p;
+                if clear(&p, initial, &cells) {
+                    initial[i].position = p;
+                    cells.entry(cell(&p)).or_default().push(i as u32);
                     break;
                 }
                 attempts += 1;
+                total += 1;
+                if total == PLACEMENT_ATTEMPTS_TOTAL {
+                    return Err(WorldError::invalid(
+                        "initial.min_separation",
+                        sep,
+                        format!(
+                            "placing robots 0..={i} at least {sep} m apart took \
+                             {PLACEMENT_ATTEMPTS_TOTAL} redraws: enlarge the initial region or \
+                             lower it"
+                        ),
+                    ));
+                }
                 if attempts == PLACEMENT_ATTEMPTS {
                     return Err(WorldError::invalid(
                         "initial.min_separation",
@@ -973,6 +1021,42 @@ pub fn parse_groups(arg: &str) -> Result<Vec<u32>, WorldError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The hashed placement keeps the definition: every pair at least `min_separation` apart
+    /// (checked pair by pair), and a region too small for the swarm is an error.
+    #[test]
+    fn min_separation_holds_for_every_pair_of_a_dense_swarm() {
+        let mut f = ScenarioFile::default_scenario();
+        f.groups.sizes = vec![700, 700, 700];
+        f.initial = InitialFile::Uniform {
+            min: [-10.0, -10.0],
+            max: [10.0, 10.0],
+            min_separation: Some(0.25),
+        };
+        let p: Vec<Vec3> = f
+            .validate()
+            .unwrap()
+            .initial
+            .iter()
+            .map(|s| s.position)
+            .collect();
+        let mut closest = f64::INFINITY;
+        for a in 0..p.len() {
+            for b in a + 1..p.len() {
+                closest = closest.min((p[a] - p[b]).norm());
+            }
+        }
+        assert!(closest >= 0.25, "closest pair {closest}");
+        let mut f = ScenarioFile::default_scenario();
+        f.groups.sizes = vec![5000];
+        f.initial = InitialFile::Uniform {
+            min: [0.0, 0.0],
+            max: [1.0, 1.0],
+            min_separation: Some(0.1),
+        };
+        let e = f.validate().unwrap_err().to_string();
+        assert!(e.contains("initial.min_separation"), "{e}");
+    }
 
     fn base() -> ScenarioFile {
         ScenarioFile::default_scenario()
