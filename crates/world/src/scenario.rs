@@ -126,6 +126,9 @@ impl Default for InitialFile {
     }
 }
 
+/// Integration sub-steps per tick at most (`physics.substeps`).
+pub const MAX_SUBSTEPS: u32 = 1000;
+
 /// Redraws per robot before `initial.min_separation` is reported unreachable.
 pub const PLACEMENT_ATTEMPTS: u32 = 100_000;
 /// Redraws over all robots before `initial.min_separation` is reported unreachable (a region
@@ -542,11 +545,12 @@ impl ScenarioFile {
 
     /// `[physics]`: substeps, speed limit and the body (unicycle needs 2D, App. A.1.2).
     fn check_physics(&self, dims: u8) -> Result<(Integrator, Option<UnicycleBody>), WorldError> {
-        if self.physics.substeps == 0 {
+        if !(1..=MAX_SUBSTEPS).contains(&self.physics.substeps) {
+            // (a fuzzing run found u32::MAX substeps: a tick that never ends)
             return Err(WorldError::invalid(
                 "physics.substeps",
-                0,
-                "must be at least 1",
+                self.physics.substeps,
+                format!("must be from 1 to {MAX_SUBSTEPS} integration steps per tick"),
             ));
         }
         if let Some(v) = self.physics.max_speed
@@ -1021,6 +1025,16 @@ pub fn parse_groups(arg: &str) -> Result<Vec<u32>, WorldError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn substeps_are_bounded() {
+        let mut f = ScenarioFile::default_scenario();
+        f.physics.substeps = u32::MAX;
+        let e = f.validate().unwrap_err().to_string();
+        assert!(e.contains("physics.substeps") && e.contains("1000"), "{e}");
+        f.physics.substeps = 1000;
+        assert!(f.validate().is_ok());
+    }
 
     /// The hashed placement keeps the definition: every pair at least `min_separation` apart
     /// (checked pair by pair), and a region too small for the swarm is an error.
