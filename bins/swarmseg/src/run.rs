@@ -264,13 +264,7 @@ fn add_launcher_stats(dir: &Path, done: &Supervised) -> anyhow::Result<serde_jso
     if let Some(rt) = summary.get_mut("runtime").and_then(|v| v.as_object_mut()) {
         done.stats.write_into(rt);
     }
-    let tmp = dir.join(".summary.json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&summary)? + "\n")
-        .and_then(|()| std::fs::rename(&tmp, &path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            anyhow::anyhow!("cannot write {}: {e}", path.display())
-        })?;
+    swarmseg_world::recorder::write_summary(dir, &summary)?;
     Ok(summary)
 }
 

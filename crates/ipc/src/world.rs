@@ -236,8 +236,6 @@ pub struct WorldLink {
     bridge_wake: Notifier<ipc::Service>,
     _services: (Vec<PubSub>, PubSub, Vec<Event>, Event, PubSub, Event),
     _node: Node<ipc::Service>,
-    tag: u64,
-    robots: u32,
     seq: u64,
     buf: Vec<u8>,
     /// Samples refused, by reason.
@@ -305,8 +303,6 @@ impl WorldLink {
             bridge_wake,
             _services: (obs_services, actions, wake_services, done, bridge, bw),
             _node: node,
-            tag: wire::run_tag(&info.run_id),
-            robots: info.robots,
             seq: 0,
             buf: Vec::new(),
             rejected: Rejections::default(),
@@ -354,7 +350,7 @@ impl WorldLink {
         };
         let mut s = ice!(p.loan_slice_uninit(body.len()), "loan observation")?;
         *s.user_header_mut() = Header {
-            run: self.tag,
+            run: self.gate.tag,
             tick,
             seq: self.seq,
             robot,
@@ -377,7 +373,7 @@ impl WorldLink {
 
     /// Tell every robot and every bridge to exit (a Stop sample and a Stop event).
     pub fn stop_all(&mut self, tick: u64) -> Result<(), IpcError> {
-        for r in 0..self.robots {
+        for r in 0..self.gate.robots {
             let _ = self.send(r, tick, 0, Kind::Stop);
             let _ = self.wake(r, EVENT_STOP);
         }
@@ -400,7 +396,7 @@ impl WorldLink {
         let body = &self.buf[..];
         let mut s = ice!(self.bridge_pub.loan_slice_uninit(body.len()), "loan bridge")?;
         *s.user_header_mut() = Header {
-            run: self.tag,
+            run: self.gate.tag,
             tick,
             seq: self.seq,
             robot: 0,
@@ -476,7 +472,7 @@ impl WorldLink {
         timeout: Duration,
         interrupted: &dyn Fn() -> bool,
     ) -> Result<Vec<u32>, IpcError> {
-        let n = self.robots as usize;
+        let n = self.gate.robots as usize;
         let mut pids = vec![0u32; n];
         let mut ready = 0;
         let t0 = Instant::now();

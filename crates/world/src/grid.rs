@@ -55,7 +55,7 @@ impl Dense {
 const CELL_LIMIT: f64 = (1u64 << 60) as f64;
 
 #[inline]
-fn cell_coord(x: f64, cell: f64) -> i64 {
+pub(crate) fn cell_coord(x: f64, cell: f64) -> i64 {
     (x / cell).floor().clamp(-CELL_LIMIT, CELL_LIMIT) as i64
 }
 

@@ -208,7 +208,7 @@ impl Recorder {
 
 /// Write `summary.json` whole or not at all: to a temporary file, then renamed (a full disk
 /// leaves no half-written summary for a reader to trip over).
-pub fn write_summary(dir: &Path, summary: &Summary) -> Result<(), WorldError> {
+pub fn write_summary(dir: &Path, summary: &impl Serialize) -> Result<(), WorldError> {
     let p = dir.join("summary.json");
     let tmp = dir.join(".summary.json.tmp");
     let text = serde_json::to_string_pretty(summary).expect("a summary always serialises");

@@ -881,8 +881,7 @@ impl ScenarioFile {
         // is in one of the 3×3(×3) cells around, so a check costs O(1), not O(i) (the
         // scenario property test found 10⁶ robots with a separation taking O(N²))
         let cell = |p: &Vec3| {
-            const LIMIT: f64 = (1u64 << 60) as f64;
-            let c = |x: f64| (x / sep).floor().clamp(-LIMIT, LIMIT) as i64;
+            let c = |x| crate::grid::cell_coord(x, sep);
             (c(p.x), c(p.y), c(p.z))
         };
         let mut cells: std::collections::HashMap<(i64, i64, i64), Vec<u32>> =
