@@ -5,20 +5,17 @@
 //! Base scenarios: `examples/abstraction-4x5.toml` (2D) and `examples/abstraction-3d-5x5.toml`
 //! (3D), with the groups changed. The initial box grows with the number of robots N so that the
 //! density stays that of the base example: side L = 2·(N / N_base)^(1/dims), N_base = 20 (2D)
-//! or 25 (3D), centred on the origin. In 2D the positions are redrawn (seeded rejection
-//! sampling) so that no pair starts closer than 3 R_b; a scenario's explicit positions have no
-//! z, so in 3D the box is the scenario's own uniform draw (z over the y range) and the runs may
-//! start with close pairs: `initial_min_distance` and the collisions at tick 0 say so.
+//! or 25 (3D), centred on the origin (in 3D z is drawn over the y range). The scenario's own
+//! uniform draw with `[initial] min_separation = 3 R_b`: no pair starts in contact, where the
+//! collision constraints (3.36)–(3.37) could not act before the first tick.
 
 use crate::batch::BatchArgs;
 use crate::table;
-use rand::Rng;
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_control::abstraction::AbstractionController;
-use swarmseg_core::rng::scenario_rng;
 use swarmseg_world::Scenario;
 use swarmseg_world::scenario::{ControllerFile, InitialFile, ScenarioFile};
 use swarmseg_world::sim::Sim;
@@ -70,24 +67,6 @@ struct Row {
 fn box_side(n: usize, dims: u8) -> f64 {
     let base = if dims == 3 { 25.0 } else { 20.0 };
     2.0 * (n as f64 / base).powf(1.0 / f64::from(dims))
-}
-
-/// `n` positions uniform in the square of side `side` centred on 0, no two closer than
-/// `min_gap` (rejection sampling from the seed).
-fn spread(n: usize, side: f64, min_gap: f64, seed: u64) -> Vec<[f64; 2]> {
-    let mut rng = scenario_rng(seed, 51);
-    let half = 0.5 * side;
-    let mut out: Vec<[f64; 2]> = Vec::with_capacity(n);
-    while out.len() < n {
-        let p = [rng.random_range(-half..half), rng.random_range(-half..half)];
-        if out
-            .iter()
-            .all(|q| (q[0] - p[0]).hypot(q[1] - p[1]) >= min_gap)
-        {
-            out.push(p);
-        }
-    }
-    out
 }
 
 /// The least distance between two live robots of `sim`.
@@ -169,16 +148,10 @@ fn cells(
             f.groups.sizes = vec![per; groups];
             let n = groups * per as usize;
             let side = box_side(n, dims);
-            f.initial = if dims == 2 {
-                InitialFile::Explicit {
-                    positions: spread(n, side, 3.0 * rb, seed),
-                }
-            } else {
-                InitialFile::Uniform {
-                    min: [-0.5 * side; 2],
-                    max: [0.5 * side; 2],
-                    min_separation: None,
-                }
+            f.initial = InitialFile::Uniform {
+                min: [-0.5 * side; 2],
+                max: [0.5 * side; 2],
+                min_separation: Some(3.0 * rb),
             };
             cells.push((label, side, f.validate()?));
         }

@@ -23,11 +23,20 @@
 //!   `phi_ddot_equals_u_tilde` checks both by finite differences and keeps 1/(2σ_j).
 //! * **(3.36)–(3.37).** A pair (k, l) is in imminent collision when ‖q_k − q_l‖ < 2R_b + δ and
 //!   (q̇_k − q̇_l)·(q_k − q_l) < 0 (the text's "conditions 3.36 and 3.36" means 3.36 and 3.37).
+//!   Discrete time (not in the thesis, whose argument is continuous): (i) the band 2R_b + δ is
+//!   widened, pair by pair, by the distance the pair closes in one tick at its present approach
+//!   speed, so that a pair cannot jump from outside the band to contact between two ticks
+//!   (an 8 × 5 run had a group contracting at 3.8 m/s relative speed, 0.076 m per tick,
+//!   across a 0.04 m margin); (ii) a pair in the band that is not approaching still gets a row
+//!   in the QP of a robot's component (below): the robot may slow its retreat but not turn
+//!   towards the other within the tick. Without (ii), a pair at zero relative speed was turned
+//!   into contact by the next input (a 4 × 5 run, 11 collision pair-ticks).
 //! * **(3.44)/(3.45).** Robot k must accelerate away from l at least at the Torricelli rate
 //!   v₀²/(‖q_k − q_l‖ − 2R_b), v₀ = q̇_kᵀ(q_l − q_k)/‖q_l − q_k‖ (2Δs = ‖q_k − q_l‖ − 2R_b by
 //!   3.40). The derivation (3.39)–(3.43) brakes an approach; a robot already moving away
 //!   (v₀ < 0) needs no braking, so v₀ is read as max(v₀, 0) (otherwise a receding robot would
-//!   be pushed further away for nothing). The constraint is on the whole input
+//!   be pushed further away for nothing): a robot with v₀ ≤ 0 gets the row u_k·n ≥ v₀/dt, i.e.
+//!   its velocity towards l stays ≤ 0 after the tick. The constraint is on the whole input
 //!   u_k = S_k + (N û)_k (3.34), with N = I − Dφᵀ(DφDφᵀ)⁻¹Dφ (3.35). Safeguard (not in the
 //!   thesis): the braking term is min(v₀²/gap, v₀/dt), i.e. never more than stopping the
 //!   approach within one tick, and for a gap at or below 1 % of 2R_b + δ (bodies in contact)
@@ -35,8 +44,16 @@
 //!   pairs that start inside 2R_b: in a 12 × 5 run those inputs pumped the group's internal
 //!   velocity (σ'_j 0.06 → 12 in 20 ticks, QP inputs 2.6e4 m/s²), and then the σ-term of
 //!   (3.32) oscillated without bound (test `twelve_groups_starting_in_contact_do_not_diverge`).
-//! * **(3.46)/(3.47).** min Σ_{s∈Ω_p} ‖û_s‖² over the groups of one connected component of the
-//!   collision graph (nodes: groups; edges: imminent pairs, intra-group pairs included, i = j).
+//! * **(3.46)/(3.47).** min Σ_{s∈Ω_p} ‖û_s − û⁰_s‖² over the groups of one connected component
+//!   of the collision graph (nodes: groups; edges: imminent pairs, intra-group pairs included,
+//!   i = j), with one row per robot of the component and pair in the band. The thesis's û⁰ = 0
+//!   leaves the velocities of a group in the QP undamped; with the default dissipation
+//!   ([`Dissipation::Predicted`]) û⁰ is the group's dissipating input of Algorithm 3.1, so the QP
+//!   keeps as much of the dissipation as the constraints allow (with no binding row it *is*
+//!   Algorithm 3.1). Without it, a group held in the QP for a few ticks by one blocked robot
+//!   gathered internal velocity (σ'_j 0.01 → 1 m²/s² in 5 ticks), the −2σ'_j term of (3.32)
+//!   then contracted it at 2–4 m/s and its members collided (8 × 5, 39 collision pair-ticks).
+//!   [`Dissipation::Literal`] keeps û⁰ = 0.
 //!   Every robot of the component builds the same problem from the same data in the same order
 //!   (groups ascending, robots by id, pairs by (k, l)) and takes its own rows of N û. When the
 //!   hard QP fails (infeasible or not solved), a soft version with slack ξ ≥ 0 and the exact
@@ -50,7 +67,8 @@
 //!   robots that were not yet imminent into each other within the step. The default
 //!   ([`Dissipation::Predicted`]) re-checks (3.36)/(3.37) with the predicted velocities f_q̇ and
 //!   sends the newly imminent pairs (and their groups) to the QP instead, until no new pair
-//!   appears.
+//!   appears; for a pair with one robot already in the QP, the other robot must not approach
+//!   on its own either (the QP robot's input is not known at that point).
 //! * **(3.10).** Read pairwise: every two discs disjoint ([`disc_intersection`]).
 //!
 //! # Information and timing
@@ -142,9 +160,11 @@ pub enum SigmaDes {
 #[serde(rename_all = "snake_case")]
 pub enum Dissipation {
     /// Algorithm 3.1 on every group without an imminent pair, then (3.36)/(3.37) re-checked on
-    /// the predicted velocities; newly imminent pairs go to the QP (default).
+    /// the predicted velocities; newly imminent pairs go to the QP, whose reference input is
+    /// the groups' dissipating input (default).
     Predicted,
-    /// Algorithm 3.1 on every group without an imminent pair, as the thesis words it.
+    /// Algorithm 3.1 on every group without an imminent pair, and the QP (3.46) as printed
+    /// (reference input zero), as the thesis words it.
     Literal,
     /// No dissipation.
     Off,
@@ -341,6 +361,8 @@ pub struct AbstractionController {
     close: Vec<Close>,
     component: Vec<u16>,
     rows: qp::Rows,
+    /// The QP's reference input (the dissipating input of the component's robots, or zero).
+    x0: Vec<f64>,
     x: Vec<f64>,
     last_qp_tick: Option<u64>,
     stats: AbstractionStats,
@@ -386,6 +408,7 @@ impl AbstractionController {
             close: Vec::with_capacity(4 * n),
             component: Vec::with_capacity(m),
             rows: qp::Rows::default(),
+            x0: Vec::new(),
             x: Vec::new(),
             last_qp_tick: None,
             stats: AbstractionStats::default(),
@@ -580,18 +603,27 @@ impl AbstractionController {
         }
     }
 
-    /// Pairs within 2R_b + δ (3.36), flagged imminent when (3.37) holds on the present
-    /// velocities, sorted by (a, b). Only groups whose discs (3.7) come within the band of each
+    /// Pairs within 2R_b + δ (3.36), the band widened by the distance the pair closes in one
+    /// tick at its present approach speed (so that a pair cannot cross the band between two
+    /// ticks, module docs), flagged imminent when (3.37) holds on the present velocities,
+    /// sorted by (a, b). Only groups whose discs (3.7) come within the widest band of each
     /// other are searched: by (3.9) every member lies inside its group's disc.
-    fn find_pairs(&mut self) {
+    fn find_pairs(&mut self, dt: f64) {
         let p = self.params;
         let band = 2.0 * p.robot_radius + p.delta;
-        let band2 = band * band;
         self.close.clear();
         if band <= 0.0 {
             return;
         }
         let m = self.acc.len();
+        let mut vmax: f64 = 0.0;
+        for g in 0..m {
+            for ia in self.members(g) {
+                vmax = vmax.max(self.v[self.by_group[ia] as usize].norm());
+            }
+        }
+        let widest = band + 2.0 * dt * vmax;
+        let widest2 = widest * widest;
         for g in 0..m {
             if self.acc[g].count == 0 {
                 continue;
@@ -603,7 +635,7 @@ impl AbstractionController {
                 }
                 let (mu_h, r_h) = (self.acc[h].state.mu, self.acc[h].state.radius());
                 // a small relative slack keeps rounding in the radius from losing a pair
-                if h != g && (mu_g - mu_h).norm() > (r_g + r_h + band) * (1.0 + 1e-9) {
+                if h != g && (mu_g - mu_h).norm() > (r_g + r_h + widest) * (1.0 + 1e-9) {
                     continue;
                 }
                 for ia in self.members(g) {
@@ -616,8 +648,18 @@ impl AbstractionController {
                     for ib in jb..self.start[h + 1] as usize {
                         let b = self.by_group[ib] as usize;
                         let dq = self.q[a] - self.q[b];
-                        if dq.norm_squared() < band2 {
-                            let imminent = (self.v[a] - self.v[b]).dot(&dq) < 0.0; // (3.37)
+                        let d2 = dq.norm_squared();
+                        if d2 >= widest2 {
+                            continue;
+                        }
+                        let rel = (self.v[a] - self.v[b]).dot(&dq);
+                        let reach = if rel < 0.0 && d2 > 0.0 {
+                            band - dt * rel / d2.sqrt()
+                        } else {
+                            band
+                        };
+                        if d2 < reach * reach {
+                            let imminent = rel < 0.0; // (3.37)
                             let (a, b) = (a.min(b) as u32, a.max(b) as u32);
                             self.close.push(Close { a, b, imminent });
                         }
@@ -678,7 +720,9 @@ impl AbstractionController {
         }
         let mode = self.params.dissipation;
         for g in 0..m {
-            if mode == Dissipation::Off || self.in_qp[g] {
+            // the default keeps the dissipating input of a group in the QP as the QP's
+            // reference (module docs); the literal rule has none there
+            if mode == Dissipation::Off || (self.in_qp[g] && mode == Dissipation::Literal) {
                 for idx in self.members(g) {
                     self.diss[self.by_group[idx] as usize] = Vec3::zeros();
                 }
@@ -702,18 +746,19 @@ impl AbstractionController {
                 // Algorithm 3.1: f_q̇ = q̇ + dt(S + N û*)
                 let fa = self.v[a] + (self.s[a] + self.diss[a]) * dt;
                 let fb = self.v[b] + (self.s[b] + self.diss[b]) * dt;
-                if (fa - fb).dot(&(self.q[a] - self.q[b])) < 0.0 {
+                let dq = self.q[a] - self.q[b];
+                // a robot in the QP has its own row against the other (it does not turn
+                // towards it), but its QP input is not known here: the other robot must not
+                // approach on its own either
+                let approaches = (fa - fb).dot(&dq) < 0.0
+                    || (self.in_qp[ga] && fb.dot(&dq) > 0.0)
+                    || (self.in_qp[gb] && fa.dot(&dq) < 0.0);
+                if approaches {
                     self.close[k].imminent = true;
                     added += 1;
                     new = true;
-                    for g in [ga, gb] {
-                        if !self.in_qp[g] {
-                            self.in_qp[g] = true;
-                            for idx in self.members(g) {
-                                self.diss[self.by_group[idx] as usize] = Vec3::zeros();
-                            }
-                        }
-                    }
+                    self.in_qp[ga] = true;
+                    self.in_qp[gb] = true;
                 }
             }
             if !new {
@@ -775,11 +820,13 @@ impl AbstractionController {
         let v0 = -self.v[k].dot(&n); // (3.42): speed of k towards l
         let band = 2.0 * p.robot_radius + p.delta;
         let gap = dist - 2.0 * p.robot_radius; // 2Δs of (3.40)
-        let v0 = v0.max(0.0);
-        // (3.44): v₀²/2Δs; safeguards (module docs): never more than stopping the approach
-        // within one tick (v₀/dt), and for bodies already in contact (gap ≤ 1 % of the band)
-        // only that, so that a floored gap cannot ask for v₀²/(0.01 band)
-        let brake = if gap > 0.01 * band {
+        // (3.44): v₀²/2Δs for a robot approaching l; safeguards (module docs): never more
+        // than stopping the approach within one tick (v₀/dt), and for bodies already in
+        // contact (gap ≤ 1 % of the band) only that, so that a floored gap cannot ask for
+        // v₀²/(0.01 band). A robot not approaching (v₀ ≤ 0) gets v₀/dt ≤ 0: it may slow its
+        // retreat but not turn towards l within the tick (the discrete-time reading of
+        // (3.37), module docs).
+        let brake = if v0 > 0.0 && gap > 0.01 * band {
             (v0 * v0 / gap).min(v0 / dt)
         } else {
             v0 / dt
@@ -823,15 +870,37 @@ impl AbstractionController {
             }
         }
         self.rows.reset(nvar as usize);
+        // every pair within the band (3.36) with a robot in the component, imminent or not:
+        // each robot of the component gets its own row against the other (module docs)
         for k in 0..self.close.len() {
             let c = self.close[k];
-            if !c.imminent || !self.component.contains(&self.g[c.a as usize]) {
-                continue;
+            let (a, b) = (c.a as usize, c.b as usize);
+            if self.component.contains(&self.g[a]) {
+                self.push_row(a, b, dt); // (3.44)
             }
-            self.push_row(c.a as usize, c.b as usize, dt); // (3.44)
-            self.push_row(c.b as usize, c.a as usize, dt); // (3.45)
+            if self.component.contains(&self.g[b]) {
+                self.push_row(b, a, dt); // (3.45)
+            }
         }
-        let outcome = qp::solve(&self.rows, self.params.slack_penalty, &mut self.x);
+        // the reference: each robot's dissipating input (zero where none is computed)
+        self.x0.clear();
+        self.x0.resize(nvar as usize, 0.0);
+        for ci in 0..self.component.len() {
+            let g = self.component[ci] as usize;
+            for idx in self.members(g) {
+                let j = self.by_group[idx] as usize;
+                let off = self.var_of[j] as usize;
+                for a in 0..dims {
+                    self.x0[off + a] = self.diss[j][a];
+                }
+            }
+        }
+        let outcome = qp::solve(
+            &self.rows,
+            &self.x0,
+            self.params.slack_penalty,
+            &mut self.x,
+        );
         self.stats.qp_solves += 1;
         match outcome {
             QpOutcome::Hard => {}
@@ -883,7 +952,7 @@ impl AbstractionController {
             return Vec3::zeros();
         }
         self.segregation();
-        self.find_pairs();
+        self.find_pairs(dt);
         let added = self.dissipation(dt);
         let my_group = self.g[me];
         let gi = my_group as usize;

@@ -1,11 +1,13 @@
 //! The collision-avoidance minimisation (3.46)/(3.47), solved with clarabel.
 //!
 //! The caller writes the constraints (3.44)/(3.45) as linear rows `a·x ≥ rhs` over the stacked
-//! null-space inputs x = (û_s)_{s ∈ Ω_p}; this module solves
+//! null-space inputs x = (û_s)_{s ∈ Ω_p}, and gives a reference input x₀ (zero for (3.46) as
+//! printed; the dissipating input of Algorithm 3.1 for the default dissipation, see the
+//! controller's module docs); this module solves
 //!
 //! ```text
-//! hard:  min ‖x‖²                 s.t.  a_r·x ≥ rhs_r                    (3.46)
-//! soft:  min ‖x‖² + W Σ_r ξ_r     s.t.  a_r·x + ξ_r ≥ rhs_r,  ξ_r ≥ 0
+//! hard:  min ‖x − x₀‖²                 s.t.  a_r·x ≥ rhs_r               (3.46)
+//! soft:  min ‖x − x₀‖² + W Σ_r ξ_r     s.t.  a_r·x + ξ_r ≥ rhs_r,  ξ_r ≥ 0
 //! ```
 //!
 //! The soft version is always feasible; with an exact (linear) penalty W larger than the
@@ -110,24 +112,25 @@ fn run(
     true
 }
 
-/// Solve `rows` as the hard QP, then as the soft one if that fails. `x` receives the
-/// solution (zeros when both fail).
-pub(crate) fn solve(rows: &Rows, slack_penalty: f64, x: &mut Vec<f64>) -> QpOutcome {
+/// Solve `rows` as the hard QP, then as the soft one if that fails, with the reference input
+/// `x0` (`rows.n` values). `x` receives the solution (zeros when both fail).
+pub(crate) fn solve(rows: &Rows, x0: &[f64], slack_penalty: f64, x: &mut Vec<f64>) -> QpOutcome {
     let n = rows.n;
     let m = rows.len();
+    debug_assert_eq!(x0.len(), n);
     x.clear();
-    if m == 0 {
-        x.resize(n, 0.0);
-        return QpOutcome::Hard;
-    }
-    if !rows.a.iter().chain(&rows.rhs).all(|v| v.is_finite()) {
+    if !rows.a.iter().chain(&rows.rhs).chain(x0).all(|v| v.is_finite()) {
         x.resize(n, 0.0);
         return QpOutcome::Failed;
     }
-    // Clarabel's form: min ½xᵀPx + qᵀx, Ax + s = b, s ∈ K. ‖x‖² → P = 2I, q = 0;
-    // a·x ≥ rhs → (−a)x + s = −rhs, s ≥ 0.
+    if m == 0 {
+        x.extend_from_slice(x0);
+        return QpOutcome::Hard;
+    }
+    // Clarabel's form: min ½xᵀPx + qᵀx, Ax + s = b, s ∈ K. ‖x − x₀‖² → P = 2I, q = −2x₀
+    // (up to a constant); a·x ≥ rhs → (−a)x + s = −rhs, s ≥ 0.
     let p = CscMatrix::new(n, n, (0..=n).collect(), (0..n).collect(), vec![2.0; n]);
-    let q = vec![0.0; n];
+    let q: Vec<f64> = x0.iter().map(|v| -2.0 * v).collect();
     let a = csc_from_dense(m, n, |r, c| -rows.a[r * n + c]);
     let b: Vec<f64> = rows.rhs.iter().map(|v| -v).collect();
     let cones = [SupportedConeT::NonnegativeConeT(m)];
@@ -145,7 +148,8 @@ pub(crate) fn solve(rows: &Rows, slack_penalty: f64, x: &mut Vec<f64>) -> QpOutc
         (0..n).collect(),
         vec![2.0; n],
     );
-    let mut q = vec![0.0; nn];
+    let mut q: Vec<f64> = x0.iter().map(|v| -2.0 * v).collect();
+    q.resize(nn, 0.0);
     for v in &mut q[n..] {
         *v = slack_penalty;
     }
@@ -180,7 +184,7 @@ mod tests {
         rows.reset(2);
         rows.push(2.0).copy_from_slice(&[1.0, 1.0]);
         let mut x = Vec::new();
-        assert_eq!(solve(&rows, 1e6, &mut x), QpOutcome::Hard);
+        assert_eq!(solve(&rows, &[0.0; 2], 1e6, &mut x), QpOutcome::Hard);
         assert!(
             (x[0] - 1.0).abs() < 1e-6 && (x[1] - 1.0).abs() < 1e-6,
             "{x:?}"
@@ -195,16 +199,36 @@ mod tests {
         rows.push(1.0)[0] = 1.0;
         rows.push(1.0)[0] = -1.0;
         let mut x = Vec::new();
-        assert_eq!(solve(&rows, 1e3, &mut x), QpOutcome::Soft);
+        assert_eq!(solve(&rows, &[0.0], 1e3, &mut x), QpOutcome::Soft);
         assert!(x[0].abs() < 1e-6, "{x:?}");
         // a row with no coefficient and a positive right-hand side is infeasible too
         rows.reset(2);
         rows.push(0.5);
-        assert_eq!(solve(&rows, 1e3, &mut x), QpOutcome::Soft);
+        assert_eq!(solve(&rows, &[0.0; 2], 1e3, &mut x), QpOutcome::Soft);
         assert_eq!(x.len(), 2);
         rows.reset(2);
         rows.push(f64::NAN);
-        assert_eq!(solve(&rows, 1e3, &mut x), QpOutcome::Failed);
+        assert_eq!(solve(&rows, &[0.0; 2], 1e3, &mut x), QpOutcome::Failed);
         assert_eq!(x, vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn the_reference_is_kept_where_no_row_binds() {
+        // min ‖x − (3, −1)‖² s.t. x0 ≥ 1: x0 = 3 is feasible, so x = x₀
+        let mut rows = Rows::default();
+        rows.reset(2);
+        rows.push(1.0)[0] = 1.0;
+        let mut x = Vec::new();
+        assert_eq!(solve(&rows, &[3.0, -1.0], 1e6, &mut x), QpOutcome::Hard);
+        assert!((x[0] - 3.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6, "{x:?}");
+        // x0 ≥ 5 binds: x = (5, −1)
+        rows.reset(2);
+        rows.push(5.0)[0] = 1.0;
+        assert_eq!(solve(&rows, &[3.0, -1.0], 1e6, &mut x), QpOutcome::Hard);
+        assert!((x[0] - 5.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6, "{x:?}");
+        // no rows: the reference itself
+        rows.reset(2);
+        assert_eq!(solve(&rows, &[3.0, -1.0], 1e6, &mut x), QpOutcome::Hard);
+        assert_eq!(x, vec![3.0, -1.0]);
     }
 }
