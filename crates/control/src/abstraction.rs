@@ -183,7 +183,8 @@ pub struct AbstractionParams {
     pub h: f64,
     /// c: gain of the potential (3.14); Sec. 5.1.1: 10.
     pub c: f64,
-    /// ε of the σ-norm (3.11) (not given in the thesis; Olfati-Saber 2006 uses 0.1).
+    /// ε of the σ-norm (3.11) (not given in the thesis; 0.5 as in the author's Robotarium
+    /// script; Olfati-Saber 2006 uses 0.1).
     pub epsilon: f64,
     /// σ_j^des (3.29).
     pub sigma_des: SigmaDes,
@@ -217,7 +218,7 @@ impl AbstractionParams {
             r: 1.4 * d,
             h: 0.3,
             c: 10.0,
-            epsilon: 0.1,
+            epsilon: 0.5,
             sigma_des: SigmaDes::Fraction(0.9),
             k1: 3.0,
             k2: 1.0,

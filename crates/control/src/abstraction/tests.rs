@@ -978,43 +978,59 @@ const MERGED_8: [[f64; 2]; 8] = [
     [-1.344326, -0.529310],
 ];
 
-#[test]
-fn two_groups_sharing_a_lattice_site_can_be_a_stable_minimum() {
-    // Abstraction level only (μ̈ = F of 3.16, semi-implicit Euler at dt = 0.02). Two groups on
-    // one site repel each other at |γ_α(0)| ≈ 4.39 per unit offset; each bond to a site around
-    // pulls back at ≈ 7.03 (dF/dz at z = d). With enough bonds the
-    // shared site is a stable local minimum of V(μ), not the saddle Theorem 1 (ii) excludes:
-    // a 1e-3 offset in any direction decays. This is what leaves 8×5 seed 2 and 12×5 seed 0
-    // of `measure_sizes` unsegregated.
-    let p = AbstractionParams::new(2, 1.0, 0.02);
+/// The offsets of the two shared sites of [`MERGED_8`] after 8,000 ticks of the abstraction
+/// level alone (μ̈ = F of 3.16, semi-implicit Euler at dt = 0.02), starting from a 1e-3
+/// offset along `dir` (groups 2 and 4 pushed away from 0 and 1).
+fn merged_offsets(epsilon: f64, dir: [f64; 2]) -> (f64, f64) {
+    let mut p = AbstractionParams::new(2, 1.0, 0.02);
+    p.epsilon = epsilon;
     let l = p.lattice();
-    for dir in [[1e-3, 0.0], [0.0, 1e-3], [-7e-4, 7e-4]] {
-        let mut mu: Vec<Vec3> = MERGED_8
-            .iter()
-            .map(|m| Vec3::new(m[0], m[1], 0.0))
-            .collect();
-        mu[2] += Vec3::new(dir[0], dir[1], 0.0);
-        mu[4] -= Vec3::new(dir[0], dir[1], 0.0);
-        let mut md = [Vec3::zeros(); 8];
-        let mut f = [Vec3::zeros(); 8];
-        for _ in 0..8000 {
-            for i in 0..8 {
-                f[i] = Vec3::zeros();
-                for j in 0..8 {
-                    if i != j
-                        && let Some(x) = l.pair_force(&mu[i], &md[i], &mu[j], &md[j])
-                    {
-                        f[i] += x;
-                    }
+    let mut mu: Vec<Vec3> = MERGED_8
+        .iter()
+        .map(|m| Vec3::new(m[0], m[1], 0.0))
+        .collect();
+    mu[2] += Vec3::new(dir[0], dir[1], 0.0);
+    mu[4] -= Vec3::new(dir[0], dir[1], 0.0);
+    let mut md = [Vec3::zeros(); 8];
+    let mut f = [Vec3::zeros(); 8];
+    for _ in 0..8000 {
+        for i in 0..8 {
+            f[i] = Vec3::zeros();
+            for j in 0..8 {
+                if i != j
+                    && let Some(x) = l.pair_force(&mu[i], &md[i], &mu[j], &md[j])
+                {
+                    f[i] += x;
                 }
             }
-            for i in 0..8 {
-                md[i] += f[i] * 0.02;
-                mu[i] += md[i] * 0.02;
-            }
         }
-        let (o02, o14) = ((mu[0] - mu[2]).norm(), (mu[1] - mu[4]).norm());
-        assert!(o02 < 1e-6 && o14 < 1e-6, "{dir:?}: offsets {o02:e} {o14:e}");
+        for i in 0..8 {
+            md[i] += f[i] * 0.02;
+            mu[i] += md[i] * 0.02;
+        }
+    }
+    ((mu[0] - mu[2]).norm(), (mu[1] - mu[4]).norm())
+}
+
+#[test]
+fn two_groups_sharing_a_lattice_site_can_be_a_stable_minimum() {
+    // With ε = 0.1 (Olfati-Saber's, our former default) two groups on one site repel each
+    // other at |γ_α(0)| ≈ 4.39 per unit offset while each bond to a site around pulls back at
+    // ≈ 7.03 (dF/dz at z = d): with enough bonds the shared site is a stable local minimum of
+    // V(μ), not the saddle Theorem 1 (ii) excludes — a 1e-3 offset in any direction decays.
+    // This left 8×5 seed 2 and 12×5 seed 0 of `measure_sizes` unsegregated. The default
+    // ε = 0.5 (the author's) makes such ends rarer in `batch fig-5-1` (12 × 5: 9/10 segregated
+    // instead of 2/10) but does not remove them: this configuration is a minimum for it too.
+    let eps = [0.1, AbstractionParams::new(2, 1.0, 0.02).epsilon];
+    assert_eq!(eps[1], 0.5);
+    for epsilon in eps {
+        for dir in [[1e-3, 0.0], [0.0, 1e-3], [-7e-4, 7e-4]] {
+            let (o02, o14) = merged_offsets(epsilon, dir);
+            assert!(
+                o02 < 1e-6 && o14 < 1e-6,
+                "ε {epsilon}, {dir:?}: offsets {o02:e} {o14:e}"
+            );
+        }
     }
 }
 

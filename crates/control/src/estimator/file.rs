@@ -81,8 +81,10 @@ fn d_h() -> f64 {
 fn d_c() -> f64 {
     10.0
 }
+/// The thesis gives no ε; 0.5 is the author's Robotarium script's (`seg_v70.m` of
+/// `swarms_segregation_abstraction`), docs/controllers.md.
 fn d_eps() -> f64 {
-    0.1
+    0.5
 }
 fn d_fraction() -> f64 {
     0.9
