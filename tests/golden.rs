@@ -8,7 +8,9 @@
 //! from the text of the same a0d044f run directories when the summary hash moved from
 //! re-parsed JSON values to the written text. Renamed columns are mapped back to their old
 //! names by [`RENAMED`], so the hashes stay those of the old files. Scenarios added later
-//! (the abstraction examples) were recorded when they were added.
+//! (the abstraction examples) were recorded when they were added; the Chapter 3 lines were
+//! re-recorded when those controllers' behaviour changed on purpose (the discrete-time collision
+//! rows and ε = 0.5: abstraction and estimator lines only, every radial and curve line unchanged).
 
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;

@@ -103,27 +103,28 @@
 //!
 //! # Measured
 //!
-//! `cargo test -p swarmseg-control measure_ -- --ignored --nocapture` (driver of the tests:
-//! all-to-all, one-tick delay, engine integrator, dt = 0.02 s; d = 1, R_b = 0.02, δ = 0.04;
-//! robots uniform in a box of side 2 (4 groups; 3D: cube of side 2), 3 (8 groups) or 3.5
-//! (12 groups), group = id mod M, redrawn closer than 3R_b; 5 robots per group):
-//! * 4×5 2D, 20 seeds: [`Dissipation::Predicted`] 0/20 runs with two robots closer than 2R_b
-//!   (closest 0.0402), 20/20 segregated (ticks 570–690), 0 QP fallbacks;
-//!   [`Dissipation::Literal`] 10/20 runs with a collision (closest 0.025); no dissipation
-//!   15/20 with a collision, 640 fallbacks, 18/20 segregated.
-//! * 3D 5×5, 5 seeds: 5/5 segregated (ticks 700–740), no collision.
-//! * 2D 8×5, 5 seeds: 4/5 segregated (ticks 750–790), no collision; 12×5 seed 0: not
-//!   segregated. After segregation the centres sit at d from their nearest neighbours to 1e-8
-//!   (mean |B_i| 2.5 for 4 groups, 3.25 for 8).
-//!
+//! `cargo test --release -p swarmseg-control measure_ -- --ignored --nocapture` (driver of the
+//! tests: all-to-all, one-tick delay, engine integrator, dt = 0.02 s; d = 1, R_b = 0.02,
+//! δ = 0.04; robots uniform in a box of side 2 (4 groups; 3D: cube of side 2), 3 (8 groups) or
+//! 3.5 (12 groups), group = id mod M, redrawn closer than 3R_b; 5 robots per group):
+//! * 4×5 2D, 20 seeds, ε = 0.5: [`Dissipation::Predicted`] 0/20 runs with two robots closer
+//!   than 2R_b (closest 0.0422), 20/20 segregated (ticks 570–680), 0 QP fallbacks;
+//!   [`Dissipation::Literal`] 11/20 runs with a collision (closest 0.0207); no dissipation
+//!   0/20 (closest 0.0404). With ε = 0.1: 0/20, 7/20, 2/20.
+//! * `swarmseg batch fig-5-1` (docs/results.md): 50 runs, no collision; 8×5 and 12×5 9/10
+//!   segregated at 1,200 ticks (2/10 for 12×5 with ε = 0.1). Earlier figures of this list
+//!   (3D 5×5 5/5 at ticks 700–740, 8×5 4/5) were measured before the discrete-time rows and
+//!   ε = 0.5. After segregation the centres sit at d from their nearest neighbours to 1e-8.
+
 //! # What does not work
 //!
-//! * Two groups can end on one lattice site: 8×5 seed 2 (groups 0 and 2, 1 and 4) and 12×5
-//!   seed 0 stay with two centres 1e-15 apart. Near zero distance a pair repels at
+//! * Two groups can end on one lattice site: with ε = 0.1, 8×5 seed 2 (groups 0 and 2, 1 and
+//!   4) and 12×5 seed 0 stay with two centres 1e-15 apart. Near zero distance a pair repels at
 //!   |γ_α(0)| ≈ 4.39 per unit offset while each bond to a surrounding site restores at
 //!   ≈ 7.03 (d = 1, r = 1.4 d, ε = 0.1, h = 0.3, c = 10), so with enough bonds the shared site
 //!   is a stable minimum of V(μ) (test `two_groups_sharing_a_lattice_site_can_be_a_stable_
-//!   minimum`). This contradicts Lemma 1 as quoted; Theorem 1 (ii) excludes only maxima and
+//!   minimum`, which holds for ε = 0.5 too; the default ε makes such ends rarer, not
+//!   impossible). This contradicts Lemma 1 as quoted; Theorem 1 (ii) excludes only maxima and
 //!   saddles.
 //! * Two groups alone (the perturbed hexagon) do not settle at d: from coincident centres the
 //!   repulsion releases ψ_α(0) ≈ 1.12, the well inside the cut-off is only ψ_α(r_α) ≈ 0.16
