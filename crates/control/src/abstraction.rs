@@ -897,12 +897,7 @@ impl AbstractionController {
                 }
             }
         }
-        let outcome = qp::solve(
-            &self.rows,
-            &self.x0,
-            self.params.slack_penalty,
-            &mut self.x,
-        );
+        let outcome = qp::solve(&self.rows, &self.x0, self.params.slack_penalty, &mut self.x);
         self.stats.qp_solves += 1;
         match outcome {
             QpOutcome::Hard => {}

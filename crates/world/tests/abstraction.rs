@@ -1,6 +1,7 @@
 //! The Sec. 3.2 controller's robot experiments as simulations (thesis Sec. 5.1.1.2): Fig. 5.4,
 //! groups recomposed twice after segregation, re-segregate each time without collision;
-//! Figs. 5.5 and 5.6, position errors, still segregate.
+//! Figs. 5.5 and 5.6, position errors, still segregate; the `batch fig-5-1` starts that used to
+//! collide no longer do.
 
 use swarmseg_world::scenario::ScenarioFile;
 use swarmseg_world::sim::AnySim;
@@ -35,13 +36,13 @@ fn fig_5_4_regroups_twice_and_segregates_again_each_time() {
     assert!(*seg.last().unwrap(), "not segregated again at the end");
     let p = sim.progress();
     assert_eq!(p.diverged_tick, None);
-    // Measured: 6 pair-ticks touch (at most 0.25 mm inside 2 R_b = 0.04 m) just after the
-    // first recomposition, none before it (docs/results.md). Hold that: no contact before
-    // the first regroup, and only a few pair-ticks after it.
-    if let Some(t) = p.first_collision_tick {
-        assert!(t >= 1500, "a collision before any regroup, at tick {t}");
-    }
-    assert!(p.collisions <= 20, "{} collision pair-ticks", p.collisions);
+    // Measured: no pair closer than 2 R_b = 0.04 m (min distance 0.0492 m, docs/results.md);
+    // before the discrete-time collision rows, 6 pair-ticks touched after the first regroup
+    assert_eq!(
+        p.collisions, 0,
+        "first at tick {:?}",
+        p.first_collision_tick
+    );
 }
 
 #[test]
@@ -54,5 +55,38 @@ fn figs_5_5_and_5_6_segregate_with_position_errors() {
         let (sim, seg) = run(&f);
         assert!(*seg.last().unwrap(), "{name}: not segregated at the end");
         assert_eq!(sim.progress().diverged_tick, None, "{name}");
+    }
+}
+
+/// `batch fig-5-1`'s start for `groups` × 5 robots in 2D: the 4 × 5 example's box grown to the
+/// same density, no pair closer than 3 R_b, `ticks` ticks.
+fn fig_5_1_start(groups: usize, seed: u64, ticks: u64) -> ScenarioFile {
+    let mut f = example("abstraction-4x5.toml");
+    f.groups.sizes = vec![5; groups];
+    f.seed = seed;
+    f.steps = ticks;
+    let half = (groups as f64 * 5.0 / 20.0).sqrt();
+    f.initial = swarmseg_world::scenario::InitialFile::Uniform {
+        min: [-half; 2],
+        max: [half; 2],
+        min_separation: Some(0.06),
+    };
+    f
+}
+
+#[test]
+fn the_fig_5_1_starts_that_collided_do_not() {
+    // 4 × 5 seed 1: a pair at zero relative speed (not imminent by (3.37)) was driven into
+    // contact at tick 116; 8 × 5 seed 1005: a group held in the QP gathered internal velocity
+    // and its members met at 3.8 m/s from tick 67 (docs/controllers.md, "Our readings")
+    for (groups, seed) in [(4, 1), (8, 1005)] {
+        let (sim, _) = run(&fig_5_1_start(groups, seed, 400));
+        let p = sim.progress();
+        assert_eq!(p.diverged_tick, None, "{groups}x5 seed {seed}");
+        assert_eq!(
+            p.collisions, 0,
+            "{groups}x5 seed {seed}: first at tick {:?}",
+            p.first_collision_tick
+        );
     }
 }

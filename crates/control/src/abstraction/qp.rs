@@ -119,7 +119,13 @@ pub(crate) fn solve(rows: &Rows, x0: &[f64], slack_penalty: f64, x: &mut Vec<f64
     let m = rows.len();
     debug_assert_eq!(x0.len(), n);
     x.clear();
-    if !rows.a.iter().chain(&rows.rhs).chain(x0).all(|v| v.is_finite()) {
+    if !rows
+        .a
+        .iter()
+        .chain(&rows.rhs)
+        .chain(x0)
+        .all(|v| v.is_finite())
+    {
         x.resize(n, 0.0);
         return QpOutcome::Failed;
     }
@@ -220,12 +226,18 @@ mod tests {
         rows.push(1.0)[0] = 1.0;
         let mut x = Vec::new();
         assert_eq!(solve(&rows, &[3.0, -1.0], 1e6, &mut x), QpOutcome::Hard);
-        assert!((x[0] - 3.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6, "{x:?}");
+        assert!(
+            (x[0] - 3.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6,
+            "{x:?}"
+        );
         // x0 ≥ 5 binds: x = (5, −1)
         rows.reset(2);
         rows.push(5.0)[0] = 1.0;
         assert_eq!(solve(&rows, &[3.0, -1.0], 1e6, &mut x), QpOutcome::Hard);
-        assert!((x[0] - 5.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6, "{x:?}");
+        assert!(
+            (x[0] - 5.0).abs() < 1e-6 && (x[1] + 1.0).abs() < 1e-6,
+            "{x:?}"
+        );
         // no rows: the reference itself
         rows.reset(2);
         assert_eq!(solve(&rows, &[3.0, -1.0], 1e6, &mut x), QpOutcome::Hard);
