@@ -14,8 +14,9 @@ use swarmseg_world::sim::AnySim;
 
 #[derive(clap::Args, Debug)]
 pub struct BatchArgs {
-    /// Which table: fig-5-18 (radial, 90 runs), fig-5-14 (curves, 150 runs) or fig-5-1
-    /// (abstraction, 4×5, 8×5, 12×5 in 2D and 5×5, 20×7 in 3D, `--runs` seeds each).
+    /// Which table: fig-5-18 (radial, 90 runs), fig-5-14 (curves, 150 runs), fig-5-1
+    /// (abstraction, 4×5, 8×5, 12×5 in 2D and 5×5, 20×7 in 3D, `--runs` seeds each) or
+    /// fig-5-13 (information: estimator against abstraction, 5, 10, 15 × 10, `--runs` seeds).
     pub table: String,
     /// Output directory (default: runs/<table>-seed<seed>-<n>).
     #[arg(long)]
@@ -26,10 +27,10 @@ pub struct BatchArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Override the steps of each run (fig-5-18: the thesis's 50,000; fig-5-14: 20,000;
-    /// fig-5-1: 1,200).
+    /// fig-5-1: 1,200; fig-5-13: at most 3,000, each run stops when it segregates).
     #[arg(long)]
     pub steps: Option<u64>,
-    /// fig-5-1 only: seeds per size (default 10).
+    /// fig-5-1 and fig-5-13 only: seeds per size (default 10 and 5).
     #[arg(long)]
     pub runs: Option<usize>,
     /// Keep one value of the error series every K ticks in the series CSV.
@@ -71,11 +72,14 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
     if a.table == "fig-5-1" {
         return crate::batch_abstraction::run(&a);
     }
+    if a.table == "fig-5-13" {
+        return crate::batch_info::run(&a);
+    }
     if a.table != "fig-5-18" {
         return Err(swarmseg_world::WorldError::invalid(
             "TABLE",
             &a.table,
-            "must be fig-5-18, fig-5-14 or fig-5-1",
+            "must be fig-5-18, fig-5-14, fig-5-1 or fig-5-13",
         )
         .into());
     }

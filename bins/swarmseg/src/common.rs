@@ -180,9 +180,12 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
         (false, Some(t)) => format!("NOT segregated at the end (was at tick {t})"),
         _ => "NOT segregated".into(),
     };
-    // a measure that counts collisions (cluster segregation) reports them; radial order its
-    // uniformity
-    let shape = if s.segregation_metric == "cross_pairs_within_range" {
+    // a measure that counts collisions (cluster segregation, the abstraction discs) reports
+    // them; radial order its uniformity
+    let shape = if matches!(
+        s.segregation_metric.as_str(),
+        "cross_pairs_within_range" | "disc_intersection"
+    ) {
         format!("{} collision pair-ticks", s.collisions)
     } else {
         format!("uniformity {:.3}", s.final_uniformity_error)
@@ -208,6 +211,12 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
         console::line(format_args!(
             "collision-QP fallbacks (soft or failed solves), summed over the robots: {:.0}",
             f * s.robots as f64
+        ));
+    }
+    if let (Some(k), Some(m)) = (s.rounds_per_tick, &s.round_messages) {
+        console::line(format_args!(
+            "{k} communication rounds per tick: {} round messages sent, {} delivered, {} lost, {} delayed",
+            m.sent, m.delivered, m.dropped_loss, m.delayed
         ));
     }
     if let Some(t) = s.disconnected_group_ticks

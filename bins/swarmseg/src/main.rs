@@ -6,6 +6,7 @@
 mod batch;
 mod batch_abstraction;
 mod batch_curves;
+mod batch_info;
 mod common;
 mod run;
 mod sim;

@@ -396,6 +396,11 @@ impl<M: Clone> Engine<M> {
         self.medium.total
     }
 
+    /// What the communication rounds' medium carried (None without rounds).
+    pub fn round_traffic(&self) -> Option<Traffic> {
+        self.round_medium.as_ref().map(|m| m.total)
+    }
+
     /// Step 1, sense: robot i's observation at the current tick.
     pub fn observation(&self, i: usize) -> Observation<'_, M> {
         self.senses().observation(i)

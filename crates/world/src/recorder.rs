@@ -262,6 +262,12 @@ pub struct Summary {
     pub wall_seconds: f64,
     pub ticks_per_second: f64,
     pub messages: Traffic,
+    /// Communication rounds per tick (the estimators, Sec. 3.3) and the messages of those
+    /// rounds, counted apart from the tick's `messages`; absent for controllers without rounds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rounds_per_tick: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub round_messages: Option<Traffic>,
     pub failed_robots: Vec<FailedRobot>,
     /// Pair-ticks closer than two robot radii, and the first such tick (curve controller).
     pub collisions: u64,
@@ -332,6 +338,8 @@ impl Summary {
                 0.0
             },
             messages: engine.traffic(),
+            rounds_per_tick: (engine.rounds() > 0).then(|| engine.rounds()),
+            round_messages: engine.round_traffic(),
             failed_robots: engine
                 .failed()
                 .iter()
