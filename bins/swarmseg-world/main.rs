@@ -26,6 +26,9 @@ struct Args {
     /// What happens to a failed robot's body.
     #[arg(long, value_parser = cli::fate_parser(), default_value = "stop")]
     failed_body: BodyFate,
+    /// Live view: publish a frame on every K-th tick at most (and at most ~30 a second).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    live_every: u64,
 }
 
 fn main() -> ExitCode {
@@ -47,6 +50,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         mode: a.mode,
         rate: a.rate,
         failed_body: a.failed_body,
+        live_every: a.live_every,
     };
     let start = WorldStart::create(&a.run, opts, interrupt)?;
     let mut out = std::io::stdout().lock();

@@ -35,6 +35,8 @@ pub struct RunArgs {
     /// Do not draw the pictures and report.html at the end.
     #[arg(long)]
     pub no_viz: bool,
+    #[command(flatten)]
+    pub live: crate::live::LiveArgs,
 }
 
 /// Draw the pictures and `report.html` of a finished run directory; a failure to draw is

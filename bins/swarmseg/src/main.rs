@@ -7,10 +7,12 @@ mod batch;
 mod batch_abstraction;
 mod batch_curves;
 mod common;
+mod live;
 mod run;
 mod sim;
 mod sweep;
 mod table;
+mod watch;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -47,6 +49,8 @@ enum Command {
     },
     /// Remove the shared memory of dead runs (never of a live one).
     Clean,
+    /// Serve the live view of a running `swarmseg run` (started with or without --live).
+    Watch(watch::WatchArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +68,7 @@ fn main() -> ExitCode {
         Command::Sweep(a) => sweep::run(a),
         Command::Report { dirs } => report(&dirs),
         Command::Clean => clean(),
+        Command::Watch(a) => watch::run(a),
     };
     match result {
         Ok(code) => code,

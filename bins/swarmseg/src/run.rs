@@ -6,6 +6,8 @@ use crate::common::{self, RunArgs};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_runtime::cli::{self, Interrupt, Mode};
 use swarmseg_runtime::console;
@@ -123,22 +125,50 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
         robot_timeout: a.robot_timeout,
     };
     info.write()?;
+    let live = match crate::live::start(&a.common.live, &scenario, &dir, &format!("run {}", info.run_id)) {
+        Ok(l) => l,
+        Err(e) => {
+            info.remove();
+            return Err(e);
+        }
+    };
+    // the world publishes frames on the run's `swarmseg/live` service; a thread relays them
+    let relay_stop = Arc::new(AtomicBool::new(false));
+    let relay = live.as_ref().map(|l| {
+        crate::live::relay(info.clone(), l.feed(), relay_stop.clone(), "swarmseg-live")
+    });
     // a second handler cannot be installed (a library caller has one): then nothing forwards
     let interrupt = Interrupt::install().unwrap_or_default();
     let pb = common::progress_bar(scenario.steps, a.common.quiet);
-    let result = Supervisor::run(&launch, &mut info, interrupt, |tick, alive| {
+    let mut last_tick = 0;
+    let result = Supervisor::run(&launch, &mut info, interrupt.clone(), |tick, alive| {
+        last_tick = tick;
         pb.set_position(tick);
         pb.set_message(format!("{alive} robots alive"));
     });
     pb.finish_and_clear();
+    // the relay's iceoryx2 node goes before the run's shared memory
+    relay_stop.store(true, Ordering::Relaxed);
+    if let Some(r) = relay {
+        let _ = r.join();
+    }
     // every child is reaped by now: remove what the run left in shared memory
     let _ = swarmseg_ipc::services::clean_prefix(&info.prefix, true);
     info.remove();
     let done = result?;
     let summary = add_launcher_stats(&dir, &done)?;
+    let interrupted_run = summary["interrupted"].as_bool().unwrap_or(false);
+    if let Some(l) = &live {
+        let ticks = summary["ticks_run"].as_u64().unwrap_or(last_tick);
+        l.ended(ticks.saturating_sub(1), interrupted_run);
+    }
     print_run_summary(&dir, &summary);
     common::render(&dir, a.common.no_viz);
-    let interrupted_run = summary["interrupted"].as_bool().unwrap_or(false);
+    if let Some(l) = live {
+        l.report_ready();
+        console::line(format_args!("{}", l.summary()));
+        l.linger(a.common.live.live_linger, &|| interrupt.is_set());
+    }
     Ok(if interrupted_run {
         ExitCode::from(130)
     } else if done.world_status.success() {
@@ -219,6 +249,7 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
         mode: a.mode,
         rate: a.rate,
         failed_body: a.failed_body,
+        live_every: a.common.live.live_every,
         bridge,
         malformed_from: a.malformed_from,
     })

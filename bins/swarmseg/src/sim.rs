@@ -5,6 +5,7 @@ use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
+use swarmseg_runtime::live::FrameGate;
 use swarmseg_world::recorder::Recorder;
 use swarmseg_world::sim::AnySim;
 
@@ -12,6 +13,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let scenario = common::load_scenario(&a)?;
     let dir = common::run_dir(&a, &scenario)?;
     let mut rec = Recorder::for_scenario(&dir, &scenario)?;
+    let live = crate::live::start(&a.live, &scenario, &dir, "sim")?;
+    let feed = live.as_ref().map(|l| l.feed());
+    let mut gate = FrameGate::new(a.live.live_every);
     let steps = scenario.steps;
     let mut sim = AnySim::new(scenario);
     let stop = Arc::new(AtomicBool::new(false));
@@ -29,6 +33,13 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
         }
         sim.step(Some(&mut rec))?;
         let k = sim.tick();
+        // the live view reads the engine after the tick and never waits (drops when behind)
+        if let Some(feed) = &feed
+            && gate.due(k - 1, sim.is_done())
+            && let Some(f) = sim.live_frame()
+        {
+            feed.offer(f);
+        }
         if k % 500 == 0 {
             pb.set_position(k);
             if k % 20_000 == 0 {
@@ -42,11 +53,24 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     pb.finish_and_clear();
     let summary = sim.summary("sim", t0.elapsed().as_secs_f64(), interrupted);
     rec.finish(&summary)?;
+    if let Some(l) = &live {
+        l.ended(sim.tick().saturating_sub(1), interrupted);
+    }
     common::print_summary(&dir, &summary);
     common::render(&dir, a.no_viz);
+    if let Some(l) = live {
+        l.report_ready();
+        console_live_summary(&l);
+        drop(feed);
+        l.linger(a.live.live_linger, &|| stop.load(Ordering::Relaxed));
+    }
     Ok(if interrupted {
         ExitCode::from(130)
     } else {
         ExitCode::SUCCESS
     })
+}
+
+fn console_live_summary(l: &crate::live::LiveServer) {
+    swarmseg_runtime::console::line(format_args!("{}", l.summary()));
 }

@@ -14,6 +14,7 @@
 
 pub mod bridge;
 pub mod inject;
+pub mod live;
 pub mod registry;
 pub mod robot;
 pub mod services;

@@ -29,6 +29,9 @@ pub enum Kind {
     /// robot → world: the broadcasts of one round, body = [`ActionWire`] (only its outbox
     /// counts).
     RoundAction = 9,
+    /// world → watchers (`swarmseg/live`): a snapshot for the live view, body = the
+    /// runtime's `LiveFrame`.
+    LiveFrame = 10,
 }
 
 impl Kind {
@@ -43,6 +46,7 @@ impl Kind {
             7 => Kind::BridgeCommand,
             8 => Kind::RoundObservation,
             9 => Kind::RoundAction,
+            10 => Kind::LiveFrame,
             _ => return None,
         })
     }

@@ -216,7 +216,11 @@ impl Gate {
                     report: r,
                 });
             }
-            Kind::Observation | Kind::Stop | Kind::BridgeCommand | Kind::RoundObservation => {
+            Kind::Observation
+            | Kind::Stop
+            | Kind::BridgeCommand
+            | Kind::RoundObservation
+            | Kind::LiveFrame => {
                 return Err(Reject::UnknownKind);
             }
         }
@@ -314,6 +318,13 @@ impl WorldLink {
             },
             early_claims: Vec::new(),
         })
+    }
+
+    /// The live-view publisher of this run, on the world's node.
+    pub fn live_publisher(&self, info: &RunInfo) -> Result<crate::live::LivePublisher, IpcError> {
+        let p = crate::live::LivePublisher::create(&self._node, info)?;
+        services::restrict_to_owner(&info.prefix);
+        Ok(p)
     }
 
     /// Publish robot i's observation of `tick`.

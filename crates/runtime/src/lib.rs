@@ -20,6 +20,7 @@
 
 pub mod cli;
 pub mod console;
+pub mod live;
 pub mod supervisor;
 pub mod world;
 

@@ -89,6 +89,8 @@ pub struct Launch {
     pub mode: Mode,
     pub rate: f64,
     pub failed_body: BodyFate,
+    /// The world's live view shows every K-th tick at most (`swarmseg-world --live-every`).
+    pub live_every: u64,
     pub bridge: Option<BridgeSpawn>,
     /// Test hook: robot K publishes malformed payloads before it starts.
     pub malformed_from: Option<u32>,
@@ -189,6 +191,7 @@ impl Supervisor {
             .args(["--run", &info.run_id, "--mode", launch.mode.as_str()])
             .args(["--rate", &launch.rate.to_string()])
             .args(["--failed-body", cli::fate_str(launch.failed_body)])
+            .args(["--live-every", &launch.live_every.max(1).to_string()])
             .stdout(Stdio::piped())
             .process_group(0)
             .follow_launcher(libc::SIGTERM)

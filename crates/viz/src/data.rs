@@ -709,50 +709,7 @@ impl Run {
         if let Some(p) = self.scenario.reference_point {
             return Some(p);
         }
-        let pts: Vec<(f64, f64, f64)> = frame
-            .robots
-            .iter()
-            .filter(|r| r.x.is_finite() && r.y.is_finite() && r.r.is_finite() && r.r > 0.0)
-            .map(|r| (r.x as f64, r.y as f64, r.r as f64))
-            .collect();
-        if pts.len() < 3 {
-            return None;
-        }
-        let n = pts.len() as f64;
-        let mut c = [
-            pts.iter().map(|p| p.0).sum::<f64>() / n,
-            pts.iter().map(|p| p.1).sum::<f64>() / n,
-        ];
-        for _ in 0..50 {
-            // Residual e_i = |q_i − c| − r_i; Jacobian row −(q_i − c)/|q_i − c|.
-            let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
-            for &(x, y, r) in &pts {
-                let (dx, dy) = (x - c[0], y - c[1]);
-                let dist = (dx * dx + dy * dy).sqrt();
-                if dist < 1e-12 {
-                    continue;
-                }
-                let (jx, jy) = (-dx / dist, -dy / dist);
-                let e = dist - r;
-                a11 += jx * jx;
-                a12 += jx * jy;
-                a22 += jy * jy;
-                b1 += jx * e;
-                b2 += jy * e;
-            }
-            let det = a11 * a22 - a12 * a12;
-            if det.abs() < 1e-12 {
-                break;
-            }
-            let sx = (a22 * b1 - a12 * b2) / det;
-            let sy = (a11 * b2 - a12 * b1) / det;
-            c[0] -= sx;
-            c[1] -= sy;
-            if sx.abs() + sy.abs() < 1e-9 {
-                break;
-            }
-        }
-        c.iter().all(|v| v.is_finite()).then_some(c)
+        fit_circle_center(&frame.robots)
     }
 
     /// The distinct virtual-circle radii of `frame` (the controller's radius column).
@@ -773,6 +730,54 @@ impl Run {
         }
         radii
     }
+}
+
+/// The point that best fits |q_i − c| = r_i over the robots with a radius (least squares,
+/// Gauss–Newton from the centroid); None with fewer than three.
+pub fn fit_circle_center(robots: &[Robot]) -> Option<[f64; 2]> {
+    let pts: Vec<(f64, f64, f64)> = robots
+        .iter()
+        .filter(|r| r.x.is_finite() && r.y.is_finite() && r.r.is_finite() && r.r > 0.0)
+        .map(|r| (r.x as f64, r.y as f64, r.r as f64))
+        .collect();
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let mut c = [
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    ];
+    for _ in 0..50 {
+        // Residual e_i = |q_i − c| − r_i; Jacobian row −(q_i − c)/|q_i − c|.
+        let (mut a11, mut a12, mut a22, mut b1, mut b2) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for &(x, y, r) in &pts {
+            let (dx, dy) = (x - c[0], y - c[1]);
+            let dist = (dx * dx + dy * dy).sqrt();
+            if dist < 1e-12 {
+                continue;
+            }
+            let (jx, jy) = (-dx / dist, -dy / dist);
+            let e = dist - r;
+            a11 += jx * jx;
+            a12 += jx * jy;
+            a22 += jy * jy;
+            b1 += jx * e;
+            b2 += jy * e;
+        }
+        let det = a11 * a22 - a12 * a12;
+        if det.abs() < 1e-12 {
+            break;
+        }
+        let sx = (a22 * b1 - a12 * b2) / det;
+        let sy = (a11 * b2 - a12 * b1) / det;
+        c[0] -= sx;
+        c[1] -= sy;
+        if sx.abs() + sy.abs() < 1e-9 {
+            break;
+        }
+    }
+    c.iter().all(|v| v.is_finite()).then_some(c)
 }
 
 #[cfg(test)]
@@ -943,3 +948,4 @@ mod tests {
         assert_eq!(run.circle_radii(&frame).len(), 3);
     }
 }
+

@@ -21,6 +21,7 @@ pub mod data;
 mod draw;
 mod error;
 mod fig_5_1;
+pub mod live;
 mod metrics_plot;
 pub mod palette;
 mod report;

@@ -14,6 +14,8 @@ use serde_json::{Value, json};
 use std::path::PathBuf;
 
 const TEMPLATE: &str = include_str!("report.html");
+/// The drawing of one frame, shared with the live page (`crate::live`).
+pub(crate) const SCENE_JS: &str = include_str!("scene.js");
 
 /// Metrics shown in the replay's readout, in this order (those the file has), followed by
 /// any later `dropped*`, `delayed` and `duplicated` columns.
@@ -29,7 +31,7 @@ const READOUT: [&str; 7] = [
 /// Most metric rows embedded for the readout.
 const MAX_METRIC_ROWS: usize = 2000;
 
-fn escape(s: &str) -> String {
+pub(crate) fn escape(s: &str) -> String {
     let mut o = String::with_capacity(s.len());
     for c in s.chars() {
         match c {
@@ -45,7 +47,7 @@ fn escape(s: &str) -> String {
 }
 
 /// Substitute `{{KEY}}` markers of the template (markers inside values are left alone).
-fn fill(template: &str, values: &[(&str, &str)]) -> String {
+pub(crate) fn fill(template: &str, values: &[(&str, &str)]) -> String {
     let mut out =
         String::with_capacity(template.len() + values.iter().map(|v| v.1.len()).sum::<usize>());
     let mut rest = template;
@@ -220,7 +222,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
 }
 
 /// `v` in multiples of `unit`, rounded; `null` when not finite.
-fn q(unit: f64, v: f64) -> Value {
+pub(crate) fn q(unit: f64, v: f64) -> Value {
     if v.is_finite() {
         json!((v / unit).round() as i64)
     } else {
@@ -348,7 +350,7 @@ fn micro(t: f64) -> Value {
     }
 }
 
-fn hex(c: (u8, u8, u8)) -> String {
+pub(crate) fn hex(c: (u8, u8, u8)) -> String {
     format!("#{:02x}{:02x}{:02x}", c.0, c.1, c.2)
 }
 
@@ -387,6 +389,7 @@ pub(crate) fn write(run: &Run) -> Result<PathBuf, VizError> {
             ("SUMMARY", &summary_table(run)),
             ("SCENARIO", &escape(&run.scenario_text)),
             ("DATA", &data),
+            ("SCENE_JS", SCENE_JS),
         ],
     );
     std::fs::write(&path, html).map_err(VizError::io(&path))?;

@@ -422,6 +422,16 @@ impl<M: Clone> Engine<M> {
         &self.roster.external
     }
 
+    /// Robots whose bodies are drawn and recorded (alive, or failed with a body that stays).
+    pub fn visible(&self) -> &[bool] {
+        &self.roster.visible
+    }
+
+    /// The actions of the last tick (read-only: a viewer reads the controllers' columns).
+    pub fn actions(&self) -> &[Action<M>] {
+        &self.actions
+    }
+
     /// Unicycle bodies (empty for double integrators).
     pub fn unicycles(&self) -> &[UnicycleState] {
         self.bodies.unicycles()

@@ -16,6 +16,7 @@ pub mod engine;
 pub mod error;
 pub mod faults;
 pub mod grid;
+pub mod live;
 pub mod medium;
 pub mod recorder;
 pub mod scenario;

@@ -99,6 +99,8 @@ pub trait SimDriver: Send {
     fn progress(&self) -> Progress;
     fn traffic(&self) -> Traffic;
     fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> Summary;
+    /// What a live viewer is shown of the tick just run (reads the engine, changes nothing).
+    fn live_frame(&self) -> Option<crate::live::LiveFrame>;
 }
 
 impl<K: ControllerKind> SimDriver for Sim<K> {
@@ -122,6 +124,9 @@ impl<K: ControllerKind> SimDriver for Sim<K> {
     }
     fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> Summary {
         Summary::from_engine(&self.engine, mode, wall, interrupted)
+    }
+    fn live_frame(&self) -> Option<crate::live::LiveFrame> {
+        crate::live::LiveFrame::of_engine(&self.engine)
     }
 }
 

@@ -18,6 +18,7 @@ use swarmseg_control::Action;
 use swarmseg_core::Vec3;
 use swarmseg_core::dynamics::BodyState;
 use swarmseg_ipc::IpcError;
+use swarmseg_ipc::live::LivePublisher;
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_ipc::wire::{ActionWire, BridgeCommand, BridgeEntry, DeliveryWire, ObservationRef};
 use swarmseg_ipc::world::{Incoming, WorldLink};
@@ -41,6 +42,8 @@ pub struct WorldOptions {
     pub rate: f64,
     /// What happens to the body of a robot whose process died.
     pub failed_body: BodyFate,
+    /// Live view: a frame on every `live_every`-th tick at most (and at most ~30 a second).
+    pub live_every: u64,
 }
 
 /// Where a run stands: the tick about to run and how many robots are alive.
@@ -128,7 +131,17 @@ impl WorldStart {
         }
         self.await_scenario_bridges(&mut bridges)?;
         let rec = Recorder::for_scenario(&self.info.run_dir, &self.scenario)?;
+        // the live view is optional: a run whose viewer service cannot be made still runs
+        let live = match self.link.live_publisher(&self.info) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::warn!("no live view for this run: {e}");
+                None
+            }
+        };
         Ok(WorldDriver {
+            live,
+            live_gate: crate::live::FrameGate::new(self.opts.live_every),
             timeout: Duration::from_secs_f64(self.info.robot_timeout),
             period: Duration::from_secs_f64(1.0 / self.opts.rate),
             engine: Engine::new(self.scenario),
@@ -178,6 +191,9 @@ impl WorldStart {
 /// The world process's tick loop over an [`Engine`] of opaque messages.
 pub struct WorldDriver {
     engine: Engine<Raw>,
+    /// The live view's publisher (`swarmseg/live`) and which ticks it shows.
+    live: Option<LivePublisher>,
+    live_gate: crate::live::FrameGate,
     link: WorldLink,
     rec: Recorder,
     bridges: Bridges,
@@ -255,7 +271,26 @@ impl WorldDriver {
         if self.opts.mode == Mode::Lockstep && self.bridges.any() {
             self.await_bridge_reports(k)?;
         }
+        self.publish_live(k);
         Ok(())
+    }
+
+    /// 6. The live view gets tick `k` if its gate says so (reads the engine; never waits).
+    fn publish_live(&mut self, k: u64) {
+        let Some(live) = self.live.as_mut() else {
+            return;
+        };
+        if !self.live_gate.due(k, self.engine.is_done()) {
+            return;
+        }
+        let Some(mut frame) = swarmseg_world::live::LiveFrame::of_engine(&self.engine) else {
+            return;
+        };
+        if self.opts.mode == Mode::Realtime {
+            frame.late_actions = Some(self.late.iter().sum());
+            frame.late_per_robot = self.late.clone();
+        }
+        live.publish(k, &frame);
     }
 
     /// The engine applies the robot faults of tick `k`; the processes follow: a crashed robot
@@ -640,6 +675,8 @@ impl WorldDriver {
             rejected_by_reason: self.link.rejected.nonzero().collect(),
             bridges: BridgeStats::of(&self.bridges),
             robot_pids: self.pids.clone(),
+            live_frames_published: self.live.as_ref().map_or(0, |l| l.sent),
+            live_frames_dropped: self.live.as_ref().map_or(0, |l| l.dropped),
         }
     }
 }

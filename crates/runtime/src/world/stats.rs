@@ -25,6 +25,9 @@ pub struct RuntimeStats {
     #[serde(flatten)]
     pub bridges: Option<BridgeStats>,
     pub robot_pids: Vec<u32>,
+    /// Live-view frames the world published, and those it dropped (no free sample).
+    pub live_frames_published: u64,
+    pub live_frames_dropped: u64,
 }
 
 /// How late actions arrived in real-time mode, in constant memory: bins 1 % wide on a log scale

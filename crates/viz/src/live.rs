@@ -1,0 +1,178 @@
+//! The live page of `swarmseg run --live` / `sim --live` / `watch`: the same drawing as
+//! `report.html` (both include `scene.js`), fed by Server-Sent Events instead of embedded
+//! data. [`LiveView`] turns the runtime's [`LiveFrame`]s into the JSON the page draws; the
+//! HTTP side is the launcher's.
+
+use crate::VizError;
+use crate::data::{Robot, ScenarioInfo, fit_circle_center, group_discs};
+use crate::palette::{self, group_hex};
+use crate::report::{SCENE_JS, escape, fill, hex, q};
+use serde_json::{Value, json};
+use std::path::Path;
+use swarmseg_world::live::{LiveFrame, TRAFFIC_NAMES};
+
+const TEMPLATE: &str = include_str!("live.html");
+
+/// Positions on the wire are integers in this many metres (0.1 mm).
+const UNIT: f64 = 1e-4;
+
+/// What the live page needs of a run that does not change while it runs.
+#[derive(Clone, Debug)]
+pub struct LiveView {
+    info: ScenarioInfo,
+    columns: Vec<String>,
+    radius_column: Option<usize>,
+    bridged: Vec<u32>,
+    robots: usize,
+    groups: usize,
+    lvl_unit: f64,
+    title: String,
+}
+
+impl LiveView {
+    /// The view of a run with scenario `scenario_toml` (its resolved `scenario.toml`, read
+    /// from `path`), the controller's trajectory `columns` and the bridged robots.
+    pub fn new(
+        scenario_toml: &str,
+        path: &Path,
+        columns: &[&str],
+        bridged: Vec<u32>,
+        run_label: &str,
+    ) -> Result<Self, VizError> {
+        let info = ScenarioInfo::parse(scenario_toml, path)?;
+        let robots = info.group_sizes.iter().map(|&s| s as usize).sum();
+        let groups = info.group_sizes.len().max(1);
+        let title = format!(
+            "{} — {robots} robots, {groups} groups — {run_label}",
+            info.name
+        );
+        Ok(Self {
+            lvl_unit: info.d.unwrap_or(UNIT),
+            radius_column: columns.iter().position(|c| *c == "radius"),
+            columns: columns.iter().map(|c| c.to_string()).collect(),
+            bridged,
+            robots,
+            groups,
+            title,
+            info,
+        })
+    }
+
+    /// The page (HTML with its script; it connects to `/events` of the server it came from).
+    pub fn page(&self) -> String {
+        fill(
+            TEMPLATE,
+            &[
+                ("TITLE", &escape(&self.title)),
+                ("SCENE_JS", SCENE_JS),
+            ],
+        )
+    }
+
+    /// The `meta` event: the fixed data `scene.js` draws with.
+    pub fn meta(&self) -> Value {
+        json!({
+            "title": self.title,
+            "name": self.info.name,
+            "n": self.robots,
+            "groups": vec![0u16; self.robots],
+            "palette": (0..self.groups).map(group_hex).collect::<Vec<_>>(),
+            "colors": { "circle": hex(palette::CIRCLE), "link": hex(palette::LINK) },
+            "unit": UNIT,
+            "lvl_unit": self.lvl_unit,
+            "d": self.info.d,
+            "comm": self.info.comm_radius,
+            "ref": self.info.reference_point,
+            "bridged": self.bridged,
+            "discs": self.info.group_discs,
+            "columns": self.columns,
+            "steps": self.info.steps,
+            "traffic": TRAFFIC_NAMES,
+        })
+    }
+
+    /// A `frame` event: frame `f` in the page's units, with its metrics.
+    pub fn frame(&self, f: &LiveFrame) -> Value {
+        let n = f.x.len();
+        let ncols = self.columns.len();
+        let radius = |i: usize| {
+            self.radius_column
+                .and_then(|c| f.columns.get(i * ncols + c).copied())
+                .unwrap_or(f64::NAN)
+        };
+        let mut pos = Vec::with_capacity(2 * n);
+        let mut robots = Vec::with_capacity(n);
+        for i in 0..n {
+            pos.push(q(UNIT, f.x[i]));
+            pos.push(q(UNIT, f.y[i]));
+            if f.x[i].is_finite() && f.y[i].is_finite() {
+                robots.push(Robot {
+                    id: i as u32,
+                    group: f.groups[i],
+                    x: f.x[i] as f32,
+                    y: f.y[i] as f32,
+                    z: f.z.get(i).copied().unwrap_or(0.0) as f32,
+                    r: radius(i) as f32,
+                });
+            }
+        }
+        let lvl = self.radius_column.map(|_| {
+            (0..n)
+                .map(|i| {
+                    let r = radius(i);
+                    if r.is_finite() && r > 0.0 {
+                        (r / self.lvl_unit).round() as i64
+                    } else {
+                        0
+                    }
+                })
+                .collect::<Vec<_>>()
+        });
+        let center = match (self.info.reference_point, lvl.is_some()) {
+            (Some(p), _) => Some(p),
+            (None, true) => fit_circle_center(&robots),
+            (None, false) => None,
+        };
+        let discs = self.info.group_discs.then(|| {
+            group_discs(&robots)
+                .iter()
+                .map(|d| {
+                    json!([
+                        d.group,
+                        q(UNIT, d.centre[0]),
+                        q(UNIT, d.centre[1]),
+                        q(UNIT, d.radius)
+                    ])
+                })
+                .collect::<Vec<_>>()
+        });
+        let num = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
+        let cols: Vec<Vec<Value>> = (0..n)
+            .map(|i| {
+                (0..ncols)
+                    .map(|c| num(f.columns.get(i * ncols + c).copied().unwrap_or(f64::NAN)))
+                    .collect()
+            })
+            .collect();
+        json!({
+            "tick": f.tick,
+            "time": num(f.time),
+            "pos": pos,
+            "groups": f.groups,
+            "alive": f.alive,
+            "lvl": lvl,
+            "center": center,
+            "discs": discs,
+            "cols": cols,
+            "inbox": f.inbox,
+            "late": if f.late_per_robot.is_empty() { Value::Null } else { json!(f.late_per_robot) },
+            "m": {
+                "segregation_error": num(f.segregation_error),
+                "information_fraction": num(f.information_fraction),
+                "alive": f.alive_count,
+                "traffic": f.traffic,
+                "late_actions": f.late_actions,
+            },
+        })
+    }
+}
