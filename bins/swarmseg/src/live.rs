@@ -291,7 +291,7 @@ impl Drop for LiveServer {
             let _ = a.join();
         }
         // browsers' writers end when their queues' senders go
-        self.shared.clients.lock().expect("clients lock").clear();
+        self.shared.clients.lock().unwrap_or_else(|p| p.into_inner()).clear();
         if let Some(h) = self.hub.take() {
             // feeds cloned into a relay are dropped before the server by its owner
             let _ = h.join();
@@ -303,26 +303,34 @@ impl Drop for LiveServer {
 fn hub(rx: Receiver<LiveFrame>, view: &LiveView, shared: &Shared) {
     while let Ok(f) = rx.recv() {
         let event = sse("frame", &view.frame(&f).to_string());
-        *shared.latest.lock().expect("latest lock") = Some(event.clone());
+        *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(event.clone());
         send_all(shared, &event);
     }
 }
 
 fn send_all(shared: &Shared, event: &Arc<str>) {
     let c = &shared.counters;
-    let mut clients = shared.clients.lock().expect("clients lock");
-    clients.retain(|cl| match cl.tx.try_send(event.clone()) {
-        Ok(()) => {
-            let d = cl.depth.fetch_add(1, Ordering::Relaxed) + 1;
-            c.max_queued.fetch_max(d, Ordering::Relaxed);
-            c.queued.fetch_add(1, Ordering::Relaxed);
-            true
+    let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
+    clients.retain(|cl| {
+        // counted before the send, so that the writer's decrement always comes after
+        let d = cl.depth.fetch_add(1, Ordering::Relaxed).saturating_add(1);
+        match cl.tx.try_send(event.clone()) {
+            Ok(()) => {
+                c.max_queued.fetch_max(d, Ordering::Relaxed);
+                c.queued.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(e) => {
+                cl.depth.fetch_sub(1, Ordering::Relaxed);
+                match e {
+                    TrySendError::Full(_) => {
+                        c.dropped_clients.fetch_add(1, Ordering::Relaxed);
+                        true
+                    }
+                    TrySendError::Disconnected(_) => false,
+                }
+            }
         }
-        Err(TrySendError::Full(_)) => {
-            c.dropped_clients.fetch_add(1, Ordering::Relaxed);
-            true
-        }
-        Err(TrySendError::Disconnected(_)) => false,
     });
 }
 
@@ -398,9 +406,9 @@ fn stream(req: tiny_http::Request, shared: &Arc<Shared>) {
     let mut first: Vec<Arc<str>> = Vec::new();
     {
         // registered under the lock, so no event falls between `latest` and the queue
-        let mut clients = shared.clients.lock().expect("clients lock");
-        first.extend(shared.latest.lock().expect("latest lock").iter().cloned());
-        first.extend(shared.closing.lock().expect("closing lock").iter().cloned());
+        let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
+        first.extend(shared.latest.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned());
+        first.extend(shared.closing.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned());
         clients.push(Client {
             tx,
             depth: depth.clone(),
