@@ -8,6 +8,10 @@
 //! So each check is one plain Chromium run: `--dump-dom` to read that state, `--screenshot` to
 //! read the pixels. No driver, no network.
 //!
+//! The live page (`swarmseg run --live`) is checked the same way against a real-time run:
+//! the page's test hook `?frames=N` closes its event stream after N frames, so a headless
+//! Chromium with a virtual-time budget finishes once it has drawn them.
+//!
 //! Needs `/usr/bin/chromium` (Debian package `chromium`; `SWARMSEG_CHROMIUM` overrides the
 //! path). Without it the test prints why and passes, unless `SWARMSEG_REQUIRE_BROWSER` is set
 //! (CI sets it), in which case it fails.
@@ -199,7 +203,11 @@ fn screenshot(bin: &Path, work: &Path, url: &str, name: &str) -> Shot {
         &[format!("--screenshot={}", png_path.display())],
         &log,
     );
-    let f = std::io::BufReader::new(std::fs::File::open(&png_path).expect("screenshot written"));
+    read_png(&png_path)
+}
+
+fn read_png(png_path: &Path) -> Shot {
+    let f = std::io::BufReader::new(std::fs::File::open(png_path).expect("screenshot written"));
     let mut reader = png::Decoder::new(f).read_info().expect("png header");
     let mut buf = vec![0; reader.output_buffer_size().expect("png size")];
     let info = reader.next_frame(&mut buf).expect("png data");
@@ -389,5 +397,137 @@ setTimeout(function () {
     );
 
     // Kept (with the screenshots and dumped DOMs) for inspection when an assertion fails.
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Kills (by pid, SIGINT then SIGKILL) the run a test started, if it is still running when the
+/// test ends, and reaps it.
+struct Reap(std::process::Child);
+
+impl Drop for Reap {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            common::kill(self.0.id(), libc::SIGINT);
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = self.0.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// The live page's state after `frames` frames: (tick, last value of the error plot, canvas).
+fn live_state(bin: &Path, work: &Path, url: &str, frames: u32) -> (u64, f64, [i64; 4]) {
+    let out = work.join(format!("live-dom-{frames}.html"));
+    run_chromium(
+        bin,
+        work,
+        &format!("{url}?frames={frames}"),
+        &["--dump-dom".into(), "--virtual-time-budget=60000".into()],
+        &out,
+    );
+    let dom = std::fs::read_to_string(&out).expect("read dom");
+    let i = dom.find("<body").expect("dumped DOM has a <body>");
+    let tag = &dom[i..i + dom[i..].find('>').expect("end of <body>")];
+    let c: Vec<i64> = attr(tag, "data-canvas")
+        .split(',')
+        .map(|v| v.parse().expect("canvas number"))
+        .collect();
+    (
+        attr(tag, "data-tick").parse().expect("tick"),
+        attr(tag, "data-error").parse().expect("error"),
+        [c[0], c[1], c[2], c[3]],
+    )
+}
+
+fn live_screenshot(bin: &Path, work: &Path, url: &str, frames: u32) -> (Shot, PathBuf) {
+    let png = work.join(format!("live-{frames}.png"));
+    run_chromium(
+        bin,
+        work,
+        &format!("{url}?frames={frames}"),
+        &[
+            format!("--screenshot={}", png.display()),
+            "--virtual-time-budget=60000".into(),
+        ],
+        &work.join(format!("live-{frames}.stdout")),
+    );
+    (read_png(&png), png)
+}
+
+/// `swarmseg run --mode realtime --live` serves a page that draws the swarm as it moves: two
+/// loads some frames apart draw different pictures, every group in its colour, and the error
+/// plot's last value is the run's `metrics.csv` value at the tick drawn. Writes the screenshot
+/// of docs/visualization.md ("Live") to `docs/img/live.png`.
+#[test]
+fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
+    let Some(bin) = chromium() else { return };
+    let dir = unique_dir("live");
+    let work = dir.join("chromium");
+    std::fs::create_dir_all(&work).expect("work dir");
+    let runtime = dir.join("runtime");
+    let out = dir.join("run");
+    let run_id = format!("browser-live-{}", std::process::id());
+    let mut c = Command::new(common::swarmseg());
+    c.args(["run", "-q", "--mode", "realtime", "--steps", "6000", "--record-every", "1"])
+        .args(["--out", out.to_str().unwrap(), "--run-id", &run_id])
+        .args(["--live-linger", "0", "--live", "0"])
+        .env("SWARMSEG_RUNTIME_DIR", &runtime)
+        .stdin(Stdio::null());
+    let live = common::spawn_live(c, 120);
+    let url = live.url.clone();
+    let stdout = live.stdout;
+    let stderr = live.stderr;
+    let mut run = Reap(live.child);
+
+    let (early, _) = live_screenshot(&bin, &work, &url, 3);
+    let (tick, error, rect) = live_state(&bin, &work, &url, 10);
+    let (later, later_png) = live_screenshot(&bin, &work, &url, 60);
+    assert!(
+        rect[0] >= 0 && rect[1] >= 0 && rect[0] + rect[2] <= WINDOW.0 as i64,
+        "canvas {rect:?} outside the window"
+    );
+    let changed = early.differing(&later, rect);
+    assert!(
+        changed > 200,
+        "the live picture did not change between two loads ({changed} pixels differ)"
+    );
+    for k in 0..3 {
+        let n = later.pixels_of(group_rgb(k), rect).len();
+        assert!(n > 50, "group {k} is not drawn in its colour ({n} pixels)");
+    }
+    // the picture of the docs
+    let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/img/live.png");
+    std::fs::copy(&later_png, &docs).expect("copy the screenshot into docs/img");
+
+    // end the run (our child, by pid) and compare with what it recorded
+    common::kill(run.0.id(), libc::SIGINT);
+    let st = common::wait_with_watchdog(&mut run.0, 120);
+    let (o, e) = (stdout.join().unwrap(), stderr.join().unwrap());
+    assert!(
+        st.code() == Some(130) || st.success(),
+        "the run failed ({st}): {o}\n{e}"
+    );
+    let metrics = std::fs::read_to_string(out.join("metrics.csv")).expect("metrics.csv");
+    let mut lines = metrics.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == "segregation_error")
+        .expect("segregation_error column");
+    let row = lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .find(|f| f[0] == tick.to_string())
+        .unwrap_or_else(|| panic!("metrics.csv has no row of tick {tick}"));
+    let recorded: f64 = row[col].parse().expect("a number");
+    assert!(
+        (recorded - error).abs() <= 1e-12 * recorded.abs().max(1.0),
+        "the live error plot ends at {error} at tick {tick}, metrics.csv says {recorded}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

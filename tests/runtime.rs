@@ -687,3 +687,97 @@ fn lockstep_run_of_the_estimator_with_communication_rounds_equals_sim() {
         assert!(s["messages"]["sent"].as_u64().unwrap() > 0);
     }
 }
+
+/// The numbers of the launcher's closing `live view: …` line: frames offered, dropped before
+/// the server, dropped for browsers behind, largest browser queue.
+fn live_counters(stdout: &str) -> [u64; 4] {
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("live view: ") && l.contains("frames offered"))
+        .unwrap_or_else(|| panic!("no live view summary in:\n{stdout}"));
+    let nums: Vec<u64> = line
+        .split(|c: char| !c.is_ascii_digit())
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().unwrap())
+        .collect();
+    [nums[0], nums[1], nums[2], nums[3]]
+}
+
+/// `--live` only reads the engine: a lockstep `run` and a `sim` with a browser-like client
+/// attached write the bits of a `sim` without it.
+#[test]
+fn lockstep_run_and_sim_with_live_write_the_bits_of_sim_without_it() {
+    let rt = unique_dir("rt-live-eq");
+    let args = ["--groups", "4,4,4", "--steps", "3000", "--seed", "5"];
+    let plain = unique_dir("sim-plain");
+    let mut a = vec!["sim", "-q", "--no-viz", "--out", plain.to_str().unwrap()];
+    a.extend_from_slice(&args);
+    let (st, _, err) = run_ok(cmd(&rt, &a), 120);
+    assert!(st.success(), "{err}");
+    for sub in ["sim", "run"] {
+        let out = unique_dir(&format!("{sub}-live"));
+        let mut a = vec![sub, "-q", "--no-viz", "--out", out.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        a.extend_from_slice(&["--live-linger", "0", "--live", "0"]);
+        let mut live = spawn_live(cmd(&rt, &a), 60);
+        let reader = {
+            let s = open_events(&live.url);
+            std::thread::spawn(move || count_events(s, 120))
+        };
+        let st = wait_with_watchdog(&mut live.child, 300);
+        let stdout = live.stdout.join().unwrap();
+        let err = live.stderr.join().unwrap();
+        assert!(st.success(), "{sub} --live failed: {stdout}\n{err}");
+        let events = reader.join().unwrap();
+        assert_eq!(events.get("meta"), Some(&1), "{sub}: {events:?}");
+        assert!(events.contains_key("end"), "{sub}: no end event: {events:?}");
+        let [offered, ..] = live_counters(&stdout);
+        assert!(offered > 0, "{sub}: the live view got no frame\n{stdout}");
+        for f in ["trajectory.csv", "metrics.csv"] {
+            let a = std::fs::read(plain.join(f)).unwrap();
+            let b = std::fs::read(out.join(f)).unwrap();
+            assert!(a == b, "{sub} --live: {f} differs from sim without --live");
+        }
+    }
+}
+
+/// A browser that sends its request and never reads: frames for it are dropped (counted), its
+/// queue stays within its bound, the run ends on its own, and a second browser that reads gets
+/// the frames and the end.
+#[test]
+fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() {
+    let rt = unique_dir("rt-live-slow");
+    let out = unique_dir("sim-live-slow");
+    // 1000 robots: ~45 kB frames fill the stalled socket's buffers within a few seconds
+    let a = [
+        "sim", "-q", "--no-viz", "--out", out.to_str().unwrap(), "--groups", "334,333,333",
+        "--steps", "3000", "--live-linger", "0", "--live", "0",
+    ];
+    let mut live = spawn_live(cmd(&rt, &a), 60);
+    let stalled = open_events(&live.url);
+    let reader = {
+        let s = open_events(&live.url);
+        std::thread::spawn(move || count_events(s, 300))
+    };
+    let st = wait_with_watchdog(&mut live.child, 300);
+    let stdout = live.stdout.join().unwrap();
+    let err = live.stderr.join().unwrap();
+    assert!(st.success(), "{stdout}\n{err}");
+    let [offered, _, dropped_for_browsers, largest_queue] = live_counters(&stdout);
+    assert!(
+        dropped_for_browsers > 0,
+        "no frame was dropped for the browser that never reads ({offered} offered): {stdout}"
+    );
+    // 8 queued, and at most one more counted while its writer takes it off the queue
+    assert!(
+        largest_queue <= 9,
+        "a browser's queue grew past its bound of 8: {largest_queue}"
+    );
+    let events = reader.join().unwrap();
+    assert!(
+        events.get("frame").copied().unwrap_or(0) > 0 && events.contains_key("end"),
+        "the reading browser was held up by the stalled one: {events:?}"
+    );
+    drop(stalled);
+    assert_eq!(summary(&out)["ticks_run"], 3000);
+}

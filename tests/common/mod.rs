@@ -203,3 +203,94 @@ pub fn small_run(dir: &Path) -> Vec<(u16, f64, f64)> {
         .map(|(s, g)| (*g, s.position.x, s.position.y))
         .collect()
 }
+
+/// A child started with `--live 0`: the address its live view printed, and its output so far.
+pub struct LiveChild {
+    pub child: Child,
+    /// `http://127.0.0.1:PORT/`
+    pub url: String,
+    pub stdout: std::thread::JoinHandle<String>,
+    pub stderr: std::thread::JoinHandle<String>,
+}
+
+/// Spawn `c` (which has `--live 0`) and wait, at most `secs`, for its `live view: URL` line.
+pub fn spawn_live(mut c: Command, secs: u64) -> LiveChild {
+    use std::io::BufRead as _;
+    let mut child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = child.stdout.take().unwrap();
+    let err = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel::<String>();
+    let stderr = std::thread::spawn(move || {
+        let mut all = String::new();
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            if let Some(u) = line.strip_prefix("live view: http://") {
+                let _ = tx.send(format!("http://{u}"));
+            }
+            all.push_str(&line);
+            all.push('\n');
+        }
+        all
+    });
+    let stdout = std::thread::spawn(move || {
+        let mut s = String::new();
+        std::io::Read::read_to_string(&mut out, &mut s).ok();
+        s
+    });
+    let url = match rx.recv_timeout(Duration::from_secs(secs)) {
+        Ok(u) => u,
+        Err(_) => {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!(
+                "no `live view:` line within {secs} s; stderr:\n{}",
+                stderr.join().unwrap_or_default()
+            );
+        }
+    };
+    LiveChild {
+        child,
+        url,
+        stdout,
+        stderr,
+    }
+}
+
+/// `host:port` of a `http://host:port/` url.
+pub fn host_port(url: &str) -> String {
+    url.trim_start_matches("http://").trim_end_matches('/').to_string()
+}
+
+/// Open `/events` of a live view; the request is sent, nothing is read.
+pub fn open_events(url: &str) -> std::net::TcpStream {
+    use std::io::Write as _;
+    let mut s = std::net::TcpStream::connect(host_port(url)).unwrap();
+    write!(
+        s,
+        "GET /events HTTP/1.1\r\nHost: {}\r\nAccept: text/event-stream\r\n\r\n",
+        host_port(url)
+    )
+    .unwrap();
+    s
+}
+
+/// Read an event stream to its end (or `secs`); returns how many `event: NAME` lines it had.
+pub fn count_events(mut s: std::net::TcpStream, secs: u64) -> std::collections::BTreeMap<String, u64> {
+    use std::io::BufRead as _;
+    s.set_read_timeout(Some(Duration::from_secs(secs))).unwrap();
+    let _ = std::io::Write::flush(&mut s);
+    let mut counts = std::collections::BTreeMap::new();
+    for line in std::io::BufReader::new(s).lines() {
+        let Ok(line) = line else { break };
+        if let Some(name) = line.strip_prefix("event: ") {
+            *counts.entry(name.to_string()).or_insert(0) += 1;
+            if name == "report" || name == "end" && counts.contains_key("report") {
+                break;
+            }
+        }
+    }
+    counts
+}

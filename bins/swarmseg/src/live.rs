@@ -254,10 +254,12 @@ impl LiveServer {
         let c = &self.shared.counters;
         format!(
             "live view: {} frames offered, {} dropped before the server (it was behind), {} \
-             dropped for browsers that were behind; {} browser connection(s)",
+             dropped for browsers that were behind (largest browser queue {} of {CLIENT_QUEUE}); \
+             {} browser connection(s)",
             c.offered.load(Ordering::Relaxed),
             c.dropped_feed.load(Ordering::Relaxed),
             c.dropped_clients.load(Ordering::Relaxed),
+            c.max_queued.load(Ordering::Relaxed),
             c.clients_total.load(Ordering::Relaxed),
         )
     }
@@ -465,7 +467,7 @@ pub fn relay(info: RunInfo, feed: LiveFeed, stop: Arc<AtomicBool>, who: &str) ->
             // would leave files behind
             if sub.is_none()
                 && !stopping
-                && last_try.is_none_or(|t| t.elapsed() > Duration::from_millis(200))
+                && last_try.is_none_or(|t| t.elapsed() > Duration::from_millis(50))
                 && info.is_live()
             {
                 last_try = Some(Instant::now());
