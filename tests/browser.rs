@@ -445,16 +445,29 @@ fn live_state(bin: &Path, work: &Path, url: &str, frames: u32) -> (u64, f64, [i6
     )
 }
 
-fn live_screenshot(bin: &Path, work: &Path, url: &str, frames: u32) -> (Shot, PathBuf) {
+/// A screenshot after `frames` frames (`query`: more of the page's URL query; `window`: a
+/// `--window-size` other than [`WINDOW`]).
+fn live_screenshot(
+    bin: &Path,
+    work: &Path,
+    url: &str,
+    frames: u32,
+    query: &str,
+    window: Option<(u32, u32)>,
+) -> (Shot, PathBuf) {
     let png = work.join(format!("live-{frames}.png"));
+    let mut extra = vec![
+        format!("--screenshot={}", png.display()),
+        "--virtual-time-budget=60000".into(),
+    ];
+    if let Some((w, h)) = window {
+        extra.push(format!("--window-size={w},{h}")); // the last --window-size wins
+    }
     run_chromium(
         bin,
         work,
-        &format!("{url}?frames={frames}"),
-        &[
-            format!("--screenshot={}", png.display()),
-            "--virtual-time-budget=60000".into(),
-        ],
+        &format!("{url}?frames={frames}{query}"),
+        &extra,
         &work.join(format!("live-{frames}.stdout")),
     );
     (read_png(&png), png)
@@ -485,9 +498,9 @@ fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
     let stderr = live.stderr;
     let mut run = Reap(live.child);
 
-    let (early, _) = live_screenshot(&bin, &work, &url, 3);
+    let (early, _) = live_screenshot(&bin, &work, &url, 3, "", None);
     let (tick, error, rect) = live_state(&bin, &work, &url, 10);
-    let (later, later_png) = live_screenshot(&bin, &work, &url, 60);
+    let (later, _) = live_screenshot(&bin, &work, &url, 40, "", None);
     assert!(
         rect[0] >= 0 && rect[1] >= 0 && rect[0] + rect[2] <= WINDOW.0 as i64,
         "canvas {rect:?} outside the window"
@@ -501,9 +514,10 @@ fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
         let n = later.pixels_of(group_rgb(k), rect).len();
         assert!(n > 50, "group {k} is not drawn in its colour ({n} pixels)");
     }
-    // the picture of the docs
+    // the picture of the docs: the whole page, following robot 7
+    let (_, docs_png) = live_screenshot(&bin, &work, &url, 90, "&follow=7", Some((1280, 1330)));
     let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/img/live.png");
-    std::fs::copy(&later_png, &docs).expect("copy the screenshot into docs/img");
+    std::fs::copy(&docs_png, &docs).expect("copy the screenshot into docs/img");
 
     // end the run (our child, by pid) and compare with what it recorded
     common::kill(run.0.id(), libc::SIGINT);

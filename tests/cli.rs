@@ -210,3 +210,39 @@ fn batch_fig_5_1_writes_one_row_per_run_and_the_overlap_series() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--runs"), "{err}");
 }
+
+/// `--live` on a port already taken, or with something that is not a port, is bad input:
+/// exit 2, naming the flag, the value and why, before any tick runs.
+#[test]
+fn live_on_a_taken_port_or_a_bad_port_is_refused_with_the_flag() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = taken.local_addr().unwrap().port().to_string();
+    let out = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("cli-live-taken-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let (code, _, err) = sim(&[
+        "sim",
+        "--steps",
+        "10",
+        "-q",
+        "--no-viz",
+        "--force",
+        "--out",
+        out.to_str().unwrap(),
+        "--live",
+        &port,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--live") && err.contains(&port) && err.contains("cannot listen"),
+        "{err}"
+    );
+    assert!(
+        !out.join("summary.json").exists(),
+        "the run went on without its live view"
+    );
+    let (code, _, err) = sim(&["sim", "--steps", "10", "--live", "http"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--live takes a port number"), "{err}");
+    drop(taken);
+}

@@ -781,3 +781,41 @@ fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() 
     drop(stalled);
     assert_eq!(summary(&out)["ticks_run"], 3000);
 }
+
+/// `swarmseg watch RUN_ID` serves the live view of a run started without `--live`, and ends on
+/// its own (after telling its browsers) when the run ends.
+#[test]
+fn watch_attaches_to_a_run_started_without_live() {
+    let rt = unique_dir("rt-watch");
+    let out = unique_dir("run-watch");
+    let (mut run, info) = start_long_run(&rt, &out);
+    let id = info["run_id"].as_str().unwrap().to_string();
+    let mut watch = spawn_live(cmd(&rt, &["watch", &id, "--port", "0", "--linger", "0"]), 60);
+    let got = count_events_until(open_events(&watch.url), 60, 5);
+    assert_eq!(got.get("meta"), Some(&1), "{got:?}");
+    assert_eq!(got.get("frame"), Some(&5), "watch served no frames: {got:?}");
+    let ending = {
+        let s = open_events(&watch.url);
+        std::thread::spawn(move || count_events(s, 120))
+    };
+    kill(run.id(), libc::SIGINT);
+    let st = wait_with_watchdog(&mut run, 120);
+    assert_eq!(st.code(), Some(130));
+    let wst = wait_with_watchdog(&mut watch.child, 120);
+    let wout = watch.stdout.join().unwrap();
+    assert!(wst.success(), "watch did not end cleanly: {wout}");
+    assert!(wout.contains(&format!("run {id} ended")), "{wout}");
+    let ended = ending.join().unwrap();
+    assert!(ended.contains_key("end"), "the browser was not told: {ended:?}");
+    // nothing of the run is left in shared memory (the watcher's node included)
+    assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
+}
+
+/// `watch` of an id no run has is refused with the id and why.
+#[test]
+fn watch_of_an_unknown_run_is_refused() {
+    let rt = unique_dir("rt-watch-bad");
+    let (st, _, err) = run_ok(cmd(&rt, &["watch", "no-such-run", "--port", "0"]), 30);
+    assert_eq!(st.code(), Some(2), "{err}");
+    assert!(err.contains("RUN_ID") && err.contains("no-such-run"), "{err}");
+}

@@ -277,17 +277,27 @@ pub fn open_events(url: &str) -> std::net::TcpStream {
     s
 }
 
-/// Read an event stream to its end (or `secs`); returns how many `event: NAME` lines it had.
-pub fn count_events(mut s: std::net::TcpStream, secs: u64) -> std::collections::BTreeMap<String, u64> {
+/// Read an event stream to its end (or `secs` without a byte); returns how many `event: NAME`
+/// lines it had.
+pub fn count_events(s: std::net::TcpStream, secs: u64) -> std::collections::BTreeMap<String, u64> {
+    count_events_until(s, secs, u64::MAX)
+}
+
+/// [`count_events`], stopping after `frames` frame events (or a `report` event).
+pub fn count_events_until(
+    s: std::net::TcpStream,
+    secs: u64,
+    frames: u64,
+) -> std::collections::BTreeMap<String, u64> {
     use std::io::BufRead as _;
     s.set_read_timeout(Some(Duration::from_secs(secs))).unwrap();
-    let _ = std::io::Write::flush(&mut s);
     let mut counts = std::collections::BTreeMap::new();
     for line in std::io::BufReader::new(s).lines() {
         let Ok(line) = line else { break };
         if let Some(name) = line.strip_prefix("event: ") {
-            *counts.entry(name.to_string()).or_insert(0) += 1;
-            if name == "report" || name == "end" && counts.contains_key("report") {
+            let n = counts.entry(name.to_string()).or_insert(0);
+            *n += 1;
+            if name == "report" || (name == "frame" && *n >= frames) {
                 break;
             }
         }

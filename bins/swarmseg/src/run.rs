@@ -107,11 +107,13 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     check_flags(&a)?;
     let launch = launch_plan(&a, &scenario)?;
     let dir = common::run_dir(&a.common, &scenario)?;
+    let run_id = claim_run_id(a.run_id.as_deref())?;
+    // before anything is written: a port in use leaves only the claimed, empty directory
+    let live = crate::live::start(&a.common.live, &scenario, &dir, &format!("run {run_id}"))?;
     std::fs::write(dir.join("scenario.toml"), scenario.file.to_toml())
         .with_context(|| common::context_dir(&dir))?;
     let dir = dir.canonicalize()?;
     raise_fd_limit();
-    let run_id = claim_run_id(a.run_id.as_deref())?;
     if !a.common.quiet {
         console::note(format_args!("run id: {run_id}"));
     }
@@ -125,13 +127,6 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
         robot_timeout: a.robot_timeout,
     };
     info.write()?;
-    let live = match crate::live::start(&a.common.live, &scenario, &dir, &format!("run {}", info.run_id)) {
-        Ok(l) => l,
-        Err(e) => {
-            info.remove();
-            return Err(e);
-        }
-    };
     // the world publishes frames on the run's `swarmseg/live` service; a thread relays them
     let relay_stop = Arc::new(AtomicBool::new(false));
     let relay = live.as_ref().map(|l| {

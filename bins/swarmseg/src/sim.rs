@@ -12,8 +12,9 @@ use swarmseg_world::sim::AnySim;
 pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let scenario = common::load_scenario(&a)?;
     let dir = common::run_dir(&a, &scenario)?;
-    let mut rec = Recorder::for_scenario(&dir, &scenario)?;
+    // before the recorder: a port in use leaves nothing but the claimed, empty directory
     let live = crate::live::start(&a.live, &scenario, &dir, "sim")?;
+    let mut rec = Recorder::for_scenario(&dir, &scenario)?;
     let feed = live.as_ref().map(|l| l.feed());
     let mut gate = FrameGate::new(a.live.live_every);
     let steps = scenario.steps;
