@@ -487,11 +487,20 @@ fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
     let out = dir.join("run");
     let run_id = format!("browser-live-{}", std::process::id());
     let mut c = Command::new(common::swarmseg());
-    c.args(["run", "-q", "--mode", "realtime", "--steps", "6000", "--record-every", "1"])
-        .args(["--out", out.to_str().unwrap(), "--run-id", &run_id])
-        .args(["--live-linger", "0", "--live", "0"])
-        .env("SWARMSEG_RUNTIME_DIR", &runtime)
-        .stdin(Stdio::null());
+    c.args([
+        "run",
+        "-q",
+        "--mode",
+        "realtime",
+        "--steps",
+        "6000",
+        "--record-every",
+        "1",
+    ])
+    .args(["--out", out.to_str().unwrap(), "--run-id", &run_id])
+    .args(["--live-linger", "0", "--live", "0"])
+    .env("SWARMSEG_RUNTIME_DIR", &runtime)
+    .stdin(Stdio::null());
     let live = common::spawn_live(c, 120);
     let url = live.url.clone();
     let stdout = live.stdout;

@@ -730,7 +730,10 @@ fn lockstep_run_and_sim_with_live_write_the_bits_of_sim_without_it() {
         assert!(st.success(), "{sub} --live failed: {stdout}\n{err}");
         let events = reader.join().unwrap();
         assert_eq!(events.get("meta"), Some(&1), "{sub}: {events:?}");
-        assert!(events.contains_key("end"), "{sub}: no end event: {events:?}");
+        assert!(
+            events.contains_key("end"),
+            "{sub}: no end event: {events:?}"
+        );
         let [offered, ..] = live_counters(&stdout);
         assert!(offered > 0, "{sub}: the live view got no frame\n{stdout}");
         for f in ["trajectory.csv", "metrics.csv"] {
@@ -750,8 +753,19 @@ fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() 
     let out = unique_dir("sim-live-slow");
     // 1000 robots: ~45 kB frames fill the stalled socket's buffers within a few seconds
     let a = [
-        "sim", "-q", "--no-viz", "--out", out.to_str().unwrap(), "--groups", "334,333,333",
-        "--steps", "3000", "--live-linger", "0", "--live", "0",
+        "sim",
+        "-q",
+        "--no-viz",
+        "--out",
+        out.to_str().unwrap(),
+        "--groups",
+        "334,333,333",
+        "--steps",
+        "3000",
+        "--live-linger",
+        "0",
+        "--live",
+        "0",
     ];
     let mut live = spawn_live(cmd(&rt, &a), 60);
     let stalled = open_events(&live.url);
@@ -790,10 +804,17 @@ fn watch_attaches_to_a_run_started_without_live() {
     let out = unique_dir("run-watch");
     let (mut run, info) = start_long_run(&rt, &out);
     let id = info["run_id"].as_str().unwrap().to_string();
-    let mut watch = spawn_live(cmd(&rt, &["watch", &id, "--port", "0", "--linger", "0"]), 60);
+    let mut watch = spawn_live(
+        cmd(&rt, &["watch", &id, "--port", "0", "--linger", "0"]),
+        60,
+    );
     let got = count_events_until(open_events(&watch.url), 60, 5);
     assert_eq!(got.get("meta"), Some(&1), "{got:?}");
-    assert_eq!(got.get("frame"), Some(&5), "watch served no frames: {got:?}");
+    assert_eq!(
+        got.get("frame"),
+        Some(&5),
+        "watch served no frames: {got:?}"
+    );
     let ending = {
         let s = open_events(&watch.url);
         std::thread::spawn(move || count_events(s, 120))
@@ -806,7 +827,10 @@ fn watch_attaches_to_a_run_started_without_live() {
     assert!(wst.success(), "watch did not end cleanly: {wout}");
     assert!(wout.contains(&format!("run {id} ended")), "{wout}");
     let ended = ending.join().unwrap();
-    assert!(ended.contains_key("end"), "the browser was not told: {ended:?}");
+    assert!(
+        ended.contains_key("end"),
+        "the browser was not told: {ended:?}"
+    );
     // nothing of the run is left in shared memory (the watcher's node included)
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
 }
@@ -817,5 +841,8 @@ fn watch_of_an_unknown_run_is_refused() {
     let rt = unique_dir("rt-watch-bad");
     let (st, _, err) = run_ok(cmd(&rt, &["watch", "no-such-run", "--port", "0"]), 30);
     assert_eq!(st.code(), Some(2), "{err}");
-    assert!(err.contains("RUN_ID") && err.contains("no-such-run"), "{err}");
+    assert!(
+        err.contains("RUN_ID") && err.contains("no-such-run"),
+        "{err}"
+    );
 }

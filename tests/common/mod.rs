@@ -261,7 +261,9 @@ pub fn spawn_live(mut c: Command, secs: u64) -> LiveChild {
 
 /// `host:port` of a `http://host:port/` url.
 pub fn host_port(url: &str) -> String {
-    url.trim_start_matches("http://").trim_end_matches('/').to_string()
+    url.trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string()
 }
 
 /// Open `/events` of a live view; the request is sent, nothing is read.

@@ -220,7 +220,9 @@ impl LiveServer {
     }
 
     pub fn feed(&self) -> LiveFeed {
-        self.feed.clone().expect("the feed lives as long as the server")
+        self.feed
+            .clone()
+            .expect("the feed lives as long as the server")
     }
 
     fn broadcast(&self, event: Arc<str>) {
@@ -293,7 +295,11 @@ impl Drop for LiveServer {
             let _ = a.join();
         }
         // browsers' writers end when their queues' senders go
-        self.shared.clients.lock().unwrap_or_else(|p| p.into_inner()).clear();
+        self.shared
+            .clients
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clear();
         if let Some(h) = self.hub.take() {
             // feeds cloned into a relay are dropped before the server by its owner
             let _ = h.join();
@@ -409,8 +415,22 @@ fn stream(req: tiny_http::Request, shared: &Arc<Shared>) {
     {
         // registered under the lock, so no event falls between `latest` and the queue
         let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
-        first.extend(shared.latest.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned());
-        first.extend(shared.closing.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned());
+        first.extend(
+            shared
+                .latest
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .iter()
+                .cloned(),
+        );
+        first.extend(
+            shared
+                .closing
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .iter()
+                .cloned(),
+        );
         clients.push(Client {
             tx,
             depth: depth.clone(),

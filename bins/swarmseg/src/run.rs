@@ -129,9 +129,9 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     info.write()?;
     // the world publishes frames on the run's `swarmseg/live` service; a thread relays them
     let relay_stop = Arc::new(AtomicBool::new(false));
-    let relay = live.as_ref().map(|l| {
-        crate::live::relay(info.clone(), l.feed(), relay_stop.clone(), "swarmseg-live")
-    });
+    let relay = live
+        .as_ref()
+        .map(|l| crate::live::relay(info.clone(), l.feed(), relay_stop.clone(), "swarmseg-live"));
     // a second handler cannot be installed (a library caller has one): then nothing forwards
     let interrupt = Interrupt::install().unwrap_or_default();
     let pb = common::progress_bar(scenario.steps, a.common.quiet);

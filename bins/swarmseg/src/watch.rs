@@ -56,8 +56,13 @@ pub fn run(a: WatchArgs) -> anyhow::Result<ExitCode> {
         live_every: 1,
         live_linger: a.linger,
     };
-    let server = live::start(&args, &scenario, &info.run_dir, &format!("run {}", a.run_id))?
-        .context("the live view did not start")?;
+    let server = live::start(
+        &args,
+        &scenario,
+        &info.run_dir,
+        &format!("run {}", a.run_id),
+    )?
+    .context("the live view did not start")?;
     let interrupt = Interrupt::install().unwrap_or_default();
     let stop = Arc::new(AtomicBool::new(false));
     let relay = live::relay(info.clone(), server.feed(), stop.clone(), "swarmseg-watch");

@@ -29,7 +29,7 @@ pub fn live_service(node: &Node<ipc::Service>, create: bool) -> Result<PubSub, I
         .subscriber_max_buffer_size(4)
         .subscriber_max_borrowed_samples(1)
         .history_size(1)
-            .enable_safe_overflow(true);
+        .enable_safe_overflow(true);
     if create {
         ice!(b.open_or_create(), "live service")
     } else {

@@ -26,12 +26,16 @@ impl FrameGate {
         }
     }
 
-    /// Is tick `tick` shown? `final_tick`: the run's last tick, always shown.
+    /// Is tick `tick` shown now? `final_tick`: the run's last tick, always shown.
     pub fn due(&mut self, tick: u64, final_tick: bool) -> bool {
+        self.due_at(tick, final_tick, Instant::now())
+    }
+
+    /// [`FrameGate::due`] at wall-clock instant `now`.
+    pub fn due_at(&mut self, tick: u64, final_tick: bool, now: Instant) -> bool {
         if !final_tick && tick % self.every != 0 {
             return false;
         }
-        let now = Instant::now();
         if !final_tick && self.last.is_some_and(|l| now.duration_since(l) < MIN_GAP) {
             return false;
         }
@@ -46,13 +50,23 @@ mod tests {
 
     #[test]
     fn every_kth_tick_at_most_and_the_last_always() {
+        let t0 = Instant::now();
+        let ms = |m: u64| t0 + Duration::from_millis(m);
         let mut g = FrameGate::new(5);
-        assert!(g.due(0, false));
-        assert!(!g.due(3, false), "not a multiple of 5");
-        // tick 5 comes right after tick 0 on the wall clock: within the 30 fps gap
-        assert!(!g.due(5, false));
-        assert!(g.due(7, true), "the last tick is always shown");
-        std::thread::sleep(MIN_GAP);
-        assert!(g.due(10, false));
+        assert!(g.due_at(0, false, ms(0)));
+        assert!(!g.due_at(3, false, ms(100)), "not a multiple of 5");
+        assert!(
+            !g.due_at(5, false, ms(10)),
+            "within 1/30 s of the last frame"
+        );
+        assert!(g.due_at(10, false, ms(40)), "a multiple of 5, 40 ms later");
+        assert!(g.due_at(11, true, ms(41)), "the last tick is always shown");
+        // a fast run: every 5th tick comes 1 ms apart, so the clock decides
+        let mut g = FrameGate::new(5);
+        let shown = (0..1000u64).filter(|&k| g.due_at(k, false, ms(k))).count();
+        assert_eq!(
+            shown, 29,
+            "0, 35, 70, … ms: one frame per 35 ms (the first multiple of 5 ≥ 33.3 ms)"
+        );
     }
 }

@@ -948,4 +948,3 @@ mod tests {
         assert_eq!(run.circle_radii(&frame).len(), 3);
     }
 }
-

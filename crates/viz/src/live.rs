@@ -62,10 +62,7 @@ impl LiveView {
     pub fn page(&self) -> String {
         fill(
             TEMPLATE,
-            &[
-                ("TITLE", &escape(&self.title)),
-                ("SCENE_JS", SCENE_JS),
-            ],
+            &[("TITLE", &escape(&self.title)), ("SCENE_JS", SCENE_JS)],
         )
     }
 
@@ -174,5 +171,65 @@ impl LiveView {
                 "late_actions": f.late_actions,
             },
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(n: usize) -> LiveFrame {
+        LiveFrame {
+            tick: 7,
+            time: 0.14,
+            x: (0..n)
+                .map(|i| if i == 1 { f64::NAN } else { i as f64 })
+                .collect(),
+            y: vec![0.5; n],
+            z: vec![0.0; n],
+            groups: (0..n).map(|i| (i % 3) as u16).collect(),
+            alive: vec![true; n],
+            columns: (0..n).map(|i| 2.4 * (1 + i % 3) as f64).collect(),
+            inbox: vec![2; n],
+            segregation_error: 0.25,
+            information_fraction: 0.5,
+            alive_count: n as u32,
+            traffic: [15, 30, 1, 0, 0, 0, 0, 0],
+            late_actions: None,
+            late_per_robot: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_frame_is_drawn_in_the_replays_units_with_its_metrics() {
+        let toml = swarmseg_world::scenario::ScenarioFile::default_scenario().to_toml();
+        let v = LiveView::new(
+            &toml,
+            Path::new("scenario.toml"),
+            &["radius"],
+            vec![3],
+            "test",
+        )
+        .unwrap();
+        let meta = v.meta();
+        assert_eq!(meta["n"], 15);
+        assert_eq!(meta["bridged"], json!([3]));
+        let f = v.frame(&frame(15));
+        // positions in units of 1e-4 m; a robot not shown is null
+        assert_eq!(f["pos"][0], json!(0));
+        assert_eq!(f["pos"][1], json!(5000));
+        assert_eq!(f["pos"][2], Value::Null);
+        assert_eq!(f["pos"][4], json!(20000));
+        // circles: radii in units of d, about the reference point
+        assert_eq!(f["lvl"][0], json!(1));
+        assert_eq!(f["lvl"][2], json!(3));
+        assert_eq!(f["center"], json!([0.0, 0.0]));
+        assert_eq!(f["m"]["segregation_error"], json!(0.25));
+        assert_eq!(f["m"]["traffic"][2], json!(1));
+        assert_eq!(f["cols"][1][0], json!(4.8));
+        assert!(
+            v.page().contains("function SwarmsegScene"),
+            "scene.js is inlined"
+        );
     }
 }

@@ -242,6 +242,8 @@ mod tests {
             rejected_by_reason: Default::default(),
             bridges: None,
             robot_pids: vec![10, 11],
+            live_frames_published: 0,
+            live_frames_dropped: 0,
         }
     }
 
@@ -252,6 +254,8 @@ mod tests {
             "late_actions",
             "late_actions_per_robot",
             "late_fraction",
+            "live_frames_dropped",
+            "live_frames_published",
             "ready_seconds",
             "rejected_by_reason",
             "rejected_payloads",
