@@ -32,6 +32,8 @@ pub const DEFAULT_PORT: u16 = 8765;
 const FEED_QUEUE: usize = 4;
 /// Events waiting for one browser.
 const CLIENT_QUEUE: usize = 8;
+/// Metric points kept for browsers that connect late (every other one is dropped when full).
+const HISTORY: usize = 4000;
 /// Browsers streaming at once; more are refused (503).
 const MAX_CLIENTS: usize = 32;
 
@@ -119,6 +121,9 @@ struct Shared {
     clients: Mutex<Vec<Client>>,
     /// The newest frame event, for a browser that connects between frames.
     latest: Mutex<Option<Arc<str>>>,
+    /// Every frame's tick and metrics so far (thinned to at most [`HISTORY`]), so that a
+    /// browser that connects late plots the run from its start.
+    history: Mutex<Vec<serde_json::Value>>,
     /// The `end` and `report` events once sent, for browsers that connect later.
     closing: Mutex<Vec<Arc<str>>>,
     counters: Counters,
@@ -184,6 +189,7 @@ impl LiveServer {
             run_dir: run_dir.to_path_buf(),
             clients: Mutex::new(Vec::new()),
             latest: Mutex::new(None),
+            history: Mutex::new(Vec::new()),
             closing: Mutex::new(Vec::new()),
             counters: Counters::default(),
         });
@@ -310,15 +316,35 @@ impl Drop for LiveServer {
 /// Frames → events → every browser's queue.
 fn hub(rx: Receiver<LiveFrame>, view: &LiveView, shared: &Shared) {
     while let Ok(f) = rx.recv() {
-        let event = sse("frame", &view.frame(&f).to_string());
+        let frame = view.frame(&f);
+        let event = sse("frame", &frame.to_string());
+        // under the clients' lock: a browser registering now gets this frame exactly once
+        let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
         *shared.latest.lock().unwrap_or_else(|p| p.into_inner()) = Some(event.clone());
-        send_all(shared, &event);
+        {
+            let mut h = shared.history.lock().unwrap_or_else(|p| p.into_inner());
+            if h.len() >= HISTORY {
+                let last = h.pop();
+                let mut k = 0;
+                h.retain(|_| {
+                    k += 1;
+                    k % 2 == 1
+                });
+                h.extend(last);
+            }
+            h.push(json!({ "tick": frame["tick"], "m": frame["m"] }));
+        }
+        send_to(shared, &mut clients, &event);
     }
 }
 
 fn send_all(shared: &Shared, event: &Arc<str>) {
-    let c = &shared.counters;
     let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
+    send_to(shared, &mut clients, event);
+}
+
+fn send_to(shared: &Shared, clients: &mut Vec<Client>, event: &Arc<str>) {
+    let c = &shared.counters;
     clients.retain(|cl| {
         // counted before the send, so that the writer's decrement always comes after
         let d = cl.depth.fetch_add(1, Ordering::Relaxed).saturating_add(1);
@@ -415,6 +441,14 @@ fn stream(req: tiny_http::Request, shared: &Arc<Shared>) {
     {
         // registered under the lock, so no event falls between `latest` and the queue
         let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
+        let history = shared.history.lock().unwrap_or_else(|p| p.into_inner());
+        if !history.is_empty() {
+            first.push(sse(
+                "history",
+                &serde_json::Value::from(history.clone()).to_string(),
+            ));
+        }
+        drop(history);
         first.extend(
             shared
                 .latest
