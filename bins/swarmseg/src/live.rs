@@ -547,7 +547,8 @@ pub fn relay(info: RunInfo, feed: LiveFeed, stop: Arc<AtomicBool>, who: &str) ->
     })
 }
 
-/// The view of a scenario (its resolved TOML, its controller's columns, its bridged robots).
+/// The view of a scenario (its resolved TOML, its controller's columns, its `[bridge]` robots
+/// until the first frame says which bodies a bridge owns).
 pub fn view_of(
     scenario: &swarmseg_world::Scenario,
     dir: &Path,

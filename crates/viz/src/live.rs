@@ -157,6 +157,7 @@ impl LiveView {
             "pos": pos,
             "groups": f.groups,
             "alive": f.alive,
+            "bridged": (0..n).filter(|&i| f.external.get(i) == Some(&true)).collect::<Vec<_>>(),
             "lvl": lvl,
             "center": center,
             "discs": discs,
@@ -189,6 +190,7 @@ mod tests {
             z: vec![0.0; n],
             groups: (0..n).map(|i| (i % 3) as u16).collect(),
             alive: vec![true; n],
+            external: (0..n).map(|i| i == 3).collect(),
             columns: (0..n).map(|i| 2.4 * (1 + i % 3) as f64).collect(),
             inbox: vec![2; n],
             segregation_error: 0.25,
@@ -227,6 +229,7 @@ mod tests {
         assert_eq!(f["m"]["segregation_error"], json!(0.25));
         assert_eq!(f["m"]["traffic"][2], json!(1));
         assert_eq!(f["cols"][1][0], json!(4.8));
+        assert_eq!(f["bridged"], json!([3]), "the engine's bridged bodies");
         assert!(
             v.page().contains("function SwarmsegScene"),
             "scene.js is inlined"

@@ -5,7 +5,8 @@
 // in units of meta.unit (null: not shown), lvl = each robot's circle radius in units of
 // meta.lvl_unit (or null), center = the circles' centre in metres (or null), discs = each
 // group's abstraction disc [group, μx, μy, radius] in units of meta.unit (or null), groups =
-// each robot's group (else meta.groups).
+// each robot's group (else meta.groups), bridged = the robots a bridge owns (else
+// meta.bridged).
 "use strict";
 function SwarmsegScene(canvas, meta) {
   var ctx = canvas.getContext("2d");
@@ -52,7 +53,7 @@ function SwarmsegScene(canvas, meta) {
   // circles, default on), highlight (a robot id ringed in red), label (text top left).
   self.draw = function (f, opts) {
     var p = f.pos, u = meta.unit, n = meta.n, i, j, X = self.X, Y = self.Y, s = self.s;
-    var groups = f.groups || meta.groups;
+    var groups = f.groups || meta.groups, bridged = f.bridged || meta.bridged;
     ctx.setLineDash([]);
     ctx.fillStyle = "#ffffff";
     ctx.fillRect(0, 0, self.W, self.H);
@@ -112,7 +113,7 @@ function SwarmsegScene(canvas, meta) {
       ctx.beginPath();
       ctx.arc(X(p[2 * i] * u), Y(p[2 * i + 1] * u), R, 0, 2 * Math.PI);
       ctx.fill();
-      if (meta.bridged && meta.bridged.indexOf(i) >= 0) {  // a real (bridged) body: a black ring
+      if (bridged && bridged.indexOf(i) >= 0) {  // a real (bridged) body: a black ring
         ctx.strokeStyle = "#000000";
         ctx.lineWidth = 2;
         ctx.beginPath();

@@ -19,6 +19,8 @@ pub struct LiveFrame {
     pub z: Vec<f64>,
     pub groups: Vec<u16>,
     pub alive: Vec<bool>,
+    /// Bodies owned by a bridge (real robots), as the engine has them now.
+    pub external: Vec<bool>,
     /// The controller's trajectory columns (`KindInfo::columns`), robot-major.
     pub columns: Vec<f64>,
     /// Messages waiting in each robot's inbox for its next observation.
@@ -76,6 +78,7 @@ impl LiveFrame {
             z,
             groups: engine.groups().to_vec(),
             alive: engine.alive().to_vec(),
+            external: engine.external().to_vec(),
             columns,
             inbox,
             segregation_error: m.segregation.value(),
