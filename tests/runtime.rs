@@ -824,12 +824,13 @@ fn watch_attaches_to_a_run_started_without_live() {
     assert_eq!(st.code(), Some(130));
     let wst = wait_with_watchdog(&mut watch.child, 120);
     let wout = watch.stdout.join().unwrap();
-    assert!(wst.success(), "watch did not end cleanly: {wout}");
+    let werr = watch.stderr.join().unwrap();
+    assert!(wst.success(), "watch did not end cleanly: {wout}\n{werr}");
     assert!(wout.contains(&format!("run {id} ended")), "{wout}");
     let ended = ending.join().unwrap();
     assert!(
         ended.contains_key("end"),
-        "the browser was not told: {ended:?}"
+        "the browser was not told: {ended:?}\n{wout}\n{werr}"
     );
     // nothing of the run is left in shared memory (the watcher's node included)
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());

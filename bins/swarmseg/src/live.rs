@@ -132,8 +132,15 @@ struct Shared {
 /// Where the data path hands frames to the live view: never blocks.
 #[derive(Clone)]
 pub struct LiveFeed {
-    tx: SyncSender<LiveFrame>,
+    tx: SyncSender<HubMsg>,
     shared: Arc<Shared>,
+}
+
+/// What the hub hears: frames (dropped when it is behind) and the closing events (`end`,
+/// `report`: waited for, so that they come after the last frame and are never lost).
+enum HubMsg {
+    Frame(Box<LiveFrame>),
+    Closing(Arc<str>),
 }
 
 impl LiveFeed {
@@ -141,7 +148,7 @@ impl LiveFeed {
     pub fn offer(&self, frame: LiveFrame) {
         let c = &self.shared.counters;
         c.offered.fetch_add(1, Ordering::Relaxed);
-        match self.tx.try_send(frame) {
+        match self.tx.try_send(HubMsg::Frame(Box::new(frame))) {
             Ok(()) => {}
             Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => {
                 c.dropped_feed.fetch_add(1, Ordering::Relaxed);
@@ -193,7 +200,7 @@ impl LiveServer {
             closing: Mutex::new(Vec::new()),
             counters: Counters::default(),
         });
-        let (tx, rx) = sync_channel::<LiveFrame>(FEED_QUEUE);
+        let (tx, rx) = sync_channel::<HubMsg>(FEED_QUEUE);
         let hub = {
             let shared = shared.clone();
             let view = view.clone();
@@ -231,19 +238,15 @@ impl LiveServer {
             .expect("the feed lives as long as the server")
     }
 
+    /// A closing event, after every frame offered before it.
     fn broadcast(&self, event: Arc<str>) {
-        self.shared
-            .closing
-            .lock()
-            .expect("closing lock")
-            .push(event.clone());
-        send_all(&self.shared, &event);
+        if let Some(f) = &self.feed {
+            let _ = f.tx.send(HubMsg::Closing(event));
+        }
     }
 
     /// The run ended at `tick`: every browser is told.
     pub fn ended(&self, tick: u64, interrupted: bool) {
-        // let the hub pass on the frames still queued first
-        std::thread::sleep(Duration::from_millis(100));
         self.broadcast(sse(
             "end",
             &json!({ "tick": tick, "interrupted": interrupted }).to_string(),
@@ -300,22 +303,43 @@ impl Drop for LiveServer {
         if let Some(a) = self.accept.take() {
             let _ = a.join();
         }
-        // browsers' writers end when their queues' senders go
+        if let Some(h) = self.hub.take() {
+            // feeds cloned into a relay are dropped before the server by its owner
+            let _ = h.join();
+        }
+        // browsers' writers end once they have written what is queued (the `end` and `report`
+        // events) and their queues' senders are gone; a browser that does not read is not
+        // waited for more than a second
         self.shared
             .clients
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .clear();
-        if let Some(h) = self.hub.take() {
-            // feeds cloned into a relay are dropped before the server by its owner
-            let _ = h.join();
+        let t = Instant::now();
+        while self.shared.counters.connected.load(Ordering::Relaxed) > 0
+            && t.elapsed() < Duration::from_secs(1)
+        {
+            std::thread::sleep(Duration::from_millis(10));
         }
     }
 }
 
 /// Frames → events → every browser's queue.
-fn hub(rx: Receiver<LiveFrame>, view: &LiveView, shared: &Shared) {
-    while let Ok(f) = rx.recv() {
+fn hub(rx: Receiver<HubMsg>, view: &LiveView, shared: &Shared) {
+    while let Ok(msg) = rx.recv() {
+        let f = match msg {
+            HubMsg::Frame(f) => f,
+            HubMsg::Closing(event) => {
+                let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
+                shared
+                    .closing
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .push(event.clone());
+                send_to(shared, &mut clients, &event);
+                continue;
+            }
+        };
         let frame = view.frame(&f);
         let event = sse("frame", &frame.to_string());
         // under the clients' lock: a browser registering now gets this frame exactly once
@@ -336,11 +360,6 @@ fn hub(rx: Receiver<LiveFrame>, view: &LiveView, shared: &Shared) {
         }
         send_to(shared, &mut clients, &event);
     }
-}
-
-fn send_all(shared: &Shared, event: &Arc<str>) {
-    let mut clients = shared.clients.lock().unwrap_or_else(|p| p.into_inner());
-    send_to(shared, &mut clients, event);
 }
 
 fn send_to(shared: &Shared, clients: &mut Vec<Client>, event: &Arc<str>) {
