@@ -421,6 +421,21 @@ impl Drop for Reap {
     }
 }
 
+/// The live page's `<body>` tag after `frames` frames (`query`: more of the URL's query).
+fn live_body(bin: &Path, work: &Path, url: &str, frames: u32, query: &str) -> String {
+    let out = work.join(format!("live-dom-{frames}{}.html", query.len()));
+    run_chromium(
+        bin,
+        work,
+        &format!("{url}?frames={frames}{query}"),
+        &["--dump-dom".into(), "--virtual-time-budget=60000".into()],
+        &out,
+    );
+    let dom = std::fs::read_to_string(&out).expect("read dom");
+    let i = dom.find("<body").expect("dumped DOM has a <body>");
+    dom[i..i + dom[i..].find('>').expect("end of <body>")].to_string()
+}
+
 /// The live page's state after `frames` frames: (tick, last value of the error plot, canvas).
 fn live_state(bin: &Path, work: &Path, url: &str, frames: u32) -> (u64, f64, [i64; 4]) {
     let out = work.join(format!("live-dom-{frames}.html"));
@@ -523,6 +538,17 @@ fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
         let n = later.pixels_of(group_rgb(k), rect).len();
         assert!(n > 50, "group {k} is not drawn in its colour ({n} pixels)");
     }
+    // "Pause view" stops the picture, not the frames: paused after 5 of 25 frames, the page
+    // still shows the 5th frame's tick while it has received later ones
+    let body = live_body(&bin, &work, &url, 25, "&pause=5");
+    let shown: u64 = attr(&body, "data-tick").parse().expect("tick");
+    let received: u64 = attr(&body, "data-received").parse().expect("received");
+    assert_eq!(attr(&body, "data-frames"), "25", "{body}");
+    assert!(
+        received > shown,
+        "the paused view moved on, or no frame came after the pause (shown tick {shown}, \
+         received tick {received})"
+    );
     // the picture of the docs: the whole page, following robot 7
     let (_, docs_png) = live_screenshot(&bin, &work, &url, 90, "&follow=7", Some((1280, 1330)));
     let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/img/live.png");
