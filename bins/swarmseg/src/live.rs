@@ -34,6 +34,8 @@ const FEED_QUEUE: usize = 4;
 const CLIENT_QUEUE: usize = 8;
 /// Metric points kept for browsers that connect late (every other one is dropped when full).
 const HISTORY: usize = 4000;
+/// Requests served at once (an event stream counts only while it starts); more get 503.
+const MAX_REQUESTS: usize = 64;
 /// Browsers streaming at once; more are refused (503).
 const MAX_CLIENTS: usize = 32;
 
@@ -214,8 +216,27 @@ impl LiveServer {
             std::thread::Builder::new()
                 .name("live-http".into())
                 .spawn(move || {
+                    // each request on its own thread: a browser slow to take the page or the
+                    // report holds up no one else (at most MAX_REQUESTS at once)
+                    let busy = Arc::new(AtomicUsize::new(0));
                     for req in server.incoming_requests() {
-                        serve(req, &shared);
+                        if busy.load(Ordering::Relaxed) >= MAX_REQUESTS {
+                            let _ = req.respond(
+                                tiny_http::Response::from_string("busy").with_status_code(503),
+                            );
+                            continue;
+                        }
+                        busy.fetch_add(1, Ordering::Relaxed);
+                        let (sh, b) = (shared.clone(), busy.clone());
+                        let spawned = std::thread::Builder::new()
+                            .name("live-request".into())
+                            .spawn(move || {
+                                serve(req, &sh);
+                                b.fetch_sub(1, Ordering::Relaxed);
+                            });
+                        if spawned.is_err() {
+                            busy.fetch_sub(1, Ordering::Relaxed);
+                        }
                     }
                 })?
         };
