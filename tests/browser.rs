@@ -490,8 +490,9 @@ fn live_screenshot(
 
 /// `swarmseg run --mode realtime --live` serves a page that draws the swarm as it moves: two
 /// loads some frames apart draw different pictures, every group in its colour, and the error
-/// plot's last value is the run's `metrics.csv` value at the tick drawn. Writes the screenshot
-/// of docs/visualization.md ("Live") to `docs/img/live.png`.
+/// plot's last value is the run's `metrics.csv` value at the tick drawn. Makes the screenshot
+/// of docs/visualization.md ("Live"), `docs/img/live.png` (written there with
+/// `SWARMSEG_UPDATE_DOCS=1`).
 #[test]
 fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
     let Some(bin) = chromium() else { return };
@@ -551,8 +552,17 @@ fn live_page_draws_a_realtime_run_as_it_moves_and_its_error_is_metrics_csv() {
     );
     // the picture of the docs: the whole page, following robot 7
     let (_, docs_png) = live_screenshot(&bin, &work, &url, 90, "&follow=7", Some((1280, 1330)));
-    let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/img/live.png");
-    std::fs::copy(&docs_png, &docs).expect("copy the screenshot into docs/img");
+    // kept in the test's directory; with SWARMSEG_UPDATE_DOCS=1 it replaces the docs' copy
+    // (not on every run: a test run should not leave the work tree changed)
+    let docs_shot = read_png(&docs_png);
+    assert!(
+        docs_shot.pixels_of(group_rgb(0), rect).len() > 50,
+        "the docs screenshot has no robots"
+    );
+    if std::env::var_os("SWARMSEG_UPDATE_DOCS").is_some() {
+        let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/img/live.png");
+        std::fs::copy(&docs_png, &docs).expect("copy the screenshot into docs/img");
+    }
 
     // end the run (our child, by pid) and compare with what it recorded
     common::kill(run.0.id(), libc::SIGINT);
