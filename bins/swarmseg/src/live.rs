@@ -71,7 +71,7 @@ fn port_parser(s: &str) -> Result<u16, String> {
 }
 
 impl LiveArgs {
-    /// The address to listen on, when `--live` was given (a warning for a non-loopback one).
+    /// The address to listen on, when `--live` was given.
     pub fn addr(&self) -> Result<Option<SocketAddr>, WorldError> {
         let Some(port) = self.live else {
             return Ok(None);
@@ -84,12 +84,6 @@ impl LiveArgs {
             ));
         }
         let ip = self.live_bind.unwrap_or(IpAddr::from([127, 0, 0, 1]));
-        if !ip.is_loopback() {
-            console::note(format_args!(
-                "warning: --live-bind {ip}: the live view (every robot's position, the run's \
-                 report) is open to anyone who can reach {ip}:{port}, without authentication"
-            ));
-        }
         Ok(Some(SocketAddr::new(ip, port)))
     }
 }
@@ -174,15 +168,20 @@ fn sse(event: &str, data: &str) -> Arc<str> {
 }
 
 impl LiveServer {
-    /// Listen on `addr` and serve `view` of the run in `run_dir`.
-    pub fn start(addr: SocketAddr, view: &LiveView, run_dir: &Path) -> anyhow::Result<Self> {
+    /// Listen on `addr` (given by the flag `flag`) and serve `view` of the run in `run_dir`.
+    pub fn start(
+        addr: SocketAddr,
+        flag: &str,
+        view: &LiveView,
+        run_dir: &Path,
+    ) -> anyhow::Result<Self> {
         let server = tiny_http::Server::http(addr).map_err(|e| {
             WorldError::invalid(
-                "--live",
+                flag,
                 addr.port(),
                 format!(
                     "cannot listen on {addr}: {e} (is the port in use? pick another with \
-                     --live PORT, or --live 0 for any free one)"
+                     {flag} PORT, or {flag} 0 for any free one)"
                 ),
             )
         })?;
@@ -608,8 +607,10 @@ pub fn view_of(
     )?)
 }
 
-/// Start the live view when `--live` was given; prints its address.
+/// Start the live view when `--live` was given; prints its address. `flag`: the flag that
+/// gave the port, for errors.
 pub fn start(
+    flag: &str,
     args: &LiveArgs,
     scenario: &swarmseg_world::Scenario,
     dir: &Path,
@@ -618,7 +619,14 @@ pub fn start(
     let Some(addr) = args.addr()? else {
         return Ok(None);
     };
-    let server = LiveServer::start(addr, &view_of(scenario, dir, label)?, dir)?;
+    let server = LiveServer::start(addr, flag, &view_of(scenario, dir, label)?, dir)?;
+    if !addr.ip().is_loopback() {
+        console::note(format_args!(
+            "warning: the live view listens on {}, not on loopback: every robot's position \
+             and the run's report are open to anyone who can reach it, without authentication",
+            server.url
+        ));
+    }
     console::note(format_args!("live view: {}", server.url));
     Ok(Some(server))
 }

@@ -109,7 +109,13 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     let dir = common::run_dir(&a.common, &scenario)?;
     let run_id = claim_run_id(a.run_id.as_deref())?;
     // before anything is written: a port in use leaves only the claimed, empty directory
-    let live = crate::live::start(&a.common.live, &scenario, &dir, &format!("run {run_id}"))?;
+    let live = crate::live::start(
+        "--live",
+        &a.common.live,
+        &scenario,
+        &dir,
+        &format!("run {run_id}"),
+    )?;
     std::fs::write(dir.join("scenario.toml"), scenario.file.to_toml())
         .with_context(|| common::context_dir(&dir))?;
     let dir = dir.canonicalize()?;

@@ -13,7 +13,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let scenario = common::load_scenario(&a)?;
     let dir = common::run_dir(&a, &scenario)?;
     // before the recorder: a port in use leaves nothing but the claimed, empty directory
-    let live = crate::live::start(&a.live, &scenario, &dir, "sim")?;
+    let live = crate::live::start("--live", &a.live, &scenario, &dir, "sim")?;
     let mut rec = Recorder::for_scenario(&dir, &scenario)?;
     let feed = live.as_ref().map(|l| l.feed());
     let mut gate = FrameGate::new(a.live.live_every);

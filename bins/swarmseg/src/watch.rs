@@ -31,6 +31,9 @@ pub struct WatchArgs {
 }
 
 pub fn run(a: WatchArgs) -> anyhow::Result<ExitCode> {
+    if !(a.linger.is_finite() && a.linger >= 0.0) {
+        return Err(WorldError::invalid("--linger", a.linger, "must be ≥ 0 s").into());
+    }
     let info = RunInfo::load(&a.run_id).map_err(|e| {
         WorldError::invalid(
             "RUN_ID",
@@ -57,6 +60,7 @@ pub fn run(a: WatchArgs) -> anyhow::Result<ExitCode> {
         live_linger: a.linger,
     };
     let server = live::start(
+        "--port",
         &args,
         &scenario,
         &info.run_dir,
