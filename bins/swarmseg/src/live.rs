@@ -140,6 +140,18 @@ enum HubMsg {
 }
 
 impl LiveFeed {
+    /// The run's last frame: waits for room (the hub always drains), so the final state is
+    /// never the frame dropped.
+    pub fn offer_last(&self, frame: LiveFrame) {
+        self.shared.counters.offered.fetch_add(1, Ordering::Relaxed);
+        if self.tx.send(HubMsg::Frame(Box::new(frame))).is_err() {
+            self.shared
+                .counters
+                .dropped_feed
+                .fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
     /// Offer one frame; dropped (and counted) when the hub is behind.
     pub fn offer(&self, frame: LiveFrame) {
         let c = &self.shared.counters;

@@ -39,7 +39,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
             && gate.due(k - 1, sim.is_done())
             && let Some(f) = sim.live_frame()
         {
-            feed.offer(f);
+            if sim.is_done() {
+                feed.offer_last(f);
+            } else {
+                feed.offer(f);
+            }
         }
         if k % 500 == 0 {
             pb.set_position(k);
