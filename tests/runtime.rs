@@ -832,6 +832,9 @@ fn watch_attaches_to_a_run_started_without_live() {
         ended.contains_key("end"),
         "the browser was not told: {ended:?}\n{wout}\n{werr}"
     );
+    // the launcher drew report.html after the run: the page gets its link
+    assert!(out.join("report.html").is_file());
+    assert_eq!(ended.get("report"), Some(&1), "no report link: {ended:?}");
     // nothing of the run is left in shared memory (the watcher's node included)
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
 }
@@ -846,4 +849,56 @@ fn watch_of_an_unknown_run_is_refused() {
         err.contains("RUN_ID") && err.contains("no-such-run"),
         "{err}"
     );
+}
+
+/// After the run the page gets the `end` and `report` events, and the server (lingering while
+/// a browser is connected) serves the run's `report.html`; once the last browser has gone it
+/// exits on its own.
+#[test]
+fn after_the_run_the_live_view_links_and_serves_report_html() {
+    use std::io::{Read as _, Write as _};
+    let rt = unique_dir("rt-live-report");
+    let out = unique_dir("sim-live-report");
+    let a = [
+        "sim",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+        "--steps",
+        "600",
+        "--live-linger",
+        "120",
+        "--live",
+        "0",
+    ];
+    let mut live = spawn_live(cmd(&rt, &a), 60);
+    // a browser that stays connected keeps the server up
+    let keeper = open_events(&live.url);
+    let got = count_events(open_events(&live.url), 120);
+    assert_eq!(got.get("end"), Some(&1), "{got:?}");
+    assert_eq!(got.get("report"), Some(&1), "{got:?}");
+    let mut s = std::net::TcpStream::connect(host_port(&live.url)).unwrap();
+    write!(
+        s,
+        "GET /report.html HTTP/1.1\r\nHost: {}\r\nConnection: close\r\n\r\n",
+        host_port(&live.url)
+    )
+    .unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    let mut body = Vec::new();
+    let _ = s.read_to_end(&mut body);
+    let text = String::from_utf8_lossy(&body);
+    assert!(
+        text.starts_with("HTTP/1.1 200"),
+        "{}",
+        &text[..text.len().min(300)]
+    );
+    assert!(
+        text.contains("swarmseg report"),
+        "not the run's report.html"
+    );
+    drop(keeper);
+    let st = wait_with_watchdog(&mut live.child, 60);
+    let stdout = live.stdout.join().unwrap();
+    assert!(st.success(), "{stdout}");
 }
