@@ -8,10 +8,12 @@ mod batch_abstraction;
 mod batch_curves;
 mod batch_info;
 mod common;
+mod live;
 mod run;
 mod sim;
 mod sweep;
 mod table;
+mod watch;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -48,6 +50,8 @@ enum Command {
     },
     /// Remove the shared memory of dead runs (never of a live one).
     Clean,
+    /// Serve the live view of a running `swarmseg run` (started with or without --live).
+    Watch(watch::WatchArgs),
 }
 
 fn main() -> ExitCode {
@@ -65,6 +69,7 @@ fn main() -> ExitCode {
         Command::Sweep(a) => sweep::run(a),
         Command::Report { dirs } => report(&dirs),
         Command::Clean => clean(),
+        Command::Watch(a) => watch::run(a),
     };
     match result {
         Ok(code) => code,

@@ -25,6 +25,9 @@ pub struct RuntimeStats {
     #[serde(flatten)]
     pub bridges: Option<BridgeStats>,
     pub robot_pids: Vec<u32>,
+    /// Live-view frames the world published, and those it dropped (no free sample).
+    pub live_frames_published: u64,
+    pub live_frames_dropped: u64,
 }
 
 /// How late actions arrived in real-time mode, in constant memory: bins 1 % wide on a log scale
@@ -239,6 +242,8 @@ mod tests {
             rejected_by_reason: Default::default(),
             bridges: None,
             robot_pids: vec![10, 11],
+            live_frames_published: 0,
+            live_frames_dropped: 0,
         }
     }
 
@@ -249,6 +254,8 @@ mod tests {
             "late_actions",
             "late_actions_per_robot",
             "late_fraction",
+            "live_frames_dropped",
+            "live_frames_published",
             "ready_seconds",
             "rejected_by_reason",
             "rejected_payloads",
