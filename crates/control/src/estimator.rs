@@ -123,12 +123,14 @@
 //!
 //! # What does not work
 //!
-//! * Fig. 5.12 (a) (5 × 10, R_b = 0.5, R_com = 35, d = 28, robots uniform in a 60 m box,
-//!   seeds 0, 1, 3000 ticks): not segregated, neither with the estimator (K = 2077, 70 s per
-//!   run in release) nor with the oracle: the groups' graphs are disconnected in ~2800 of
-//!   3000 ticks, and with disconnected groups the estimates are those of components and the
-//!   inputs grow without bound (Sec. 5.1.2.2: "if the graph is disconnected at any time, the
-//!   entire proposal is invalid"). The thesis's initial distribution is not given.
+//! * Fig. 5.12 (a) (5 × 10, R_b = 0.5, R_com = 35, d = 28) from robots uniform in a 60 m box
+//!   (seeds 0, 1, 3000 ticks): not segregated, neither with the estimator (K = 2077) nor with
+//!   the oracle: the groups' graphs are disconnected in ~2800 of 3000 ticks, and with
+//!   disconnected groups the estimates are those of components and the inputs grow without
+//!   bound (Sec. 5.1.2.2: "if the graph is disconnected at any time, the entire proposal is
+//!   invalid"). From a square of side 0.6 R_com (21 m) all three sizes of Fig. 5.12
+//!   segregate with connected graphs (`swarmseg batch fig-5-13`, docs/results.md). The
+//!   thesis's initial distribution is not given.
 //! * The zero-order hold with few rounds (K = 1) diverges; nothing bounds the inputs.
 //! * No collision avoidance (Sec. 3.3 leaves a local one to future work).
 //!
