@@ -89,6 +89,14 @@ struct Out {
     final_error: f64,
     dropped: u64,
     delivered: u64,
+    /// The communication rounds' messages lost (loss, partition, overflow), for kinds with
+    /// rounds (the estimators).
+    round_dropped: Option<u64>,
+    /// Ticks with a disconnected group graph, for kinds that assume it connected.
+    disconnected: Option<u64>,
+    /// Mean over ticks of the kind's `mean_mu_error` column (the estimators: ‖μ̂ − μ‖), over
+    /// the ticks where it is finite.
+    mu_error: Option<f64>,
 }
 
 pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
@@ -247,12 +255,26 @@ fn jobs(
 /// Run one scenario to its end.
 fn simulate(cell: usize, run: u64, sc: Scenario) -> Out {
     let seed = sc.seed;
+    let mu_column = sc
+        .controller
+        .info()
+        .metric_columns
+        .iter()
+        .position(|c| *c == "mu_error");
     let mut sim = AnySim::new(sc);
+    let (mut mu_sum, mut mu_ticks) = (0.0, 0u64);
     while !sim.is_done() {
-        sim.step(None).expect("no recorder, no I/O");
+        let m = sim.step(None).expect("no recorder, no I/O");
+        if let Some(k) = mu_column
+            && m.extra[k].is_finite()
+        {
+            mu_sum += m.extra[k];
+            mu_ticks += 1;
+        }
     }
     let p = sim.progress();
     let t = sim.traffic();
+    let s = sim.summary("sweep", 0.0, false);
     Out {
         cell,
         run,
@@ -263,6 +285,11 @@ fn simulate(cell: usize, run: u64, sc: Scenario) -> Out {
         final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
         dropped: t.dropped_loss + t.dropped_partition + t.dropped_overflow,
         delivered: t.delivered,
+        round_dropped: s
+            .round_messages
+            .map(|r| r.dropped_loss + r.dropped_partition + r.dropped_overflow),
+        disconnected: p.disconnected_group_ticks,
+        mu_error: (mu_ticks > 0).then(|| mu_sum / mu_ticks as f64),
     }
 }
 
@@ -277,7 +304,7 @@ fn write_csv(
     let mut csv = std::fs::File::create(dir.join("sweep.csv"))?;
     writeln!(
         csv,
-        "{}{}run,seed,segregated,first_segregated_tick,settled_tick,final_error,messages_dropped,messages_delivered",
+        "{}{}run,seed,segregated,first_segregated_tick,settled_tick,final_error,messages_dropped,messages_delivered,round_messages_dropped,disconnected_group_ticks,mean_mu_error",
         keys.join(","),
         if keys.is_empty() { "" } else { "," }
     )?;
@@ -285,7 +312,7 @@ fn write_csv(
         let vals: Vec<String> = cells[o.cell].iter().map(|v| v.to_string()).collect();
         writeln!(
             csv,
-            "{}{}{},{},{},{},{},{},{},{}",
+            "{}{}{},{},{},{},{},{},{},{},{},{},{}",
             vals.join(","),
             if vals.is_empty() { "" } else { "," },
             o.run,
@@ -295,7 +322,10 @@ fn write_csv(
             opt(o.settled),
             o.final_error,
             o.dropped,
-            o.delivered
+            o.delivered,
+            opt(o.round_dropped),
+            opt(o.disconnected),
+            o.mu_error.map_or(String::new(), |e| e.to_string())
         )?;
     }
     Ok(())
