@@ -29,8 +29,9 @@ rounds_per_tick = $k
 group_size_bound = 10
 TOML
   echo "K = $k"
-  "$bin" run "$dir/k$k.toml" --out "$dir/run-$k" -q --no-viz | head -1
-  "$bin" sim "$dir/k$k.toml" --out "$dir/sim-$k" -q --no-viz | head -1
+  "$bin" run "$dir/k$k.toml" --out "$dir/run-$k" -q --no-viz > "$dir/run-$k.log"
+  "$bin" sim "$dir/k$k.toml" --out "$dir/sim-$k" -q --no-viz > "$dir/sim-$k.log"
+  head -n 1 "$dir/run-$k.log" "$dir/sim-$k.log"
   if cmp -s "$dir/run-$k/trajectory.csv" "$dir/sim-$k/trajectory.csv"; then
     echo "  run == sim (trajectory.csv identical)"
   else
