@@ -19,8 +19,13 @@
 //! * Sec. 3.3: the same-group robots it combines in the consensus (`consensus_neighbours`)
 //!   plus one robot per neighbouring group it hears (3.52), `n_neighbour_groups`.
 //!
+//! A second count, in groups, is the thesis's own unit for Fig. 5.3 ("the average number of
+//! groups in neighborhood B_i [...] that is, the average amount of information needed",
+//! Sec. 5.1.1.1): |B_i| for Sec. 3.2, the neighbouring groups heard |B_j^k| (3.52) for
+//! Sec. 3.3.
+//!
 //! Each run's value is the mean over its robots and ticks up to its first segregated tick;
-//! the reduction of a seed is 1 − estimator / abstraction.
+//! the reduction of a seed is 1 − estimator / abstraction, in each unit.
 
 use crate::batch::BatchArgs;
 use crate::table;
@@ -66,7 +71,10 @@ struct Row {
     kind: Kind,
     first: Option<u64>,
     ticks: u64,
+    /// Robots whose state a robot uses, per robot-tick.
     info: f64,
+    /// Neighbouring groups, per robot-tick.
+    info_groups: f64,
     medium_info: f64,
     disconnected: Option<u64>,
     collisions: u64,
@@ -152,17 +160,23 @@ fn simulate(size: &'static str, kind: Kind, sc: Scenario) -> Row {
     let t = Instant::now();
     let (groups, comm_radius, seed) = (sc.group_sizes.len(), sc.comm_radius, sc.seed);
     let mut sim = AnySim::new(sc);
-    let (mut info, mut medium, mut ticks) = (0.0, 0.0, 0u64);
+    let (mut info, mut groups_sum, mut medium, mut ticks) = (0.0, 0.0, 0.0, 0u64);
     let mut first = None;
     while !sim.is_done() {
         let Ok(m) = sim.step(None) else { break };
         ticks += 1;
         medium += m.information_fraction;
+        // n_neighbour_groups: column 3 of the estimator, column 0 of the abstraction
+        let nbr_groups = match kind {
+            Kind::Estimator => m.extra[3],
+            Kind::Abstraction => m.extra[0],
+        };
+        groups_sum += nbr_groups;
         info += match kind {
-            // consensus_neighbours + n_neighbour_groups (columns 2 and 3 of the kind)
-            Kind::Estimator => m.extra[2] + m.extra[3],
+            // consensus_neighbours (column 2) + one robot per neighbouring group
+            Kind::Estimator => m.extra[2] + nbr_groups,
             // N_j − 1 + 10 |B_i|, every group of PER_GROUP robots
-            Kind::Abstraction => f64::from(PER_GROUP - 1) + f64::from(PER_GROUP) * m.extra[0],
+            Kind::Abstraction => f64::from(PER_GROUP - 1) + f64::from(PER_GROUP) * nbr_groups,
         };
         if m.segregation.segregated() {
             first = Some(m.tick);
@@ -180,6 +194,7 @@ fn simulate(size: &'static str, kind: Kind, sc: Scenario) -> Row {
         first,
         ticks,
         info: info / n,
+        info_groups: groups_sum / n,
         medium_info: medium / n,
         disconnected: p.disconnected_group_ticks,
         collisions: p.collisions,
@@ -194,12 +209,12 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
     let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
     writeln!(
         csv,
-        "size,groups,per_group,comm_radius,seed,controller,first_segregated_tick,ticks_run,mean_information,mean_information_fraction,disconnected_group_ticks,collisions,diverged_tick,wall_seconds"
+        "size,groups,per_group,comm_radius,seed,controller,first_segregated_tick,ticks_run,mean_information,mean_neighbour_groups,mean_information_fraction,disconnected_group_ticks,collisions,diverged_tick,wall_seconds"
     )?;
     for r in rows {
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
             r.size,
             r.groups,
             PER_GROUP,
@@ -209,6 +224,7 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             opt(r.first),
             r.ticks,
             r.info,
+            r.info_groups,
             r.medium_info,
             opt(r.disconnected),
             r.collisions,
@@ -219,18 +235,18 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
     Ok(())
 }
 
-/// The per-seed reductions 1 − estimator/abstraction (%) of `size`, over the seeds where both
-/// runs segregated.
-fn reductions(rows: &[Row], size: &str) -> Vec<f64> {
-    let of = |kind: Kind, seed: u64| {
+/// The per-seed reductions 1 − estimator/abstraction (%) of `size` in the measure `of`, over
+/// the seeds where both runs segregated.
+fn reductions(rows: &[Row], size: &str, of: impl Fn(&Row) -> f64) -> Vec<f64> {
+    let find = |kind: Kind, seed: u64| {
         rows.iter()
             .find(|r| r.size == size && r.kind == kind && r.seed == seed)
     };
     rows.iter()
         .filter(|r| r.size == size && r.kind == Kind::Estimator)
         .filter_map(|e| {
-            let a = of(Kind::Abstraction, e.seed)?;
-            (e.first.is_some() && a.first.is_some()).then(|| 100.0 * (1.0 - e.info / a.info))
+            let a = find(Kind::Abstraction, e.seed)?;
+            (e.first.is_some() && a.first.is_some()).then(|| 100.0 * (1.0 - of(e) / of(a)))
         })
         .collect()
 }
@@ -238,7 +254,7 @@ fn reductions(rows: &[Row], size: &str) -> Vec<f64> {
 /// Print the console table (one line per size) and the unusual runs.
 fn print_table(rows: &[Row], steps: u64, wall: f64) {
     println!(
-        "size    robots  R_com  segregated est/abs  median tick est/abs  info est  info abs  reduction %  (thesis %)"
+        "size    robots  R_com  segregated est/abs  median tick est/abs  robots used est/abs  reduction %   groups est/abs  reduction %  (thesis %)"
     );
     for (k, &(label, groups, radius)) in SIZES.iter().enumerate() {
         let sel = |kind: Kind| -> Vec<&Row> {
@@ -249,22 +265,29 @@ fn print_table(rows: &[Row], steps: u64, wall: f64) {
         let (e, a) = (sel(Kind::Estimator), sel(Kind::Abstraction));
         let seg = |v: &[&Row]| v.iter().filter(|r| r.first.is_some()).count();
         let med = |v: &[&Row]| table::median(v.iter().filter_map(|r| r.first).collect());
-        let mean = |v: &[&Row]| v.iter().map(|r| r.info).sum::<f64>() / v.len().max(1) as f64;
-        let red = reductions(rows, label);
-        let (m, sd) = mean_sd(&red);
+        let mean = |v: &[&Row], of: fn(&Row) -> f64| {
+            v.iter().map(|r| of(r)).sum::<f64>() / v.len().max(1) as f64
+        };
+        let (rm, rsd) = mean_sd(&reductions(rows, label, |r| r.info));
+        let red_g = reductions(rows, label, |r| r.info_groups);
+        let (gm, gsd) = mean_sd(&red_g);
         println!(
-            "{label:<6}  {:>6}  {radius:>5}  {:>9}/{}  {:>12}/{:<6}  {:>8.2}  {:>8.2}  {:>6.1} ± {:<4.1}  ({:.2}, {} seeds)",
+            "{label:<6}  {:>6}  {radius:>5}  {:>9}/{}  {:>12}/{:<6}  {:>9.2}/{:<9.2}  {:>5.1} ± {:<4.1}  {:>6.2}/{:<6.2}  {:>5.1} ± {:<4.1}  ({:.2}, {} seeds)",
             groups * PER_GROUP as usize,
             format!("{}/{}", seg(&e), e.len()),
             seg(&a),
             med(&e),
             med(&a),
-            mean(&e),
-            mean(&a),
-            m,
-            sd,
+            mean(&e, |r| r.info),
+            mean(&a, |r| r.info),
+            rm,
+            rsd,
+            mean(&e, |r| r.info_groups),
+            mean(&a, |r| r.info_groups),
+            gm,
+            gsd,
             THESIS[k],
-            red.len()
+            red_g.len()
         );
     }
     println!(
@@ -277,7 +300,7 @@ fn print_table(rows: &[Row], steps: u64, wall: f64) {
         .filter(|r| r.first.is_none() || r.diverged.is_some() || r.disconnected.unwrap_or(0) > 0)
     {
         println!(
-            "  {} {} seed {}: {}, {} disconnected ticks{}",
+            "  {} {} seed {}: {}{}{}",
             r.size,
             r.kind.name(),
             r.seed,
@@ -285,7 +308,8 @@ fn print_table(rows: &[Row], steps: u64, wall: f64) {
                 .map_or(format!("not segregated in {} ticks", r.ticks), |t| format!(
                     "segregated at tick {t}"
                 )),
-            r.disconnected.unwrap_or(0),
+            r.disconnected
+                .map_or(String::new(), |d| format!(", {d} disconnected ticks")),
             r.diverged
                 .map_or(String::new(), |t| format!(", diverged at tick {t}"))
         );
