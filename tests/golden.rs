@@ -10,7 +10,9 @@
 //! names by [`RENAMED`], so the hashes stay those of the old files. Scenarios added later
 //! (the abstraction examples) were recorded when they were added; the Chapter 3 lines were
 //! re-recorded when those controllers' behaviour changed on purpose (the discrete-time collision
-//! rows and ε = 0.5: abstraction and estimator lines only, every radial and curve line unchanged).
+//! rows and ε = 0.5: abstraction and estimator lines only, every radial and curve line unchanged),
+//! and the estimator's trajectory hash once more when it gained the `est_*` columns (its metrics
+//! and summary hashes unchanged).
 
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;

@@ -532,3 +532,62 @@ fn abstraction_run_draws_each_groups_disc() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&runtime);
 }
+
+/// `swarmseg sim examples/estimator-fig-5-11.toml` (Sec. 3.3, the consensus converged every
+/// tick) draws each robot's estimated disc: the report embeds one per robot per frame once
+/// the robots have estimates, with a toggle, and at the last frame each robot's disc is its
+/// group's true disc (computed here from the recorded positions) to the report's precision.
+#[test]
+fn estimator_run_draws_each_robots_estimated_disc() {
+    let dir = unique_dir("est-discs");
+    let runtime = common::unique_dir("est-discs-runtime");
+    let scenario =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/estimator-fig-5-11.toml");
+    let out = dir.to_str().expect("utf-8 dir");
+    let c = common::cmd(
+        &runtime,
+        &[
+            "sim",
+            scenario.to_str().expect("utf-8"),
+            "--steps",
+            "60",
+            "--out",
+            out,
+            "-q",
+        ],
+    );
+    let (st, _, err) = common::run_ok(c, 300);
+    assert!(st.success(), "swarmseg sim failed: {err}");
+    let truth = discs_of_last_frame(&dir);
+    assert_eq!(truth.len(), 2, "2 groups");
+    let html = std::fs::read_to_string(dir.join("report.html")).expect("report");
+    assert!(
+        html.contains("id=\"est\" checked"),
+        "no estimated-disc toggle"
+    );
+    let tag = "<script type=\"application/json\" id=\"swarmseg-data\">";
+    let start = html.find(tag).expect("embedded data") + tag.len();
+    let end = start + html[start..].find("</script>").expect("end of data");
+    let data: serde_json::Value = serde_json::from_str(&html[start..end]).expect("JSON");
+    let unit = data["unit"].as_f64().expect("unit");
+    let est = data["est"].as_array().expect("est array");
+    assert_eq!(est.len(), data["ticks"].as_array().expect("ticks").len());
+    let last = est.last().and_then(|f| f.as_array()).expect("last frame");
+    assert_eq!(last.len(), 6, "one estimated disc per robot: {last:?}");
+    for d in last {
+        let v: Vec<f64> = (0..4).map(|i| d[i].as_f64().expect("number")).collect();
+        let (_, x, y, r) = truth[v[0] as usize];
+        for (got, want, what) in [
+            (v[1] * unit, x, "μ̂x"),
+            (v[2] * unit, y, "μ̂y"),
+            (v[3] * unit, r, "radius"),
+        ] {
+            assert!(
+                (got - want).abs() <= unit,
+                "group {}: estimated {what} {got} vs the true {want}",
+                v[0]
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -131,7 +131,7 @@ pub struct StepCtx<'a> {
 }
 
 /// Most per-robot columns a controller may add to `trajectory.csv`.
-pub const MAX_COLUMNS: usize = 4;
+pub const MAX_COLUMNS: usize = 8;
 
 /// A controller's output for one tick. The engine keeps one per robot and clears it before each
 /// step, so a controller that broadcasts fixed-size messages allocates nothing per tick.

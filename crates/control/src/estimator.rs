@@ -140,7 +140,9 @@
 //! (estimate as used for control, or in oracle mode the estimate the consensus produced;
 //! μ, σ exact from telemetry; NaN without telemetry or before the first estimate);
 //! `consensus_neighbours` = same-group messages combined in the robot's last consensus step;
-//! `n_neighbour_groups` = |B_j^k| of (3.52).
+//! `n_neighbour_groups` = |B_j^k| of (3.52); `est_mu_x`, `est_mu_y`, `est_mu_z`, `est_sigma` =
+//! the estimate (μ̂, σ̂) the control used this tick (NaN before the first), which the pictures
+//! draw as the robot's estimated disc B(μ̂, √(N_j σ̂)).
 
 pub mod consensus;
 mod file;
@@ -249,7 +251,8 @@ impl EstimatorParams {
             dims: self.dims,
             needs_topology: false,
             overlay: crate::registry::Overlay::GroupDiscs,
-            metric_columns: EstimatorController::COLUMNS,
+            // the estimates (columns 4–7) are per group: their swarm mean means nothing
+            metric_columns: &EstimatorController::COLUMNS[..4],
             rounds_per_tick: self.rounds_per_tick,
             needs_connected_groups: true,
         }
@@ -562,6 +565,10 @@ impl Controller for EstimatorController {
         "sigma_error",
         "consensus_neighbours",
         "n_neighbour_groups",
+        "est_mu_x",
+        "est_mu_y",
+        "est_mu_z",
+        "est_sigma",
     ];
 
     fn round(
@@ -654,6 +661,14 @@ impl Controller for EstimatorController {
         out.columns[1] = sigma_err;
         out.columns[2] = f64::from(self.proto.last_neighbours);
         out.columns[3] = f64::from(self.n_groups);
+        // the estimate the control used (μ̂, σ̂), for the pictures' estimated discs
+        let (mu_hat, sigma_hat) = self
+            .used
+            .map_or((Vec3::repeat(f64::NAN), f64::NAN), |e| (e.mu, e.sigma));
+        out.columns[4] = mu_hat.x;
+        out.columns[5] = mu_hat.y;
+        out.columns[6] = mu_hat.z;
+        out.columns[7] = sigma_hat;
         if let Some(e) = self.used {
             out.virtual_point = Some(e.mu);
         }

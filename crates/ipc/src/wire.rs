@@ -76,7 +76,7 @@ pub fn bincode_config() -> bincode::config::Configuration {
 
 /// Version of the tick protocol (services, bodies). A robot binary built from another version
 /// is refused at hello, with an error that says so, instead of half-working.
-pub const PROTOCOL_VERSION: u32 = 4;
+pub const PROTOCOL_VERSION: u32 = 5;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hello {
@@ -221,7 +221,7 @@ mod tests {
     fn bodies_round_trip_and_garbage_is_an_error() {
         let a = ActionWire {
             accel: [1.5, -2.0, 0.0],
-            columns: [2.4, 0.0, 0.0, 0.0],
+            columns: [2.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             virtual_point: Some([0.1, 0.2, 0.0]),
             outbox: [Some(vec![1, 2, 3]), None, None, None],
         };

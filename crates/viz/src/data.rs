@@ -82,6 +82,9 @@ pub struct Robot {
     pub z: f32,
     /// The controller's `radius` column (virtual-circle radius r_i); NaN if not recorded.
     pub r: f32,
+    /// The estimator's (Sec. 3.3) estimate of its group's abstraction, (μ̂x, μ̂y, μ̂z, σ̂) from
+    /// the `est_*` columns; None when not recorded or not yet estimated.
+    pub est: Option<[f32; 4]>,
 }
 
 /// All robots of one recorded tick.
@@ -114,6 +117,8 @@ pub struct Trajectory {
     pub robot_count: usize,
     pub group_count: usize,
     pub has_radius: bool,
+    /// The file has the estimator's `est_*` columns.
+    pub has_estimates: bool,
 }
 
 impl Trajectory {
@@ -307,6 +312,15 @@ pub fn read_trajectory(
     );
     let cr = header.iter().position(|h| h == "radius");
     let cz = header.iter().position(|h| h == "z");
+    let ce: Option<[usize; 4]> = (|| {
+        let at = |n: &str| header.iter().position(|h| h == n);
+        Some([
+            at("est_mu_x")?,
+            at("est_mu_y")?,
+            at("est_mu_z")?,
+            at("est_sigma")?,
+        ])
+    })();
     let mut frames: Vec<Frame> = Vec::with_capacity(keep.len());
     let mut frame_index: Option<usize> = None;
     let mut last_tick: Option<u64> = None;
@@ -359,6 +373,17 @@ pub fn read_trajectory(
             Some(cr) => parse_field(&fields, cr, "radius", "a number", path, line_no)?,
             None => f64::NAN,
         };
+        let est = match ce {
+            Some(cols) => {
+                let mut e = [0.0f32; 4];
+                for (k, &c) in cols.iter().enumerate() {
+                    let v: f64 = parse_field(&fields, c, &header[c], "a number", path, line_no)?;
+                    e[k] = v as f32;
+                }
+                e.iter().all(|v| v.is_finite()).then_some(e)
+            }
+            None => None,
+        };
         robot_count = robot_count.max(id as usize + 1);
         group_count = group_count.max(group as usize + 1);
         frame.robots.push(Robot {
@@ -368,6 +393,7 @@ pub fn read_trajectory(
             y: y as f32,
             z: z as f32,
             r: r as f32,
+            est,
         });
     }
     if frames.is_empty() {
@@ -383,6 +409,7 @@ pub fn read_trajectory(
         robot_count,
         group_count,
         has_radius: cr.is_some(),
+        has_estimates: ce.is_some(),
     })
 }
 
@@ -401,6 +428,34 @@ pub struct Disc {
     pub sigma: f64,
     /// √(N_j σ_j), m.
     pub radius: f64,
+}
+
+/// Each robot's estimated disc (the Sec. 3.3 estimator): centre μ̂ and radius √(N_j σ̂),
+/// N_j its group's robots in the frame, in robot order; robots without an estimate (or with a
+/// non-finite position) are left out. The `group` of a disc is its robot's.
+pub fn estimated_discs(robots: &[Robot]) -> Vec<Disc> {
+    let ok = |r: &&Robot| r.x.is_finite() && r.y.is_finite() && r.z.is_finite();
+    let groups = robots.iter().filter(ok).map(|r| r.group as usize + 1).max();
+    let mut count = vec![0usize; groups.unwrap_or(0)];
+    for r in robots.iter().filter(ok) {
+        count[r.group as usize] += 1;
+    }
+    robots
+        .iter()
+        .filter(ok)
+        .filter_map(|r| {
+            let e = r.est?;
+            let n = count[r.group as usize];
+            let sigma = f64::from(e[3]).max(0.0);
+            Some(Disc {
+                group: r.group,
+                count: n,
+                centre: [f64::from(e[0]), f64::from(e[1]), f64::from(e[2])],
+                sigma,
+                radius: (n as f64 * sigma).sqrt(),
+            })
+        })
+        .collect()
 }
 
 /// The abstraction disc of every group present in `robots` (robots with a non-finite
@@ -864,7 +919,26 @@ mod tests {
             y,
             z,
             r: f32::NAN,
+            est: None,
         }
+    }
+
+    #[test]
+    fn estimated_discs_use_each_robots_estimate_and_its_groups_size() {
+        // group 0: two robots, one with μ̂ = (1, 2, 0), σ̂ = 0.5 → radius √(2·0.5) = 1; the
+        // other has no estimate; group 1's robot a negative σ̂ (rounding) → radius 0
+        let mut a = robot(0, 0, 0.0, 0.0, 0.0);
+        a.est = Some([1.0, 2.0, 0.0, 0.5]);
+        let b = robot(1, 0, 2.0, 0.0, 0.0);
+        let mut c = robot(2, 1, 5.0, 5.0, 0.0);
+        c.est = Some([5.0, 5.0, 0.0, -1e-9]);
+        let d = estimated_discs(&[a, b, c]);
+        assert_eq!(d.len(), 2);
+        assert_eq!((d[0].group, d[0].count), (0, 2));
+        assert_eq!(d[0].centre, [1.0, 2.0, 0.0]);
+        assert!((d[0].radius - 1.0).abs() < 1e-12);
+        assert_eq!((d[1].group, d[1].count, d[1].radius), (1, 1, 0.0));
+        assert!(estimated_discs(&[b]).is_empty());
     }
 
     #[test]
@@ -911,6 +985,7 @@ mod tests {
                     y: (-1.0 + r * a.sin()) as f32,
                     z: 0.0,
                     r: r as f32,
+                    est: None,
                 }
             })
             .collect();
@@ -931,6 +1006,7 @@ mod tests {
                 robot_count: 12,
                 group_count: 3,
                 has_radius: true,
+                has_estimates: false,
             },
             metrics: Table {
                 path: PathBuf::new(),

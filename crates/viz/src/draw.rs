@@ -1,7 +1,7 @@
 //! The swarm as seen from above: `snapshot.png`/`.svg` and `strip.png`, and the scene drawing
 //! the GIF shares. Everything is drawn to scale (one metre is as many pixels in x as in y).
 
-use crate::data::{Frame, Run, group_discs};
+use crate::data::{Frame, Run, estimated_discs, group_discs};
 use crate::error::draw_err;
 use crate::palette::{self, group_rgb};
 use crate::{VizError, font};
@@ -318,11 +318,20 @@ fn draw_circles<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Each group's disc C_φ.
+/// Each group's disc C_φ, and under it (the Sec. 3.3 estimator) each robot's estimated disc,
+/// faint and dashed.
 fn draw_discs<DB: DrawingBackend>(
     chart: &mut Chart<'_, DB>,
     frame: &Frame,
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart.draw_series(estimated_discs(&frame.robots).iter().map(|d| {
+        DashedPathElement::new(
+            circle_points([d.centre[0], d.centre[1]], d.radius),
+            4,
+            3,
+            rgb(group_rgb(d.group as usize)).mix(0.35).stroke_width(1),
+        )
+    }))?;
     // the projection on x–y of the ball in 3D: the same circle
     chart.draw_series(group_discs(&frame.robots).iter().map(|d| {
         PathElement::new(

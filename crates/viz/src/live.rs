@@ -110,6 +110,7 @@ impl LiveView {
                     y: f.y[i] as f32,
                     z: f.z.get(i).copied().unwrap_or(0.0) as f32,
                     r: radius(i) as f32,
+                    est: None,
                 });
             }
         }

@@ -6,7 +6,7 @@
 //! about a million robot-positions, which keeps the file well under 20 MB).
 
 use crate::VizError;
-use crate::data::{Frame, Run, group_discs, spread};
+use crate::data::{Frame, Run, estimated_discs, group_discs, spread};
 use crate::draw::{SceneOpts, scene_bounds};
 use crate::metrics_plot::metrics_svg;
 use crate::palette::{self, group_hex};
@@ -153,6 +153,12 @@ fn legend(run: &Run) -> String {
              radius √(N<sub>j</sub> σ<sub>j</sub>) (Sec. 3.2, eq. 3.7)</div>\n",
         );
     }
+    if run.trajectory.has_estimates {
+        html.push_str(
+            "<div><span class=\"ring\" style=\"opacity:0.4\"></span>each robot's estimated disc: \
+             centre μ̂, radius √(N<sub>j</sub> σ̂) (Sec. 3.3, toggle)</div>\n",
+        );
+    }
     if run.scenario.reference_point.is_some() {
         html.push_str("<div><span style=\"font-weight:bold;width:12px;text-align:center\">+</span>reference point o</div>\n");
     }
@@ -183,6 +189,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
         lvl,
         centers,
         discs,
+        est,
     } = frame_series(run, &frames, unit, lvl_unit);
     let (metrics, names) = metrics_data(run);
     json!({
@@ -207,6 +214,7 @@ fn data(run: &Run, cursor: &crate::metrics_plot::MetricsLayout) -> Value {
         "lvl_unit": lvl_unit,
         "center": if centers.is_empty() { Value::Null } else { Value::Array(centers) },
         "discs": if run.scenario.group_discs { Value::Array(discs) } else { Value::Null },
+        "est": if t.has_estimates { Value::Array(est) } else { Value::Null },
         "metrics": metrics,
         "metric_names": names,
         "cursor": {
@@ -252,6 +260,7 @@ struct FrameSeries {
     lvl: Vec<Value>,
     centers: Vec<Value>,
     discs: Vec<Value>,
+    est: Vec<Value>,
 }
 
 /// Positions, levels, circle centres and group discs of every frame, lengths in `unit`.
@@ -262,6 +271,7 @@ fn frame_series(run: &Run, frames: &[&Frame], unit: f64, lvl_unit: f64) -> Frame
     let mut lvl = Vec::with_capacity(frames.len());
     let mut centers = Vec::with_capacity(frames.len());
     let mut discs = Vec::with_capacity(frames.len());
+    let mut est = Vec::with_capacity(frames.len());
     for f in frames {
         let mut p = vec![Value::Null; 2 * n];
         let mut l = vec![0i64; n];
@@ -290,6 +300,22 @@ fn frame_series(run: &Run, frames: &[&Frame], unit: f64, lvl_unit: f64) -> Frame
                     .collect(),
             ));
         }
+        if t.has_estimates {
+            // each robot's estimated disc [group, μ̂x, μ̂y, √(N σ̂)], lengths in `unit`
+            est.push(Value::Array(
+                estimated_discs(&f.robots)
+                    .iter()
+                    .map(|d| {
+                        json!([
+                            d.group,
+                            q(unit, d.centre[0]),
+                            q(unit, d.centre[1]),
+                            q(unit, d.radius)
+                        ])
+                    })
+                    .collect(),
+            ));
+        }
         lvl.push(json!(l));
         if run.scenario.reference_point.is_none() && t.has_radius {
             centers.push(match run.circle_center(f) {
@@ -303,6 +329,7 @@ fn frame_series(run: &Run, frames: &[&Frame], unit: f64, lvl_unit: f64) -> Frame
         lvl,
         centers,
         discs,
+        est,
     }
 }
 

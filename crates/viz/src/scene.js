@@ -1,10 +1,11 @@
 // The drawing of one frame of a swarm seen from above, shared by report.html and the live
 // page (`swarmseg run --live`): both include this file, so the two pictures cannot drift
 // apart. `meta` is the run's fixed data (n, groups, palette, colors, unit, lvl_unit, comm, ref,
-// bridged); a frame is {tick, time, pos, lvl, center, discs, groups}: pos = [x0, y0, x1, …]
+// bridged); a frame is {tick, time, pos, lvl, center, discs, est, groups}: pos = [x0, y0, x1, …]
 // in units of meta.unit (null: not shown), lvl = each robot's circle radius in units of
 // meta.lvl_unit (or null), center = the circles' centre in metres (or null), discs = each
-// group's abstraction disc [group, μx, μy, radius] in units of meta.unit (or null), groups =
+// group's abstraction disc [group, μx, μy, radius] in units of meta.unit (or null), est = each
+// robot's estimated disc [group, μ̂x, μ̂y, radius] likewise (the Sec. 3.3 estimator), groups =
 // each robot's group (else meta.groups), bridged = the robots a bridge owns (else
 // meta.bridged).
 "use strict";
@@ -49,7 +50,8 @@ function SwarmsegScene(canvas, meta) {
     self.s = Math.min((self.W - 2 * PAD) / (b[1] - b[0]), (self.H - 2 * PAD) / (b[3] - b[2])) * (zoom || 1);
     self.mx = (b[0] + b[1]) / 2 + (panX || 0); self.my = (b[2] + b[3]) / 2 + (panY || 0);
   };
-  // Draw frame f; opts: links (R_com links), discs (abstraction discs), circles (virtual
+  // Draw frame f; opts: links (R_com links), discs (abstraction discs), est (estimated discs,
+  // faint and dashed), circles (virtual
   // circles, default on), highlight (a robot id ringed in red), label (text top left).
   self.draw = function (f, opts) {
     var p = f.pos, u = meta.unit, n = meta.n, i, j, X = self.X, Y = self.Y, s = self.s;
@@ -88,6 +90,21 @@ function SwarmsegScene(canvas, meta) {
         }
       }
       ctx.stroke();
+    }
+    if (opts.est && f.est) {
+      // each robot's estimated disc, faint and dashed under the true ones
+      ctx.save();
+      ctx.globalAlpha = 0.35;
+      ctx.lineWidth = 1;
+      ctx.setLineDash([4, 3]);
+      f.est.forEach(function (d) {
+        if (d[1] === null || d[2] === null || d[3] === null) return;
+        ctx.strokeStyle = meta.palette[d[0]] || "#000000";
+        ctx.beginPath();
+        ctx.arc(X(d[1] * u), Y(d[2] * u), d[3] * u * s, 0, 2 * Math.PI);
+        ctx.stroke();
+      });
+      ctx.restore();
     }
     if (opts.discs && f.discs) {
       ctx.lineWidth = 2;
