@@ -309,7 +309,17 @@ fn defaults_of_fig_5_11() {
     assert_eq!(p.steps_per_stage, (p.t_max / 0.01).ceil() as u32);
     assert_eq!(p.rounds_per_tick, 1 + 2 * p.steps_per_stage);
     assert_eq!(p.info().rounds_per_tick, p.rounds_per_tick);
-    assert_eq!(p.info().columns.len(), 4);
+    // the 4 diagnostics and the estimate (μ̂, σ̂); only the diagnostics are swarm means
+    assert_eq!(p.info().columns.len(), 8);
+    assert_eq!(
+        p.info().metric_columns,
+        [
+            "mu_error",
+            "sigma_error",
+            "consensus_neighbours",
+            "n_neighbour_groups"
+        ]
+    );
 }
 
 /// With K = 1 + 2n_s every tick's estimate is the abstraction of that tick to ≤ 1e-6, and
