@@ -4,7 +4,7 @@
 //! HTTP side is the launcher's.
 
 use crate::VizError;
-use crate::data::{Robot, ScenarioInfo, fit_circle_center, group_discs};
+use crate::data::{Robot, ScenarioInfo, estimated_discs, fit_circle_center, group_discs};
 use crate::palette::{self, group_hex};
 use crate::report::{SCENE_JS, escape, fill, hex, q};
 use serde_json::{Value, json};
@@ -22,6 +22,8 @@ pub struct LiveView {
     info: ScenarioInfo,
     columns: Vec<String>,
     radius_column: Option<usize>,
+    /// The estimator's `est_mu_x`, `est_mu_y`, `est_mu_z`, `est_sigma` columns.
+    est_columns: Option<[usize; 4]>,
     bridged: Vec<u32>,
     robots: usize,
     groups: usize,
@@ -49,6 +51,15 @@ impl LiveView {
         Ok(Self {
             lvl_unit: info.d.unwrap_or(UNIT),
             radius_column: columns.iter().position(|c| *c == "radius"),
+            est_columns: (|| {
+                let at = |n: &str| columns.iter().position(|c| *c == n);
+                Some([
+                    at("est_mu_x")?,
+                    at("est_mu_y")?,
+                    at("est_mu_z")?,
+                    at("est_sigma")?,
+                ])
+            })(),
             columns: columns.iter().map(|c| c.to_string()).collect(),
             bridged,
             robots,
@@ -82,6 +93,7 @@ impl LiveView {
             "ref": self.info.reference_point,
             "bridged": self.bridged,
             "discs": self.info.group_discs,
+            "est": self.est_columns.is_some(),
             "columns": self.columns,
             "steps": self.info.steps,
             "traffic": TRAFFIC_NAMES,
@@ -110,7 +122,12 @@ impl LiveView {
                     y: f.y[i] as f32,
                     z: f.z.get(i).copied().unwrap_or(0.0) as f32,
                     r: radius(i) as f32,
-                    est: None,
+                    est: self.est_columns.and_then(|cols| {
+                        let e = cols.map(|c| {
+                            f.columns.get(i * ncols + c).copied().unwrap_or(f64::NAN) as f32
+                        });
+                        e.iter().all(|v| v.is_finite()).then_some(e)
+                    }),
                 });
             }
         }
@@ -144,6 +161,19 @@ impl LiveView {
                 })
                 .collect::<Vec<_>>()
         });
+        let est = self.est_columns.map(|_| {
+            estimated_discs(&robots)
+                .iter()
+                .map(|d| {
+                    json!([
+                        d.group,
+                        q(UNIT, d.centre[0]),
+                        q(UNIT, d.centre[1]),
+                        q(UNIT, d.radius)
+                    ])
+                })
+                .collect::<Vec<_>>()
+        });
         let num = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
         let cols: Vec<Vec<Value>> = (0..n)
             .map(|i| {
@@ -162,6 +192,7 @@ impl LiveView {
             "lvl": lvl,
             "center": center,
             "discs": discs,
+            "est": est,
             "cols": cols,
             "inbox": f.inbox,
             "late": if f.late_per_robot.is_empty() { Value::Null } else { json!(f.late_per_robot) },
@@ -235,5 +266,31 @@ mod tests {
             v.page().contains("function SwarmsegScene"),
             "scene.js is inlined"
         );
+        assert_eq!(meta["est"], json!(false));
+        assert_eq!(f["est"], Value::Null);
+    }
+
+    #[test]
+    fn an_estimator_frame_carries_each_robots_estimated_disc() {
+        let text = include_str!("../../../examples/estimator-fig-5-11.toml");
+        let cols = ["est_mu_x", "est_mu_y", "est_mu_z", "est_sigma"];
+        let v = LiveView::new(text, Path::new("scenario.toml"), &cols, vec![], "test").unwrap();
+        assert_eq!(v.meta()["est"], json!(true));
+        let mut f = frame(4);
+        f.x = vec![0.0; 4];
+        f.groups = vec![0, 0, 1, 1];
+        // robots 0, 1: μ̂ = (1, 2, 0), σ̂ = 0.5 → radius √(2·0.5) = 1 m; robot 2 has none yet
+        f.columns = [
+            [1.0, 2.0, 0.0, 0.5],
+            [1.0, 2.0, 0.0, 0.5],
+            [f64::NAN; 4],
+            [3.0, 0.0, 0.0, 2.0],
+        ]
+        .concat();
+        let j = v.frame(&f);
+        let est = j["est"].as_array().expect("est");
+        assert_eq!(est.len(), 3, "{est:?}");
+        assert_eq!(est[0], json!([0, 10000, 20000, 10000]));
+        assert_eq!(est[2], json!([1, 30000, 0, 20000]));
     }
 }
