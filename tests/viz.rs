@@ -187,12 +187,7 @@ fn report_is_self_contained_and_holds_the_trajectory() {
             "report loads something from outside: {banned}"
         );
     }
-    let start = html
-        .find("<script type=\"application/json\" id=\"swarmseg-data\">")
-        .expect("embedded data")
-        + "<script type=\"application/json\" id=\"swarmseg-data\">".len();
-    let end = start + html[start..].find("</script>").expect("end of data");
-    let data: serde_json::Value = serde_json::from_str(&html[start..end]).expect("data is JSON");
+    let data = embedded_data(&html);
     let ticks = data["ticks"].as_array().expect("ticks");
     let pos = data["pos"].as_array().expect("pos");
     assert_eq!(ticks.len(), pos.len());
@@ -393,6 +388,14 @@ fn sweep_heatmap_colours_each_cell_by_its_segregation_rate() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The JSON a `report.html` embeds for its replay.
+fn embedded_data(html: &str) -> serde_json::Value {
+    let tag = "<script type=\"application/json\" id=\"swarmseg-data\">";
+    let start = html.find(tag).expect("embedded data") + tag.len();
+    let end = start + html[start..].find("</script>").expect("end of data");
+    serde_json::from_str(&html[start..end]).expect("JSON")
+}
+
 /// The abstraction disc C_φj of each group (thesis Sec. 3.2, eqs. 3.3–3.5, 3.7), computed
 /// here from the last frame of `trajectory.csv`: (group, μx, μy, √(N_j σ_j)).
 fn discs_of_last_frame(dir: &Path) -> Vec<(usize, f64, f64, f64)> {
@@ -456,10 +459,7 @@ fn abstraction_run_draws_each_groups_disc() {
 
     // report.html: `discs` per frame, [group, μx, μy, radius] in units of `unit`.
     let html = std::fs::read_to_string(dir.join("report.html")).expect("report");
-    let tag = "<script type=\"application/json\" id=\"swarmseg-data\">";
-    let start = html.find(tag).expect("embedded data") + tag.len();
-    let end = start + html[start..].find("</script>").expect("end of data");
-    let data: serde_json::Value = serde_json::from_str(&html[start..end]).expect("JSON");
+    let data = embedded_data(&html);
     assert!(
         html.contains("id=\"discs\" checked"),
         "no discs toggle, on by default"
@@ -565,10 +565,7 @@ fn estimator_run_draws_each_robots_estimated_disc() {
         html.contains("id=\"est\" checked"),
         "no estimated-disc toggle"
     );
-    let tag = "<script type=\"application/json\" id=\"swarmseg-data\">";
-    let start = html.find(tag).expect("embedded data") + tag.len();
-    let end = start + html[start..].find("</script>").expect("end of data");
-    let data: serde_json::Value = serde_json::from_str(&html[start..end]).expect("JSON");
+    let data = embedded_data(&html);
     let unit = data["unit"].as_f64().expect("unit");
     let est = data["est"].as_array().expect("est array");
     assert_eq!(est.len(), data["ticks"].as_array().expect("ticks").len());

@@ -6,7 +6,7 @@
 use crate::VizError;
 use crate::data::{Robot, ScenarioInfo, estimated_discs, fit_circle_center, group_discs};
 use crate::palette::{self, group_hex};
-use crate::report::{SCENE_JS, escape, fill, hex, q};
+use crate::report::{SCENE_JS, discs_json, escape, fill, hex, q};
 use serde_json::{Value, json};
 use std::path::Path;
 use swarmseg_world::live::{LiveFrame, TRAFFIC_NAMES};
@@ -148,32 +148,13 @@ impl LiveView {
             (None, true) => fit_circle_center(&robots),
             (None, false) => None,
         };
-        let discs = self.info.group_discs.then(|| {
-            group_discs(&robots)
-                .iter()
-                .map(|d| {
-                    json!([
-                        d.group,
-                        q(UNIT, d.centre[0]),
-                        q(UNIT, d.centre[1]),
-                        q(UNIT, d.radius)
-                    ])
-                })
-                .collect::<Vec<_>>()
-        });
-        let est = self.est_columns.map(|_| {
-            estimated_discs(&robots)
-                .iter()
-                .map(|d| {
-                    json!([
-                        d.group,
-                        q(UNIT, d.centre[0]),
-                        q(UNIT, d.centre[1]),
-                        q(UNIT, d.radius)
-                    ])
-                })
-                .collect::<Vec<_>>()
-        });
+        let discs = self
+            .info
+            .group_discs
+            .then(|| discs_json(&group_discs(&robots), UNIT));
+        let est = self
+            .est_columns
+            .map(|_| discs_json(&estimated_discs(&robots), UNIT));
         let num = |v: f64| if v.is_finite() { json!(v) } else { Value::Null };
         let cols: Vec<Vec<Value>> = (0..n)
             .map(|i| {

@@ -286,35 +286,11 @@ fn frame_series(run: &Run, frames: &[&Frame], unit: f64, lvl_unit: f64) -> Frame
         pos.push(Value::Array(p));
         if run.scenario.group_discs {
             // [group, μx, μy, √(N σ)], lengths in `unit`
-            discs.push(Value::Array(
-                group_discs(&f.robots)
-                    .iter()
-                    .map(|d| {
-                        json!([
-                            d.group,
-                            q(unit, d.centre[0]),
-                            q(unit, d.centre[1]),
-                            q(unit, d.radius)
-                        ])
-                    })
-                    .collect(),
-            ));
+            discs.push(Value::Array(discs_json(&group_discs(&f.robots), unit)));
         }
         if t.has_estimates {
             // each robot's estimated disc [group, μ̂x, μ̂y, √(N σ̂)], lengths in `unit`
-            est.push(Value::Array(
-                estimated_discs(&f.robots)
-                    .iter()
-                    .map(|d| {
-                        json!([
-                            d.group,
-                            q(unit, d.centre[0]),
-                            q(unit, d.centre[1]),
-                            q(unit, d.radius)
-                        ])
-                    })
-                    .collect(),
-            ));
+            est.push(Value::Array(discs_json(&estimated_discs(&f.robots), unit)));
         }
         lvl.push(json!(l));
         if run.scenario.reference_point.is_none() && t.has_radius {
@@ -331,6 +307,21 @@ fn frame_series(run: &Run, frames: &[&Frame], unit: f64, lvl_unit: f64) -> Frame
         discs,
         est,
     }
+}
+
+/// Discs as the pages draw them: `[group, μx, μy, radius]`, lengths in `unit`.
+pub(crate) fn discs_json(discs: &[crate::data::Disc], unit: f64) -> Vec<Value> {
+    discs
+        .iter()
+        .map(|d| {
+            json!([
+                d.group,
+                q(unit, d.centre[0]),
+                q(unit, d.centre[1]),
+                q(unit, d.radius)
+            ])
+        })
+        .collect()
 }
 
 /// The metrics' sampled columns (tick, the readout, the later drop counters) and their names.
