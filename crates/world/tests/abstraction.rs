@@ -1,7 +1,7 @@
 //! The Sec. 3.2 controller's robot experiments as simulations (thesis Sec. 5.1.1.2): Fig. 5.4,
 //! groups recomposed twice after segregation, re-segregate each time without collision;
 //! Figs. 5.5 and 5.6, position errors, still segregate; the `batch fig-5-1` starts that used to
-//! collide no longer do.
+//! collide no longer do; the estimator's round messages are counted in the summary.
 
 use swarmseg_world::scenario::ScenarioFile;
 use swarmseg_world::sim::AnySim;
@@ -89,4 +89,33 @@ fn the_fig_5_1_starts_that_collided_do_not() {
             p.first_collision_tick
         );
     }
+}
+
+#[test]
+fn the_summary_counts_the_estimators_round_messages_apart() {
+    // Fig. 5.11: 6 robots all within R_com = 2.5 m of each other (a 1.5 m box) for the first
+    // ticks, K = 137 rounds per tick. Round k's broadcasts reach round k + 1's inboxes, so a
+    // tick routes K − 1 rounds: 6 × 136 broadcasts, each heard by the 5 others.
+    let mut f = example("estimator-fig-5-11.toml");
+    f.steps = 10;
+    let (sim, _) = run(&f);
+    let s = sim.summary("sim", 0.0, false);
+    assert_eq!(s.rounds_per_tick, Some(137));
+    let r = s.round_messages.expect("round messages");
+    assert_eq!(r.sent, 6 * 136 * 10);
+    assert_eq!(r.delivered, 5 * r.sent);
+    assert_eq!(r.dropped_loss + r.dropped_range, 0);
+    // the tick's own messages are counted apart (a broadcast on Group and Global each tick)
+    assert!(s.messages.sent > 0 && s.messages.sent < r.sent / 10);
+    // a kind without rounds has neither
+    let (sim, _) = run(&{
+        let mut g = example("abstraction-4x5.toml");
+        g.steps = 2;
+        g
+    });
+    let s = sim.summary("sim", 0.0, false);
+    assert_eq!(
+        (s.rounds_per_tick, s.round_messages.is_none()),
+        (None, true)
+    );
 }
