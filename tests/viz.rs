@@ -429,31 +429,38 @@ fn discs_of_last_frame(dir: &Path) -> Vec<(usize, f64, f64, f64)> {
         .collect()
 }
 
-/// `swarmseg sim examples/abstraction-4x5.toml` draws each group's abstraction disc: the
-/// report embeds one disc per group per frame (the last frame's matching the formula on the
-/// recorded positions), and the snapshot has each group's colour along its disc's outline
-/// away from every robot.
-#[test]
-fn abstraction_run_draws_each_groups_disc() {
-    let dir = unique_dir("discs");
-    let runtime = common::unique_dir("discs-runtime");
-    let scenario =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/abstraction-4x5.toml");
-    let out = dir.to_str().expect("utf-8 dir");
+/// `swarmseg sim examples/NAME --steps STEPS` into a fresh run directory (with its own
+/// runtime directory, both named after `tag`), under the test watchdog.
+fn sim_example(name: &str, steps: u64, tag: &str) -> (PathBuf, PathBuf) {
+    let dir = unique_dir(tag);
+    let runtime = common::unique_dir(&format!("{tag}-runtime"));
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples")
+        .join(name);
     let c = common::cmd(
         &runtime,
         &[
             "sim",
             scenario.to_str().expect("utf-8"),
             "--steps",
-            "300",
+            &steps.to_string(),
             "--out",
-            out,
+            dir.to_str().expect("utf-8 dir"),
             "-q",
         ],
     );
     let (st, _, err) = common::run_ok(c, 300);
-    assert!(st.success(), "swarmseg sim failed: {err}");
+    assert!(st.success(), "swarmseg sim {name} failed: {err}");
+    (dir, runtime)
+}
+
+/// `swarmseg sim examples/abstraction-4x5.toml` draws each group's abstraction disc: the
+/// report embeds one disc per group per frame (the last frame's matching the formula on the
+/// recorded positions), and the snapshot has each group's colour along its disc's outline
+/// away from every robot.
+#[test]
+fn abstraction_run_draws_each_groups_disc() {
+    let (dir, runtime) = sim_example("abstraction-4x5.toml", 300, "discs");
     let expected = discs_of_last_frame(&dir);
     assert_eq!(expected.len(), 4, "4 groups");
 
@@ -539,25 +546,7 @@ fn abstraction_run_draws_each_groups_disc() {
 /// group's true disc (computed here from the recorded positions) to the report's precision.
 #[test]
 fn estimator_run_draws_each_robots_estimated_disc() {
-    let dir = unique_dir("est-discs");
-    let runtime = common::unique_dir("est-discs-runtime");
-    let scenario =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/estimator-fig-5-11.toml");
-    let out = dir.to_str().expect("utf-8 dir");
-    let c = common::cmd(
-        &runtime,
-        &[
-            "sim",
-            scenario.to_str().expect("utf-8"),
-            "--steps",
-            "60",
-            "--out",
-            out,
-            "-q",
-        ],
-    );
-    let (st, _, err) = common::run_ok(c, 300);
-    assert!(st.success(), "swarmseg sim failed: {err}");
+    let (dir, runtime) = sim_example("estimator-fig-5-11.toml", 60, "est-discs");
     let truth = discs_of_last_frame(&dir);
     assert_eq!(truth.len(), 2, "2 groups");
     let html = std::fs::read_to_string(dir.join("report.html")).expect("report");
@@ -587,4 +576,5 @@ fn estimator_run_draws_each_robots_estimated_disc() {
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&runtime);
 }
