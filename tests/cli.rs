@@ -211,6 +211,47 @@ fn batch_fig_5_1_writes_one_row_per_run_and_the_overlap_series() {
     assert!(err.contains("--runs"), "{err}");
 }
 
+#[test]
+fn batch_fig_5_18_takes_the_initial_spread_and_the_memory_rule() {
+    let dir = unique_dir("cli-fig518");
+    let out = dir.join("t");
+    let (code, stdout, err) = sim(&[
+        "batch",
+        "fig-5-18",
+        "-q",
+        "--steps",
+        "3",
+        "--series-every",
+        "1",
+        "--initial-std",
+        "2.5",
+        "--memory-rule",
+        "author-script",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("/90 segregated"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("batch.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,\
+         final_error_thesis_scale,information_fraction,information_until_segregated,wall_seconds"
+    );
+    assert_eq!(lines.count(), 90, "{csv}");
+    let (code, _, err) = sim(&[
+        "batch",
+        "fig-5-18",
+        "--initial-std=-1",
+        "--out",
+        dir.join("z").to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("initial.std") && err.contains("-1"), "{err}");
+    assert!(!dir.join("z").exists(), "nothing written for bad input");
+}
+
 /// `--live` on a port already taken, or with something that is not a port, is bad input:
 /// exit 2, naming the flag, the value and why, before any tick runs.
 #[test]

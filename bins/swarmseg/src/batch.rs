@@ -8,8 +8,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
+use swarmseg_control::radial::MemoryRule;
 use swarmseg_world::Scenario;
-use swarmseg_world::scenario::{ControllerFile, ScenarioFile};
+use swarmseg_world::scenario::{ControllerFile, InitialFile, ScenarioFile};
 use swarmseg_world::sim::AnySim;
 
 #[derive(clap::Args, Debug)]
@@ -40,8 +41,22 @@ pub struct BatchArgs {
     /// virtual points by one tick (`predict_neighbours = false`, docs/controllers.md).
     #[arg(long)]
     pub no_predict: bool,
+    /// fig-5-18 only: the standard deviation (m) of the normal initial distribution, per
+    /// coordinate (default: examples/radial-s2.toml's 5 m; the thesis gives none).
+    #[arg(long, value_name = "METRES")]
+    pub initial_std: Option<f64>,
+    /// fig-5-18 only: `listing` (default) or `author-script`, the reading of Alg. 4.2's memory
+    /// lines (docs/controllers.md, "The memory rule").
+    #[arg(long, value_enum, default_value_t = MemoryRuleArg::Listing)]
+    pub memory_rule: MemoryRuleArg,
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MemoryRuleArg {
+    Listing,
+    AuthorScript,
 }
 
 struct Row {
@@ -55,6 +70,8 @@ struct Row {
     /// The Groß error on the author's scale (ordered pairs over N²).
     final_thesis: f64,
     info: f64,
+    /// The mean information fraction over the ticks up to the first segregated one.
+    info_until: Option<f64>,
     wall: f64,
     series: Vec<f64>,
     series_thesis: Vec<f64>,
@@ -84,7 +101,11 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
         .into());
     }
     let steps = a.steps.unwrap_or(50_000);
-    let cells = cells(a.seed, steps, a.no_predict)?;
+    let rule = match a.memory_rule {
+        MemoryRuleArg::Listing => MemoryRule::Listing,
+        MemoryRuleArg::AuthorScript => MemoryRule::AuthorScript,
+    };
+    let cells = cells(a.seed, steps, a.no_predict, a.initial_std, rule)?;
     let dir = crate::common::claim_table_dir(
         a.out.as_deref(),
         &format!("fig-5-18-seed{}", a.seed),
@@ -128,7 +149,13 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
 }
 
 /// The 90 validated scenarios: radial Scenario 2 with 2–10 groups × 1–10 robots per group.
-fn cells(seed: u64, steps: u64, no_predict: bool) -> anyhow::Result<Vec<Scenario>> {
+fn cells(
+    seed: u64,
+    steps: u64,
+    no_predict: bool,
+    initial_std: Option<f64>,
+    memory_rule: MemoryRule,
+) -> anyhow::Result<Vec<Scenario>> {
     let base = ScenarioFile::parse(
         include_str!("../../../examples/radial-s2.toml"),
         std::path::Path::new("radial-s2.toml"),
@@ -141,8 +168,12 @@ fn cells(seed: u64, steps: u64, no_predict: bool) -> anyhow::Result<Vec<Scenario
             f.groups.sizes = vec![n; m as usize];
             f.steps = steps;
             f.seed = seed + 100 * u64::from(m) + u64::from(n);
-            if let (true, ControllerFile::Radial(r)) = (no_predict, &mut f.controller) {
-                r.predict_neighbours = false;
+            if let ControllerFile::Radial(r) = &mut f.controller {
+                r.predict_neighbours &= !no_predict;
+                r.memory_rule = memory_rule;
+            }
+            if let (Some(s), InitialFile::Normal { std, .. }) = (initial_std, &mut f.initial) {
+                *std = s; // validated with the scenario: a bad value names `initial.std`
             }
             cells.push(f.validate()?);
         }
@@ -181,6 +212,9 @@ fn simulate(sc: Scenario, steps: u64, every: u64) -> Row {
         final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
         final_thesis: p.last.map_or(f64::NAN, |(e, _)| thesis(&e)),
         info: p.information_sum / p.ticks_run.max(1) as f64,
+        info_until: p
+            .first_segregated_tick
+            .map(|t| p.information_sum_to_segregation / (t + 1) as f64),
         wall: t.elapsed().as_secs_f64(),
         series,
         series_thesis,
@@ -193,12 +227,12 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
     let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
     writeln!(
         csv,
-        "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,final_error_thesis_scale,information_fraction,wall_seconds"
+        "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,final_error_thesis_scale,information_fraction,information_until_segregated,wall_seconds"
     )?;
     for r in rows {
         writeln!(
             csv,
-            "{},{},{},{},{},{},{},{},{},{:.3}",
+            "{},{},{},{},{},{},{},{},{},{},{:.3}",
             r.groups,
             r.per_group,
             r.seed,
@@ -208,6 +242,7 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.final_error,
             r.final_thesis,
             r.info,
+            r.info_until.map_or(String::new(), |v| v.to_string()),
             r.wall
         )?;
     }

@@ -44,6 +44,24 @@ pub struct RadialParams {
     /// in the consensus (see `docs/controllers.md`, "Timing"). The thesis's law uses the
     /// neighbours' current states; a message is one tick old when it arrives.
     pub predict_neighbours: bool,
+    /// Which reading of Alg. 4.2's memory lines 12–25 the heuristic follows.
+    pub memory_rule: MemoryRule,
+}
+
+/// Two readings of the memory h_i^d of Alg. 4.2 (lines 12–25, garbled in our copy). Lines
+/// 6–11 are the same in both.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MemoryRule {
+    /// The prose of Sec. 4.3.5 (the default): remember every robot of a higher group on an
+    /// outer circle; a hit sets r_i = r_k + d (line 25).
+    #[default]
+    Listing,
+    /// The author's Robotarium script (`radial_consensus_v104.m`, read for its rules only):
+    /// remember a robot of a higher group only on the next circle out (r_j = r_i + d); a
+    /// same-group neighbour at r_j ≥ r_i (not only r_j > r_i) empties the memory; a hit sets
+    /// r_i = r_i + d.
+    AuthorScript,
 }
 
 /// Most (group, level) pairs the memory h_i^d holds (see [`Memory`]).
@@ -209,20 +227,26 @@ impl Radial {
             self.memory.clear();
             self.level = j.level + 1;
         }
+        let author = self.params.memory_rule == MemoryRule::AuthorScript;
         // lines 12–17: same group, j is further out → adopt j's radius
-        if hi == j.group && j.level > self.level {
+        if hi == j.group && (j.level > self.level || (author && j.level == self.level)) {
             self.memory.clear();
             self.level = j.level;
         }
         // lines 18–22: j is of a higher group on an outer circle → remember (h_j, r_j)
-        if j.group > hi && j.level > self.level {
+        let outer = if author {
+            j.level == self.level + 1
+        } else {
+            j.level > self.level
+        };
+        if j.group > hi && outer {
             self.memory.insert(j.group, j.level);
         }
         // lines 23–26: j remembers a robot k of a group lower than mine at or beyond my radius
         for &(hk, lk) in j.memory.entries() {
             if hi > hk && self.level <= lk {
                 self.memory.clear();
-                self.level = lk + 1;
+                self.level = if author { self.level + 1 } else { lk + 1 };
             }
         }
     }
@@ -374,6 +398,7 @@ mod tests {
             komega: 0.1,
             scenario,
             predict_neighbours: false,
+            memory_rule: MemoryRule::Listing,
         }
     }
 
@@ -519,6 +544,39 @@ mod tests {
         let mut x2 = robot(1, 2, 0.0);
         x2.heuristic_step(&from_a);
         assert_eq!(x2.level, 2);
+    }
+
+    #[test]
+    fn the_author_scripts_memory_rule_differs_where_the_listing_is_garbled() {
+        let author = |group, level| {
+            let mut r = robot(group, level, 0.0);
+            r.params.memory_rule = MemoryRule::AuthorScript;
+            r
+        };
+        // only the next circle out is remembered
+        let mut a = author(0, 1);
+        a.heuristic_step(&msg(1, 3));
+        assert!(a.memory.is_empty());
+        a.heuristic_step(&msg(1, 2));
+        assert_eq!(a.memory.entries(), &[(1, 2)]);
+        // a same-group neighbour on my own circle empties the memory (the listing keeps it)
+        let mut listing = robot(0, 1, 0.0);
+        listing.heuristic_step(&msg(1, 2));
+        listing.heuristic_step(&msg(0, 1));
+        assert_eq!(listing.memory.entries(), &[(1, 2)]);
+        a.heuristic_step(&msg(0, 1));
+        assert!(a.memory.is_empty());
+        // a hit moves one circle out from my own radius, not from the remembered one
+        let mut m = Memory::default();
+        m.insert(1, 5);
+        let mut from = msg(0, 1);
+        from.memory = m;
+        let mut y = author(2, 2);
+        y.heuristic_step(&from);
+        assert_eq!(y.level, 3);
+        let mut y = robot(2, 2, 0.0);
+        y.heuristic_step(&from);
+        assert_eq!(y.level, 6, "the listing: r_k + d");
     }
 
     #[test]
@@ -717,6 +775,13 @@ pub struct RadialFile {
     /// `docs/controllers.md`, "Timing").
     #[serde(default = "yes")]
     pub predict_neighbours: bool,
+    /// `"listing"` (default) or `"author_script"`: see [`MemoryRule`].
+    #[serde(default, skip_serializing_if = "is_listing")]
+    pub memory_rule: MemoryRule,
+}
+
+fn is_listing(r: &MemoryRule) -> bool {
+    *r == MemoryRule::Listing
 }
 
 fn yes() -> bool {
@@ -847,6 +912,7 @@ impl RadialFile {
             kbeta: self.kbeta,
             scenario,
             predict_neighbours: self.predict_neighbours,
+            memory_rule: self.memory_rule,
         })
     }
 }

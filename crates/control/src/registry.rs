@@ -328,6 +328,7 @@ mod tests {
             komega: 1.0,
             scenario: crate::radial::RadialScenario::Topology,
             predict_neighbours: true,
+            memory_rule: crate::radial::MemoryRule::Listing,
         });
         assert_eq!(spec.visit(Name), (Radial::NAME, Radial::COLUMNS));
         assert_eq!(spec.info().name, "radial");

@@ -120,6 +120,9 @@ pub struct Progress {
     pub settled_tick: Option<u64>,
     pub ticks_run: u64,
     pub information_sum: f64,
+    /// The part of `information_sum` over ticks 0 ..= `first_segregated_tick` (all ticks run
+    /// while the swarm has not yet segregated): the information used *to reach* segregation.
+    pub information_sum_to_segregation: f64,
     /// Smallest inter-robot distance over the recorded ticks.
     pub min_distance: f64,
     /// The last tick's segregation error and the last computed uniformity error.
@@ -698,6 +701,9 @@ impl<M: Clone> Engine<M> {
         }
         p.ticks_run = k + 1;
         p.information_sum += info;
+        if p.first_segregated_tick.is_none() {
+            p.information_sum_to_segregation += info;
+        }
         if segregation.segregated() {
             p.first_segregated_tick.get_or_insert(k);
             p.settled_tick.get_or_insert(k);

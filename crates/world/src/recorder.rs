@@ -252,6 +252,10 @@ pub struct Summary {
     pub min_distance: f64,
     /// Mean over ticks of the mean fraction of the other robots a robot received from.
     pub mean_information_fraction: f64,
+    /// The same mean over ticks 0 ..= `first_segregated_tick` only: the information used until
+    /// the swarm first segregated (absent when it never did). docs/results.md, Fig. 5.17.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mean_information_until_segregated: Option<f64>,
     pub robots: usize,
     pub groups: usize,
     pub group_sizes: Vec<u32>,
@@ -324,6 +328,9 @@ impl Summary {
             } else {
                 p.information_sum / p.ticks_run as f64
             },
+            mean_information_until_segregated: p
+                .first_segregated_tick
+                .map(|t| p.information_sum_to_segregation / (t + 1) as f64),
             robots: sc.groups.len(),
             groups: sc.group_sizes.len(),
             group_sizes: sc.group_sizes.clone(),

@@ -163,3 +163,36 @@ fn the_summary_reports_the_gross_error_on_both_scales() {
     let s = swarmseg_world::recorder::Summary::from_engine(&c.engine, "sim", 0.0, false);
     assert_eq!(s.gross_error_thesis_scale, None);
 }
+
+/// `mean_information_until_segregated` is the mean of the per-tick information fraction over
+/// ticks 0 ..= first_segregated_tick (the dense start weighs more than in the whole-run mean),
+/// and is absent while the swarm has not segregated.
+#[test]
+fn information_until_segregation_averages_the_ticks_before_it() {
+    let mut f = example("radial-s2.toml");
+    f.steps = 1_500;
+    let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
+    let mut per_tick = Vec::new();
+    while !sim.engine.is_done() {
+        per_tick.push(sim.step(None).unwrap().information_fraction);
+    }
+    let s = swarmseg_world::recorder::Summary::from_engine(&sim.engine, "sim", 0.0, false);
+    let first = s
+        .first_segregated_tick
+        .expect("radial-s2 segregates by tick 1,500") as usize;
+    assert!(first > 0 && first + 1 < per_tick.len(), "{first}");
+    let want = per_tick[..=first].iter().sum::<f64>() / (first + 1) as f64;
+    let got = s.mean_information_until_segregated.expect("segregated");
+    assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+    assert!(
+        (got - s.mean_information_fraction).abs() > 1e-3,
+        "differs from the whole-run mean: {got} vs {}",
+        s.mean_information_fraction
+    );
+    let mut f = example("radial-s2.toml");
+    f.steps = 40;
+    let sim = run_to_end(&f);
+    let s = swarmseg_world::recorder::Summary::from_engine(&sim.engine, "sim", 0.0, false);
+    assert_eq!(s.first_segregated_tick, None);
+    assert_eq!(s.mean_information_until_segregated, None);
+}
