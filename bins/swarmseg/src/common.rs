@@ -192,8 +192,12 @@ pub fn print_summary(dir: &Path, s: &swarmseg_world::recorder::Summary) {
     } else {
         format!("uniformity {:.3}", s.final_uniformity_error)
     };
+    // the radial measure also on the scale of the thesis's Figs. 5.17–5.18 (docs/results.md)
+    let thesis = s
+        .gross_error_thesis_scale
+        .map_or(String::new(), |t| format!(" (thesis scale {t:.4})"));
     console::line(format_args!(
-        "{} robots in {} groups, {} ticks, seed {}: {seg}; final {} {:.4}, {shape}, info {:.1} %, {:.1} s ({:.0} ticks/s)",
+        "{} robots in {} groups, {} ticks, seed {}: {seg}; final {} {:.4}{thesis}, {shape}, info {:.1} %, {:.1} s ({:.0} ticks/s)",
         s.robots,
         s.groups,
         s.ticks_run,
