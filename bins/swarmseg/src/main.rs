@@ -33,7 +33,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Run one scenario in this process (fast, bit-identical to a lockstep `run`).
-    Sim(common::RunArgs),
+    Sim(sim::SimCmd),
     /// Spawn the world and one OS process per robot, talking over iceoryx2 shared memory.
     Run(run::RunCmd),
     /// Run a table of the thesis's experiments on all cores.

@@ -6,10 +6,39 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use swarmseg_runtime::live::FrameGate;
+use swarmseg_world::parallel::Parallel;
 use swarmseg_world::recorder::Recorder;
 use swarmseg_world::sim::AnySim;
 
-pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
+#[derive(clap::Args, Debug)]
+pub struct SimCmd {
+    #[command(flatten)]
+    pub common: RunArgs,
+    /// Threads for a tick's per-robot work (sense → control, the range queries): 1 keeps
+    /// everything on one thread, N ≥ 2 spreads it over N threads at any swarm size. Default:
+    /// all cores, used from 512 robots on. A run's bits never depend on it.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
+}
+
+pub fn run(cmd: SimCmd) -> anyhow::Result<ExitCode> {
+    let parallel = match cmd.threads {
+        None => Parallel::Auto,
+        Some(0) => {
+            return Err(
+                swarmseg_world::WorldError::invalid("--threads", 0, "must be at least 1").into(),
+            );
+        }
+        Some(1) => Parallel::Off,
+        Some(n) => {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build_global()
+                .map_err(|e| anyhow::anyhow!("--threads {n}: {e}"))?;
+            Parallel::On
+        }
+    };
+    let a = cmd.common;
     let scenario = common::load_scenario(&a)?;
     let dir = common::run_dir(&a, &scenario)?;
     // before the recorder: a port in use leaves nothing but the claimed, empty directory
@@ -19,6 +48,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<ExitCode> {
     let mut gate = FrameGate::new(a.live.live_every);
     let steps = scenario.steps;
     let mut sim = AnySim::new(scenario);
+    sim.set_parallel(parallel);
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();

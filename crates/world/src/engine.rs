@@ -268,6 +268,8 @@ pub struct Engine<M> {
     events: Vec<(u32, RobotFault)>,
     cand: Vec<u32>,
     group_counts: Vec<u64>,
+    /// Whether an in-process driver spreads the tick's per-robot work over threads.
+    parallel: crate::parallel::Parallel,
 }
 
 impl<M: Clone> Engine<M> {
@@ -349,6 +351,7 @@ impl<M: Clone> Engine<M> {
             },
             round_clock: 0,
             scratch: Scratch::default(),
+            parallel: crate::parallel::Parallel::Auto,
             progress: Progress {
                 min_distance: f64::INFINITY,
                 disconnected_group_ticks: info.needs_connected_groups.then_some(0),
@@ -402,6 +405,21 @@ impl<M: Clone> Engine<M> {
     /// What the communication rounds' medium carried (None without rounds).
     pub fn round_traffic(&self) -> Option<Traffic> {
         self.round_medium.as_ref().map(|m| m.total)
+    }
+
+    /// Whether the tick spreads its per-robot work over threads ([`crate::parallel`]).
+    pub fn parallel(&self) -> crate::parallel::Parallel {
+        self.parallel
+    }
+
+    /// Choose [`crate::parallel::Parallel`] for the driver's control step and the media's range
+    /// queries. The bits of a run do not depend on it.
+    pub fn set_parallel(&mut self, p: crate::parallel::Parallel) {
+        self.parallel = p;
+        self.medium.parallel = p;
+        if let Some(m) = self.round_medium.as_mut() {
+            m.parallel = p;
+        }
     }
 
     /// Step 1, sense: robot i's observation at the current tick.

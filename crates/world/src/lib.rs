@@ -18,6 +18,7 @@ pub mod faults;
 pub mod grid;
 pub mod live;
 pub mod medium;
+pub mod parallel;
 pub mod recorder;
 pub mod scenario;
 pub mod sim;

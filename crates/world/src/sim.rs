@@ -68,25 +68,49 @@ impl<K: ControllerKind> Sim<K> {
             }
         }
         let rounds = self.engine.rounds();
+        let parallel = self.engine.parallel().applies(self.brains.len());
         for r in 0..rounds {
             let (senses, outs, active) = self.engine.round_senses(r);
-            for (i, brain) in self.brains.iter_mut().enumerate() {
+            each_robot(parallel, &mut self.brains, outs, |i, brain, out| {
                 if active[i] {
-                    brain.round(dt, r, &senses.observation(i), &mut outs[i]);
+                    brain.round(dt, r, &senses.observation(i), out);
                 }
-            }
+            });
             if r + 1 < rounds {
                 self.engine.route_round();
             }
         }
         let (senses, actions, alive) = self.engine.sense_and_actions();
-        for (i, brain) in self.brains.iter_mut().enumerate() {
+        each_robot(parallel, &mut self.brains, actions, |i, brain, out| {
             if alive[i] {
-                let obs = senses.observation(i);
-                brain.step(dt, &obs, &mut actions[i]);
+                brain.step(dt, &senses.observation(i), out);
             }
-        }
+        });
         self.engine.finish_tick(recorder)
+    }
+}
+
+/// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
+/// rayon's threads. Each call reads only shared state and writes only robot i's brain and
+/// action, so both ways give the same bits (tested: `tests/parallel.rs`).
+fn each_robot<B: Send, A: Send>(
+    parallel: bool,
+    brains: &mut [B],
+    actions: &mut [A],
+    f: impl Fn(usize, &mut B, &mut A) + Sync,
+) {
+    if parallel {
+        use rayon::prelude::*;
+        brains
+            .par_iter_mut()
+            .zip(actions.par_iter_mut())
+            .enumerate()
+            .with_min_len(64)
+            .for_each(|(i, (b, a))| f(i, b, a));
+    } else {
+        for (i, (b, a)) in brains.iter_mut().zip(actions.iter_mut()).enumerate() {
+            f(i, b, a);
+        }
     }
 }
 
@@ -101,6 +125,11 @@ pub trait SimDriver: Send {
     fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> Summary;
     /// What a live viewer is shown of the tick just run (reads the engine, changes nothing).
     fn live_frame(&self) -> Option<crate::live::LiveFrame>;
+    /// The bodies' states now.
+    fn states(&self) -> &[swarmseg_core::dynamics::BodyState];
+    /// Spread the per-robot work of a tick over threads, or not ([`crate::parallel`]); the
+    /// bits do not change.
+    fn set_parallel(&mut self, p: crate::parallel::Parallel);
 }
 
 impl<K: ControllerKind> SimDriver for Sim<K> {
@@ -127,6 +156,12 @@ impl<K: ControllerKind> SimDriver for Sim<K> {
     }
     fn live_frame(&self) -> Option<crate::live::LiveFrame> {
         crate::live::LiveFrame::of_engine(&self.engine)
+    }
+    fn states(&self) -> &[swarmseg_core::dynamics::BodyState] {
+        self.engine.states()
+    }
+    fn set_parallel(&mut self, p: crate::parallel::Parallel) {
+        self.engine.set_parallel(p);
     }
 }
 

@@ -1,0 +1,67 @@
+//! A parallel tick gives the same bits as a serial one (`swarmseg_world::parallel`): the same
+//! scenario stepped with `Parallel::Off` and `Parallel::On`, compared tick by tick — every body
+//! state, every tick's metrics — for each controller kind, with link faults, and with the
+//! estimator's communication rounds.
+
+use swarmseg_world::parallel::Parallel;
+use swarmseg_world::scenario::ScenarioFile;
+use swarmseg_world::sim::AnySim;
+
+fn example(name: &str) -> ScenarioFile {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples")
+        .join(name);
+    ScenarioFile::load(&path).unwrap()
+}
+
+/// Step `f` for `ticks` ticks both ways and compare everything each tick.
+fn same_bits(f: &ScenarioFile, ticks: u64) {
+    let sc = f.validate().unwrap();
+    let mut serial = AnySim::new(sc.clone());
+    let mut parallel = AnySim::new(sc);
+    serial.set_parallel(Parallel::Off);
+    parallel.set_parallel(Parallel::On);
+    for k in 0..ticks {
+        let a = serial.step(None).unwrap();
+        let b = parallel.step(None).unwrap();
+        assert_eq!(
+            format!("{a:?}"),
+            format!("{b:?}"),
+            "{}: metrics of tick {k}",
+            f.name
+        );
+        for (i, (x, y)) in serial.states().iter().zip(parallel.states()).enumerate() {
+            for (u, v) in [(x.position, y.position), (x.velocity, y.velocity)] {
+                assert!(
+                    u.iter()
+                        .zip(v.iter())
+                        .all(|(p, q)| p.to_bits() == q.to_bits()),
+                    "{}: robot {i} at tick {k}: {u:?} vs {v:?}",
+                    f.name
+                );
+            }
+        }
+        if serial.is_done() {
+            break;
+        }
+    }
+}
+
+#[test]
+fn radial_with_600_robots_is_bit_identical_in_parallel() {
+    let mut f = example("radial-s2.toml");
+    f.groups.sizes = vec![60; 10];
+    same_bits(&f, 120);
+}
+
+#[test]
+fn faults_and_rounds_and_3d_are_bit_identical_in_parallel() {
+    let mut f = example("radial-s2-faults.toml");
+    f.groups.sizes = vec![70; 8];
+    same_bits(&f, 80);
+    let mut f = example("estimator-fig-5-11.toml");
+    f.steps = 30;
+    same_bits(&f, 30);
+    let f = example("curve-helicoid.toml");
+    same_bits(&f, 150);
+}
