@@ -1150,3 +1150,171 @@ fn bad_bridge_input_is_refused_with_the_field_and_exit_code_2() {
         t.elapsed()
     );
 }
+
+/// One real-time run of the radial swarm with 5 robots bridged to `swarmseg-hw-emulator`
+/// (the emulator started `offset` away from the scenario's start, with `--zero-twist` if
+/// asked) and the bridge's `velocity_source`: the summary, the bridge's counters, the
+/// trajectory and the emulator's initial poses.
+struct VelocityRun {
+    summary: serde_json::Value,
+    bridge: serde_json::Value,
+    trajectory: String,
+    initial: Vec<Vec<f64>>,
+}
+
+fn velocity_run(
+    endpoint: &str,
+    tag: &str,
+    source: &str,
+    zero_twist: bool,
+    bridged: &[u32],
+) -> VelocityRun {
+    let rid = run_id(&format!("bridge-vel-{tag}"));
+    let dir = unique_dir(&format!("vel-{tag}"));
+    let (sc, mut poses) = scenario(&dir, 11, 600, bridged);
+    // the robots stand elsewhere than the scenario's start: tick 0 must show where they are
+    for p in &mut poses {
+        p[0] += 0.04;
+        p[1] -= 0.03;
+    }
+    let mut procs = Procs::default();
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let report = dir.join("emulator.json");
+    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+    e.args(["--connect", endpoint, "--names", &names.join(",")])
+        .arg(poses_arg(&poses))
+        .args(["--rate", "30.3", "--node-name", &format!("emu_{tag}")])
+        .arg("--report")
+        .arg(&report)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("emulator.err")).unwrap());
+    if zero_twist {
+        e.arg("--zero-twist");
+    }
+    let em = procs.spawn("hw emulator", e);
+    wait_line(procs.child(em), "READY", 30);
+    let cfg = bridge_config(&dir, endpoint, "");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "name_template = \"gb_{id}\"\n",
+        &format!("name_template = \"gb_{{id}}\"\nvelocity_source = \"{source}\"\n"),
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.join("run");
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &dir.join("runtime"),
+        ),
+    );
+    let st = procs.wait(run, 150.0);
+    assert!(
+        st.success(),
+        "swarmseg run ({tag}): {st}: {}",
+        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
+    );
+    let st = procs.term(em, 30.0);
+    assert!(st.success(), "emulator ({tag}): {st}");
+    let n = json(&report);
+    VelocityRun {
+        summary: json(&out.join("summary.json")),
+        bridge: json(&out.join("bridge-ros2.json")),
+        trajectory: std::fs::read_to_string(out.join("trajectory.csv")).unwrap(),
+        initial: serde_json::from_value(n["initial_poses"].clone()).unwrap(),
+    }
+}
+
+#[test]
+fn velocities_from_poses_when_the_twist_is_zero_and_tick_0_is_measured() {
+    // issue 20 items 1 and 2: a driver that publishes odometry with a zero twist; the bridge
+    // differentiates its poses (`differentiate`, and `auto`, the default) and the swarm
+    // segregates about as fast as with a filled twist; `twist` believes the zeros and is slow
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let dir = unique_dir("vel-router");
+    let mut procs = Procs::default();
+    let endpoint = start_router(
+        &mut procs,
+        &py,
+        std::fs::File::create(dir.join("router.err"))
+            .unwrap()
+            .into(),
+    );
+    let bridged = [2u32, 5, 8, 11, 14];
+    let runs: Vec<(&str, &str, bool)> = vec![
+        ("filled", "twist", false),
+        ("diff", "differentiate", true),
+        ("auto", "auto", true),
+        ("zeroed", "twist", true),
+    ];
+    let mut first = Vec::new();
+    for &(tag, source, zero) in &runs {
+        let r = velocity_run(&endpoint, tag, source, zero, &bridged);
+        let rt = &r.summary["runtime"];
+        // item 1: tick 0 holds each bridged robot's reported pose (its controlled point
+        // 0.05 m ahead), not the scenario's start 5 cm away
+        for (k, &id) in bridged.iter().enumerate() {
+            let row: Vec<f64> = r
+                .trajectory
+                .lines()
+                .skip(1)
+                .map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect())
+                .find(|row: &Vec<f64>| row[0] == 0.0 && row[2] as u32 == id)
+                .unwrap_or_else(|| panic!("{tag}: no tick-0 row of robot {id}"));
+            let p = &r.initial[k];
+            let (px, py) = (p[0] + 0.05 * p[2].cos(), p[1] + 0.05 * p[2].sin());
+            let gap = (row[4] - px).hypot(row[5] - py);
+            assert!(
+                gap < 1e-6,
+                "{tag}: robot {id} at tick 0: world ({}, {}), robot ({px}, {py})",
+                row[4],
+                row[5]
+            );
+        }
+        let stale: Vec<u64> = rt["bridge_stale_ticks_per_robot"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert!(
+            stale.iter().all(|&s| s <= 3),
+            "{tag}: stale ticks {stale:?} (tick 0 is measured now)"
+        );
+        let diffed = r.bridge["differentiated_poses"].as_u64().unwrap();
+        let reports = r.bridge["reports_to_world"].as_u64().unwrap();
+        match source {
+            // the filled twist's first poses (at rest) are zero: auto differentiates those
+            "twist" => assert_eq!(diffed, 0, "{tag}: {}", r.bridge),
+            _ => assert_eq!(diffed, reports, "{tag}: {}", r.bridge),
+        }
+        let t = r.summary["first_segregated_tick"].as_u64();
+        let _ = writeln!(
+            std::io::stderr(),
+            "velocity source {source}, zero twist {zero}: first segregated at {t:?}, \
+             stale ticks {stale:?}, min distance {}",
+            r.summary["min_distance"]
+        );
+        first.push(t);
+    }
+    let base = first[0].expect("the twist-filled run segregated") as f64;
+    for (k, &(tag, ..)) in runs.iter().enumerate().skip(1).take(2) {
+        let t = first[k].unwrap_or_else(|| panic!("{tag}: not segregated in 600 ticks")) as f64;
+        assert!(
+            (t - base).abs() <= 0.15 * base,
+            "{tag}: segregated at tick {t}, the twist-filled run at {base} (> 15 % apart)"
+        );
+    }
+    // the control: believing the zeroed twist is what the issue saw (about twice as slow)
+    assert!(
+        first[3].is_none_or(|t| t as f64 > 1.15 * base),
+        "twist with a zeroed twist segregated at {:?}, as fast as the filled run ({base})",
+        first[3]
+    );
+}

@@ -418,12 +418,20 @@ class RobotariumNode:
             return fresh
 
     def run_lockstep(self, stop, max_steps):
-        """One step per round of commands (every robot has a new one)."""
+        """One step per round of commands (every robot has a new one).
+
+        Until the first step the t = 0 odometry is repeated every 100 ms (same stamp), as a
+        driver publishing at its own rate would: a subscriber that comes later (the bridge,
+        whose world waits for every robot's first pose before tick 0) still hears it."""
         self.publish_odometry()
+        published = time.monotonic()
         while not stop.is_set():
             if max_steps and self.steps >= max_steps:
                 return "max_steps"
             if not self.all_commanded():
+                if self.steps == 0 and time.monotonic() - published > 0.1:
+                    self.publish_odometry()
+                    published = time.monotonic()
                 stop.wait(0.0002)
                 continue
             self.step()

@@ -1,6 +1,7 @@
 //! The bridge's TOML file (docs/bridge.md gives a complete one): where the Zenoh router is,
 //! which ROS 2 topics and types each robot has, its body, and the safety limits.
 
+use crate::body::VelocitySource;
 use crate::ros2::MsgType;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -96,6 +97,16 @@ pub struct RobotDefaults {
     /// frame_id of stamped commands.
     #[serde(default)]
     pub frame_id: String,
+    /// Where (v, ω) come from: `twist`, `differentiate` or `auto` (docs/bridge.md).
+    #[serde(default)]
+    pub velocity_source: VelocitySource,
+    /// τ of the differentiator's low-pass, ms (0: raw finite differences).
+    #[serde(default = "default_velocity_filter")]
+    pub velocity_filter_ms: f64,
+}
+
+fn default_velocity_filter() -> f64 {
+    30.0
 }
 
 fn default_template() -> String {
@@ -139,6 +150,8 @@ impl Default for RobotDefaults {
             axle_length: default_axle(),
             max_wheel_speed: default_wheel_speed(),
             frame_id: String::new(),
+            velocity_source: VelocitySource::default(),
+            velocity_filter_ms: default_velocity_filter(),
         }
     }
 }
@@ -157,6 +170,8 @@ pub struct RobotFile {
     pub command: Option<MsgType>,
     #[serde(default)]
     pub feedback: Option<MsgType>,
+    #[serde(default)]
+    pub velocity_source: Option<VelocitySource>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -272,6 +287,7 @@ pub struct RobotSpec {
     pub pose_topic: String,
     pub command: MsgType,
     pub feedback: MsgType,
+    pub velocity_source: VelocitySource,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -426,6 +442,14 @@ impl BridgeConfig {
                 "must be ≥ 0 (0 = no age check)",
             ));
         }
+        let tau = self.defaults.velocity_filter_ms;
+        if !(tau.is_finite() && tau >= 0.0) {
+            return Err(bad(
+                "defaults.velocity_filter_ms",
+                tau.to_string(),
+                "must be ≥ 0 (0 = raw finite differences)",
+            ));
+        }
         match (self.safety.arena_min, self.safety.arena_max) {
             (None, None) => {}
             (Some(lo), Some(hi)) => {
@@ -505,6 +529,9 @@ impl BridgeConfig {
                 name,
                 command,
                 feedback,
+                velocity_source: entry
+                    .and_then(|r| r.velocity_source)
+                    .unwrap_or(d.velocity_source),
             });
         }
         Ok(out)
@@ -559,6 +586,29 @@ mod tests {
             .to_string();
         assert!(e.contains("defaults.command"), "{e}");
         assert!(BridgeConfig::parse("[zenoh]\nbogus = 1\n", "b.toml").is_err());
+        let e = BridgeConfig::parse("[defaults]\nvelocity_filter_ms = -5\n", "b.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("defaults.velocity_filter_ms = -5") && e.contains("≥ 0"),
+            "{e}"
+        );
+        let e = BridgeConfig::parse("[defaults]\nvelocity_source = \"guess\"\n", "b.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("velocity_source") && e.contains("auto"), "{e}");
+        let c = BridgeConfig::parse(
+            "[defaults]\nvelocity_source = \"twist\"\n[[robot]]\nid = 4\nvelocity_source = \"differentiate\"\n",
+            "x.toml",
+        )
+        .unwrap();
+        let r = c.resolve(Some(&[4, 5])).unwrap();
+        assert_eq!(r[0].velocity_source, VelocitySource::Differentiate);
+        assert_eq!(r[1].velocity_source, VelocitySource::Twist);
+        assert_eq!(
+            BridgeConfig::parse("", "x").unwrap().defaults.velocity_source,
+            VelocitySource::Auto
+        );
     }
 
     #[test]

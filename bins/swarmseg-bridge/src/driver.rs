@@ -9,7 +9,7 @@
 //! malformed ones, and report the rest to the world as the robots' states.
 
 use crate::barrier::{BarrierFilter, BarrierParams};
-use crate::body::Tracked;
+use crate::body::{Differentiator, Tracked};
 use crate::config::{BridgeConfig, RobotSpec};
 use crate::node::{self, RosNode, RosPublisher, now_ns};
 use crate::ros2;
@@ -118,6 +118,8 @@ pub struct Stats {
     pub missing_attachments: u64,
     pub stale_poses: u64,
     pub out_of_order_poses: u64,
+    /// Accepted poses whose (v, ω) came from finite differences, not the twist.
+    pub differentiated_poses: u64,
     pub rejected_from_world: u64,
     /// Moving robots stopped by the safety layer: (robot, unix ns of the zero command, why).
     pub stops: Vec<(u32, i64, &'static str)>,
@@ -586,6 +588,7 @@ impl Bridge {
                     if prev.is_some() {
                         self.stats.pose_source_switches += 1;
                         r.filter.restart();
+                        r.tracked.restart();
                     }
                     r.source = Some(a.gid);
                 }
@@ -676,6 +679,7 @@ impl Bridge {
         s.estop_trips = self.estop.trips;
         s.stale_poses = self.robots.iter().map(|r| r.filter.stale).sum();
         s.out_of_order_poses = self.robots.iter().map(|r| r.filter.out_of_order).sum();
+        s.differentiated_poses = self.robots.iter().map(|r| r.tracked.differentiated).sum();
         s.rejected_from_world = self.link.rejected;
         s.latency_ms_p50 = swarmseg_core::metrics::percentile(&mut self.latencies, 0.5);
         s.latency_ms_p99 = swarmseg_core::metrics::percentile(&mut self.latencies, 0.99);
@@ -695,7 +699,13 @@ impl Robot {
             publisher: ros.publisher(&s.cmd_topic, s.command)?,
             poses: ros.subscriber(&s.pose_topic, s.feedback)?,
             spec: s.clone(),
-            tracked: Tracked::default(),
+            tracked: Tracked::new(
+                s.velocity_source,
+                Differentiator::new(
+                    cfg.defaults.velocity_filter_ms * 1e-3,
+                    cfg.safety.pose_timeout_ms * 1e-3,
+                ),
+            ),
             filter: PoseFilter::new(cfg.safety.max_pose_age_ms * 1e-3),
             watchdog: Watchdog::new(watchdog_s),
             pending: None,

@@ -63,7 +63,8 @@ pub struct BridgeFile {
     /// A report older than this (seconds, by the world's clock) counts as stale.
     #[serde(default = "default_stale_after")]
     pub stale_after: f64,
-    /// Seconds the world waits for the bridge's claim before it gives up.
+    /// Seconds the world waits for the bridge's claim and for the first pose of every listed
+    /// robot (tick 0 records the measured poses) before it gives up.
     #[serde(default = "default_claim_timeout")]
     pub claim_timeout: f64,
 }

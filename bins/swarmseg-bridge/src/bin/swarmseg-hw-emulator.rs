@@ -19,7 +19,8 @@
 //! 4. integrates each robot over the wall time since the last step with
 //!    `swarmseg_core::unicycle::step` (wheel-space saturation to `--max-wheel-speed`);
 //! 5. publishes each robot's pose stamped with the wall clock, with Gaussian noise of std
-//!    `--pose-noise` on x and y; odometry's twist is the (v, ω) actually applied.
+//!    `--pose-noise` on x and y; odometry's twist is the (v, ω) actually applied (zero with
+//!    `--zero-twist`, like a driver that fills only the pose).
 //!
 //! It prints `READY` once every publisher and subscriber exists, runs for `--duration` seconds
 //! (0: until SIGINT / SIGTERM) and writes a JSON report to `--report`. Exit status: 0 done,
@@ -137,6 +138,9 @@ struct Args {
     /// frame_id of the published poses (odometry's child frame is "<name>/base_link").
     #[arg(long, default_value = "world")]
     frame_id: String,
+    /// Publish odometry with a zero twist, as many real drivers do (the pose stays true).
+    #[arg(long)]
+    zero_twist: bool,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -185,6 +189,7 @@ struct Setup {
     cmd_timeout: f64,
     duration: Option<Duration>,
     frame_id: String,
+    zero_twist: bool,
 }
 
 /// A ROS 2 name token: a letter or '_' first, then letters, digits and '_'.
@@ -347,6 +352,7 @@ fn setup(a: &Args) -> Result<Setup, String> {
         cmd_timeout: a.cmd_timeout,
         duration: (a.duration > 0.0).then(|| Duration::from_secs_f64(a.duration)),
         frame_id: a.frame_id.clone(),
+        zero_twist: a.zero_twist,
     })
 }
 
@@ -661,7 +667,11 @@ impl Robot {
             x: self.state.x + dx,
             y: self.state.y + dy,
             theta: self.state.theta,
-            twist: Some((self.state.v, self.state.omega)),
+            twist: Some(if s.zero_twist {
+                (0.0, 0.0)
+            } else {
+                (self.state.v, self.state.omega)
+            }),
         };
         self.poses.put(ros2::encode_measured(
             s.feedback,

@@ -219,6 +219,18 @@ impl Bridges {
         Ok(())
     }
 
+    /// The robots of `ids` that are claimed but have no report yet.
+    pub fn unmeasured(&self, ids: &[u32]) -> Vec<u32> {
+        ids.iter()
+            .copied()
+            .filter(|&r| {
+                self.robots[r as usize]
+                    .as_ref()
+                    .is_some_and(|b| b.last.is_none())
+            })
+            .collect()
+    }
+
     pub fn covers(&self, ids: &[u32]) -> bool {
         ids.iter().all(|&r| self.robots[r as usize].is_some())
     }

@@ -164,27 +164,42 @@ impl WorldStart {
         })
     }
 
-    /// The scenario names bridged robots: their bridge must be there before tick 0.
+    /// The scenario names bridged robots: their bridge must be there before tick 0, and must
+    /// have reported each robot's pose (tick 0 records the measured pose, not the scenario's
+    /// start), both within `bridge.claim_timeout` of this call.
     fn await_scenario_bridges(&mut self, bridges: &mut Bridges) -> Result<(), RuntimeError> {
         let Some(b) = &self.scenario.bridge else {
             return Ok(());
         };
         let t = Instant::now();
-        while !bridges.covers(&b.robots) {
+        loop {
+            let claimed = bridges.covers(&b.robots);
+            let unmeasured = bridges.unmeasured(&b.robots);
+            if claimed && unmeasured.is_empty() {
+                return Ok(());
+            }
             if self.interrupt.is_set() {
                 return Err(RuntimeError::Interrupted);
             }
             if t.elapsed().as_secs_f64() >= b.claim_timeout {
-                return Err(RuntimeError::Setup(format!(
-                    "no bridge claimed robots {:?} within bridge.claim_timeout = {} s \
-                     (start swarmseg-bridge --run {} or pass --bridge to swarmseg run)",
-                    b.robots, b.claim_timeout, self.info.run_id
-                )));
+                return Err(RuntimeError::Setup(if !claimed {
+                    format!(
+                        "no bridge claimed robots {:?} within bridge.claim_timeout = {} s \
+                         (start swarmseg-bridge --run {} or pass --bridge to swarmseg run)",
+                        b.robots, b.claim_timeout, self.info.run_id
+                    )
+                } else {
+                    format!(
+                        "the bridge claimed robots {:?} but reported no pose of robots {:?} \
+                         within bridge.claim_timeout = {} s (tick 0 needs every bridged \
+                         robot's measured pose: is each robot publishing on its pose topic?)",
+                        b.robots, unmeasured, b.claim_timeout
+                    )
+                }));
             }
             self.link.wait(Duration::from_millis(50))?;
             bridges.drain(&mut self.link, 0)?;
         }
-        Ok(())
     }
 }
 
