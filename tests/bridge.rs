@@ -1318,3 +1318,55 @@ fn velocities_from_poses_when_the_twist_is_zero_and_tick_0_is_measured() {
         first[3]
     );
 }
+
+#[test]
+fn a_claimed_robot_without_a_pose_stops_the_run_before_tick_0() {
+    // item 1's error: the bridge claims robots 3 and 6, but nothing publishes their poses
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("bridge-nopose");
+    let dir = unique_dir("no-pose");
+    let (sc, _) = scenario(&dir, 3, 50, &[3, 6]);
+    let mut text = std::fs::read_to_string(&sc).unwrap();
+    text.push_str("claim_timeout = 4.0\n");
+    std::fs::write(&sc, text).unwrap();
+    let mut procs = Procs::default();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let out = dir.join("run");
+    let t = Instant::now();
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &dir.join("runtime"),
+        ),
+    );
+    let st = procs.wait(run, 60.0);
+    let err = std::fs::read_to_string(dir.join("run.err")).unwrap_or_default();
+    assert!(!st.success(), "the run went on without poses: {err}");
+    assert!(
+        err.contains("reported no pose of robots [3, 6]")
+            && err.contains("bridge.claim_timeout = 4"),
+        "{err}"
+    );
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "took {:?}",
+        t.elapsed()
+    );
+    assert!(
+        !out.join("trajectory.csv").exists()
+            || std::fs::read_to_string(out.join("trajectory.csv"))
+                .unwrap()
+                .lines()
+                .count()
+                <= 1,
+        "a tick was recorded without the bridged robots' poses"
+    );
+}

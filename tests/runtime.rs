@@ -112,6 +112,24 @@ fn when_the_world_dies_every_robot_exits_within_a_second() {
         !st.success(),
         "a run whose world was killed must not report success"
     );
+    // the launcher wrote the minimal summary of a lost world, with the ticks it saw
+    let s = summary(&out);
+    assert_eq!(s["world_lost"], true, "{s}");
+    assert!(s["world_exit"].as_str().unwrap().contains('9'), "{s}");
+    assert_eq!(s["runtime"]["run_id"], id.as_str());
+    assert_eq!(s["robots"], 15);
+    let ticks = s["ticks_run"].as_u64().unwrap();
+    let recorded = s["last_recorded_tick"].as_u64().unwrap();
+    // the world's progress line comes every 100 ms, its CSV flush too: the two agree to
+    // within a few hundred ticks (it ran > 2000 bytes of metrics before the kill)
+    assert!(ticks > 0 && recorded > 0, "{s}");
+    assert!(ticks.abs_diff(recorded + 1) <= 2000, "{s}");
+    assert_eq!(s["segregated"], serde_json::Value::Null);
+    // and the directory stays readable: the report draws it and shows the mark
+    let (st, _, err) = run_ok(cmd(&rt, &["report", out.to_str().unwrap()]), 120);
+    assert!(st.success(), "report of a lost world's run: {err}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("world_lost"), "the report hides the mark");
     assert!(pids_of_run(&id, None).is_empty());
     // the launcher reaped everything and removed the run's shared memory
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());

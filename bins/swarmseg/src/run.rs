@@ -157,6 +157,24 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
     let _ = swarmseg_ipc::services::clean_prefix(&info.prefix, true);
     info.remove();
     let done = result?;
+    if !dir.join("summary.json").is_file() {
+        let s = world_lost_summary(&dir, &scenario, a.mode, &done)?;
+        console::error(
+            None,
+            format_args!(
+                "the world process ended ({}) without writing its summary, after {} ticks; \
+                 wrote a minimal summary.json marked world_lost (the trajectory and metrics \
+                 up to its end are in {})",
+                done.world_status,
+                s["ticks_run"],
+                dir.display()
+            ),
+        );
+        if let Some(l) = &live {
+            l.ended(done.ticks_seen.saturating_sub(1), true);
+        }
+        return Ok(ExitCode::from(1));
+    }
     let summary = add_launcher_stats(&dir, &done)?;
     let interrupted_run = summary["interrupted"].as_bool().unwrap_or(false);
     if let Some(l) = &live {
@@ -296,7 +314,62 @@ fn add_launcher_stats(dir: &Path, done: &Supervised) -> anyhow::Result<serde_jso
     if let Some(rt) = summary.get_mut("runtime").and_then(|v| v.as_object_mut()) {
         done.stats.write_into(rt);
     }
-    swarmseg_world::recorder::write_summary(dir, &summary)?;
+    if let Err(e) = swarmseg_world::recorder::write_summary(dir, &summary) {
+        anyhow::bail!(
+            "the world process ended ({}) without writing {}, and the launcher's minimal one \
+             failed too: {e}",
+            done.world_status,
+            dir.join("summary.json").display()
+        );
+    }
+    Ok(summary)
+}
+
+/// The world died without its summary (`kill -9`, a crash): write what the launcher knows,
+/// marked `world_lost`, so that the run directory stays readable. `ticks_run` is what the
+/// world's progress lines said (they come every 100 ms: a few ticks more may be in the CSVs);
+/// `last_recorded_tick` is the last row of `metrics.csv`, if any.
+fn world_lost_summary(
+    dir: &Path,
+    scenario: &Scenario,
+    mode: Mode,
+    done: &Supervised,
+) -> anyhow::Result<serde_json::Value> {
+    let last_recorded = std::fs::read_to_string(dir.join("metrics.csv"))
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .skip(1)
+                .filter_map(|l| l.split(',').next()?.parse::<u64>().ok())
+                .last()
+        });
+    let mut runtime = serde_json::Map::new();
+    done.stats.write_into(&mut runtime);
+    let summary = serde_json::json!({
+        "world_lost": true,
+        "world_exit": done.world_status.to_string(),
+        "name": scenario.name,
+        "seed": scenario.seed,
+        "robots": scenario.groups.len(),
+        "groups": scenario.group_sizes.len(),
+        "steps": scenario.steps,
+        "dt": scenario.dt,
+        "mode": mode.as_str(),
+        "ticks_run": done.ticks_seen,
+        "alive_at_last_report": done.alive_seen,
+        "last_recorded_tick": last_recorded,
+        "segregated": null,
+        "interrupted": false,
+        "runtime": runtime,
+    });
+    if let Err(e) = swarmseg_world::recorder::write_summary(dir, &summary) {
+        anyhow::bail!(
+            "the world process ended ({}) without writing {}, and the launcher's minimal one \
+             failed too: {e}",
+            done.world_status,
+            dir.join("summary.json").display()
+        );
+    }
     Ok(summary)
 }
 

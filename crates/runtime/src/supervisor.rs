@@ -149,6 +149,10 @@ pub struct Supervisor {
 pub struct Supervised {
     pub world_status: ExitStatus,
     pub stats: LauncherStats,
+    /// The world's last `T <tick> <alive>` line: the ticks it had run and the robots alive
+    /// then (what the launcher knows of a world that died without its summary).
+    pub ticks_seen: u64,
+    pub alive_seen: u64,
 }
 
 impl Supervisor {
@@ -172,6 +176,8 @@ impl Supervisor {
         s.reap()?;
         Ok(Supervised {
             world_status,
+            ticks_seen: s.lines.tick.load(Ordering::Relaxed),
+            alive_seen: s.lines.alive.load(Ordering::Relaxed),
             stats: LauncherStats {
                 run_id: info.run_id.clone(),
                 spawn_seconds,
