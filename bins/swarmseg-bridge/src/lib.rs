@@ -4,7 +4,8 @@
 //! talks to them as a ROS 2 node over Zenoh (rmw_zenoh's wire format), and a ROS 2 robot
 //! emulator for demos without hardware. The only crate that names zenoh. See docs/bridge.md.
 
-pub mod barrier;
+/// The barrier certificate lives in `swarmseg_core` (the engine runs it too).
+pub use swarmseg_core::barrier;
 pub mod body;
 pub mod config;
 pub mod driver;

@@ -9,6 +9,7 @@
 //! engine, the recorder and the wire format dimension-agnostic; the price is one unused float per
 //! vector in 2D, which measured nothing in the benchmarks.
 
+pub mod barrier;
 pub mod cluster;
 pub mod curves;
 pub mod dynamics;

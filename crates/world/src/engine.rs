@@ -135,6 +135,19 @@ pub struct Progress {
     /// Ticks at which some group's communication graph (its alive robots within R_com) was
     /// not connected, for controller kinds that assume it is (Sec. 5.1.2.2); None for others.
     pub disconnected_group_ticks: Option<u64>,
+    /// The barrier certificate's counts (`[barrier]`); None when it is off.
+    pub barrier: Option<BarrierCounts>,
+}
+
+/// What the barrier certificate did over a run (`summary.json` → `barrier`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct BarrierCounts {
+    /// Ticks filtered.
+    pub ticks: u64,
+    /// Robot-ticks whose command the certificate changed (by more than 1e-9 m/s).
+    pub corrected: u64,
+    /// Ticks at which the QP failed: every robot was stopped (commanded to zero velocity).
+    pub failures: u64,
 }
 
 /// The bodies of the simulated robots, decided once in [`Engine::new`] from `[physics]`.
@@ -265,6 +278,9 @@ pub struct Engine<M> {
     events: Vec<(u32, RobotFault)>,
     cand: Vec<u32>,
     group_counts: Vec<u64>,
+    /// `[barrier]`: the certificate, and the tick it last filtered (once per tick).
+    barrier: Option<swarmseg_core::barrier::BarrierFilter>,
+    barrier_tick: Option<u64>,
 }
 
 impl<M: Clone> Engine<M> {
@@ -349,8 +365,13 @@ impl<M: Clone> Engine<M> {
             progress: Progress {
                 min_distance: f64::INFINITY,
                 disconnected_group_ticks: info.needs_connected_groups.then_some(0),
+                barrier: scenario.barrier.map(|_| BarrierCounts::default()),
                 ..Progress::default()
             },
+            barrier: scenario
+                .barrier
+                .map(swarmseg_core::barrier::BarrierFilter::new),
+            barrier_tick: None,
             last_metrics: None,
             scenario,
         }
@@ -603,11 +624,69 @@ impl<M: Clone> Engine<M> {
         self.failed.push((i as u32, self.tick));
     }
 
+    /// Step 2½ (`[barrier]` only): the barrier certificate over every alive robot at once,
+    /// simulated and bridged alike, from the tick-k points and velocities. Robot i's nominal
+    /// point velocity v_i + u_i·dt becomes the safe velocity w_i closest to it (the QP of
+    /// `swarmseg_core::barrier`), and u_i becomes (w_i − v_i)/dt, the command that reaches it;
+    /// a robot whose body stays after it failed is an obstacle at rest. If the QP fails, every
+    /// robot is commanded to stop (as the bridge does). Once per tick: [`Engine::finish_tick`]
+    /// calls it, and a driver that forwards commands to bridges calls it before that.
+    pub fn apply_barrier(&mut self) {
+        if self.barrier_tick == Some(self.tick) {
+            return;
+        }
+        self.barrier_tick = Some(self.tick);
+        let Some(bf) = self.barrier.as_mut() else {
+            return;
+        };
+        let dt = self.scenario.dt;
+        let idx: Vec<usize> = (0..self.states.len())
+            .filter(|&i| self.roster.alive[i])
+            .collect();
+        if idx.is_empty() {
+            return;
+        }
+        let xy = |v: &Vec3| [v.x, v.y];
+        let points: Vec<[f64; 2]> = idx.iter().map(|&i| xy(&self.states[i].position)).collect();
+        let nominal: Vec<[f64; 2]> = idx
+            .iter()
+            .map(|&i| xy(&(self.states[i].velocity + self.actions[i].accel * dt)))
+            .collect();
+        let obstacles: Vec<([f64; 2], [f64; 2])> = (0..self.states.len())
+            .filter(|&i| !self.roster.alive[i] && self.roster.visible[i])
+            .map(|i| (xy(&self.states[i].position), [0.0, 0.0]))
+            .collect();
+        bf.set_obstacles(&obstacles);
+        let counts = self.progress.barrier.get_or_insert_default();
+        counts.ticks += 1;
+        match bf.filter(&points, &nominal) {
+            Ok(safe) => {
+                for (j, &i) in idx.iter().enumerate() {
+                    if (safe[j][0] - nominal[j][0]).hypot(safe[j][1] - nominal[j][1]) > 1e-9 {
+                        counts.corrected += 1;
+                    }
+                    let v = self.states[i].velocity;
+                    let a = &mut self.actions[i].accel;
+                    a.x = (safe[j][0] - v.x) / dt;
+                    a.y = (safe[j][1] - v.y) / dt;
+                }
+            }
+            Err(e) => {
+                counts.failures += 1;
+                tracing::warn!("tick {}: barrier certificate failed ({e}): all robots stop", self.tick);
+                for &i in &idx {
+                    self.actions[i].accel = -self.states[i].velocity / dt;
+                }
+            }
+        }
+    }
+
     /// Steps 3–6: route, measure, record, act. Advances the tick.
     pub fn finish_tick(
         &mut self,
         recorder: Option<&mut Recorder>,
     ) -> Result<TickMetrics, crate::WorldError> {
+        self.apply_barrier();
         self.route();
         let m = self.measure();
         self.record(recorder, &m)?;

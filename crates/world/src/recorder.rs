@@ -290,6 +290,9 @@ pub struct Summary {
     /// What [`Scenario::warnings`](crate::Scenario::warnings) said of the scenario.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+    /// `[barrier]`: what the barrier certificate did; absent when it is off.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub barrier: Option<crate::engine::BarrierCounts>,
     /// Figures specific to the driver (the per-process figures of `swarmseg run`).
     #[serde(skip_serializing_if = "serde_json::Map::is_empty")]
     pub runtime: serde_json::Map<String, serde_json::Value>,
@@ -366,6 +369,7 @@ impl Summary {
                 None => Default::default(),
             },
             warnings: sc.warnings(),
+            barrier: p.barrier,
             runtime: serde_json::Map::new(),
         }
     }

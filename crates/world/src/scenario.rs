@@ -52,6 +52,49 @@ pub struct ScenarioFile {
     /// Robots whose bodies a bridge process owns (docs/bridge.md).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bridge: Option<BridgeFile>,
+    /// The barrier certificate between every pair of robots, simulated and bridged alike
+    /// (docs/bridge.md, "Mutual avoidance"). Absent: off.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub barrier: Option<BarrierFile>,
+}
+
+/// `[barrier]`: each tick, before the bodies move, the engine replaces every alive robot's
+/// command by the barrier certificate's (`swarmseg_core::barrier`, the QP the bridge runs)
+/// over all robots' points at once: the nominal point velocity v + u·dt becomes the safe one
+/// closest to it, and u the acceleration that reaches it. 2D only.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BarrierFile {
+    /// `false` keeps the table but turns the certificate off.
+    #[serde(default = "default_true")]
+    pub enabled: bool,
+    /// D_s, the least distance between two robots' points (the bodies' controlled points), m.
+    #[serde(default = "default_barrier_distance")]
+    pub safety_distance: f64,
+    /// γ of ḣ ≥ −γ h³.
+    #[serde(default = "default_barrier_gain")]
+    pub gain: f64,
+    /// Speed limit of every filtered point velocity, m/s. Default: for unicycle bodies the
+    /// fastest point speed the wheels allow in every direction (the circle inscribed in the
+    /// wheel-limit set, 0.138 m/s for the GRITSbot: faster, a sideways command is scaled down
+    /// and the certificate no longer holds); for double integrators `physics.max_speed`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_speed: Option<f64>,
+    /// Walls: the points stay D_s/2 inside this box (both or neither).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arena_min: Option<[f64; 2]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arena_max: Option<[f64; 2]>,
+}
+
+fn default_true() -> bool {
+    true
+}
+fn default_barrier_distance() -> f64 {
+    0.22
+}
+fn default_barrier_gain() -> f64 {
+    100.0
 }
 
 /// `[bridge]`: the robots a bridge (`swarmseg-bridge`) drives; the world waits for its claim
@@ -330,6 +373,8 @@ pub struct Scenario {
     /// Some: the double integrator is stepped as a velocity command (`[physics] integrator =
     /// "velocity_command"`) instead of by `integrator`.
     pub velocity_command: Option<VelocityCommand>,
+    /// Some: the barrier certificate between all robots (`[barrier]`, enabled).
+    pub barrier: Option<swarmseg_core::barrier::BarrierParams>,
 }
 
 impl Scenario {
@@ -357,6 +402,7 @@ pub struct Checked {
     pub velocity_command: Option<VelocityCommand>,
     pub faults: Faults,
     pub bridge: Option<BridgeFile>,
+    pub barrier: Option<swarmseg_core::barrier::BarrierParams>,
 }
 
 impl ScenarioFile {
@@ -413,6 +459,7 @@ impl ScenarioFile {
         self.check_initial(n)?;
         let faults = self.faults.validate(n, self.groups.sizes.len())?;
         let bridge = self.check_bridge(n)?;
+        let barrier = self.check_barrier(dims, unicycle.as_ref())?;
         Ok(Checked {
             n,
             controller,
@@ -421,6 +468,7 @@ impl ScenarioFile {
             velocity_command,
             faults,
             bridge,
+            barrier,
         })
     }
 
@@ -484,6 +532,7 @@ impl ScenarioFile {
             bridge: c.bridge,
             velocity_command: c.velocity_command,
             unicycle: c.unicycle,
+            barrier: c.barrier,
         })
     }
 
@@ -718,6 +767,82 @@ impl ScenarioFile {
             }
         };
         Ok(bridge)
+    }
+
+    /// `[barrier]`: 2D, positive distance, gain and speed, an arena given by both corners.
+    fn check_barrier(
+        &self,
+        dims: u8,
+        unicycle: Option<&UnicycleBody>,
+    ) -> Result<Option<swarmseg_core::barrier::BarrierParams>, WorldError> {
+        let Some(b) = self.barrier.as_ref().filter(|b| b.enabled) else {
+            return Ok(None);
+        };
+        if dims != 2 {
+            return Err(WorldError::invalid(
+                "barrier",
+                format!("dims = {dims}"),
+                "works in the plane only: leave out [barrier] for a 3D controller",
+            ));
+        }
+        let max_speed = match (b.max_speed, unicycle, self.physics.max_speed) {
+            (Some(s), ..) => s,
+            (None, Some(u), _) => {
+                // |v| + |ω| L/2 ≤ r φ̇_max, ω = v_⊥/d: a diamond in the point's velocity plane
+                // with half-axes a (ahead) and b (sideways); its inscribed circle
+                let a = u.limits.wheel_radius * u.limits.max_wheel_speed;
+                let b = a * u.projection_distance / (0.5 * u.limits.axle_length);
+                a * b / a.hypot(b)
+            }
+            (None, None, Some(s)) => s,
+            (None, None, None) => {
+                return Err(WorldError::invalid(
+                    "barrier.max_speed",
+                    "missing",
+                    "is needed for a double-integrator body without physics.max_speed",
+                ));
+            }
+        };
+        for (name, v) in [
+            ("safety_distance", b.safety_distance),
+            ("gain", b.gain),
+            ("max_speed", max_speed),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(WorldError::invalid(
+                    format!("barrier.{name}"),
+                    v,
+                    "must be > 0",
+                ));
+            }
+        }
+        let boundary = match (b.arena_min, b.arena_max) {
+            (None, None) => None,
+            (Some(lo), Some(hi)) if (0..2).all(|k| lo[k].is_finite() && lo[k] < hi[k]) => {
+                Some((lo, hi))
+            }
+            (Some(_), Some(hi)) => {
+                return Err(WorldError::invalid(
+                    "barrier.arena_max",
+                    format!("{hi:?}"),
+                    "must be above barrier.arena_min in x and y",
+                ));
+            }
+            (lo, _) => {
+                return Err(WorldError::invalid(
+                    "barrier.arena_min",
+                    format!("{lo:?}"),
+                    "arena_min and arena_max go together",
+                ));
+            }
+        };
+        Ok(Some(swarmseg_core::barrier::BarrierParams {
+            gain: b.gain,
+            safety_distance: b.safety_distance,
+            max_speed,
+            boundary,
+            ..Default::default()
+        }))
     }
 
     /// The fixed underlying topology, drawn from the scenario seed when it is random; an error

@@ -280,6 +280,9 @@ impl WorldDriver {
         // 2. control happens in the robot processes
         self.collect_actions(k, deadline)?;
         self.settle_missing_actions(k);
+        // the barrier certificate (if any) before the bridged robots' commands leave: the
+        // bridges drive their bodies with the same QP's answer as the simulated ones get
+        self.engine.apply_barrier();
         self.command_bridges(k)?;
         // 3–5. medium, record, act
         self.engine.finish_tick(Some(&mut self.rec))?;
