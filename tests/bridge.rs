@@ -1370,3 +1370,112 @@ fn a_claimed_robot_without_a_pose_stops_the_run_before_tick_0() {
         "a tick was recorded without the bridged robots' poses"
     );
 }
+
+/// The smallest distance between two robots' points in `trajectory.csv` (every tick), over
+/// the pairs `which(i, j)` selects: (distance, tick, i, j).
+fn closest_pair(traj: &str, which: impl Fn(u32, u32) -> bool) -> (f64, u64, u32, u32) {
+    let mut best = (f64::INFINITY, 0, 0, 0);
+    let mut tick: Option<u64> = None;
+    let mut rows: Vec<(u32, f64, f64)> = Vec::new();
+    let scan = |t: u64, rows: &[(u32, f64, f64)], best: &mut (f64, u64, u32, u32)| {
+        for (a, &(i, xi, yi)) in rows.iter().enumerate() {
+            for &(j, xj, yj) in &rows[a + 1..] {
+                let d = (xi - xj).hypot(yi - yj);
+                if which(i, j) && d < best.0 {
+                    *best = (d, t, i, j);
+                }
+            }
+        }
+    };
+    for l in traj.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: u64 = f[0].parse().unwrap();
+        if tick != Some(t) {
+            if let Some(k) = tick {
+                scan(k, &rows, &mut best);
+            }
+            rows.clear();
+            tick = Some(t);
+        }
+        rows.push((f[2].parse().unwrap(), f[4].parse().unwrap(), f[5].parse().unwrap()));
+    }
+    if let Some(k) = tick {
+        scan(k, &rows, &mut best);
+    }
+    best
+}
+
+#[test]
+fn a_mixed_swarm_keeps_the_safety_distance_with_the_scenario_barrier() {
+    // issue 20 item 3: `[barrier]` in the scenario: the engine's certificate over all 15
+    // robots, the 5 bridged ones (emulated, real time) driven by the same QP's answer
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("bridge-barrier");
+    let dir = unique_dir("barrier");
+    let bridged = [2u32, 5, 8, 11, 14];
+    let (sc, poses) = scenario(&dir, 11, 1500, &bridged);
+    let mut text = std::fs::read_to_string(&sc).unwrap();
+    text.push_str(
+        "[barrier]\nsafety_distance = 0.22\narena_min = [-1.6, -1.0]\narena_max = [1.6, 1.0]\n",
+    );
+    std::fs::write(&sc, text).unwrap();
+    let mut procs = Procs::default();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+    e.args(["--connect", &endpoint, "--names", &names.join(",")])
+        .arg(poses_arg(&poses))
+        .args(["--rate", "30.3"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("emulator.err")).unwrap());
+    let em = procs.spawn("hw emulator", e);
+    wait_line(procs.child(em), "READY", 30);
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let out = dir.join("run");
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &dir.join("runtime"),
+        ),
+    );
+    let st = procs.wait(run, 200.0);
+    assert!(
+        st.success(),
+        "swarmseg run: {st}: {}",
+        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
+    );
+    let st = procs.term(em, 30.0);
+    assert!(st.success(), "emulator: {st}");
+    let s = json(&out.join("summary.json"));
+    let b = &s["barrier"];
+    assert_eq!(b["failures"], 0, "{b}");
+    assert!(b["corrected"].as_u64().unwrap() > 0, "{b}");
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let is_bridged = |i: u32| bridged.contains(&i);
+    let all = closest_pair(&traj, |_, _| true);
+    let mixed = closest_pair(&traj, |i, j| is_bridged(i) != is_bridged(j));
+    let real = closest_pair(&traj, |i, j| is_bridged(i) && is_bridged(j));
+    let _ = writeln!(
+        std::io::stderr(),
+        "barrier, mixed swarm: first segregated {}, closest pair {all:?}, closest \
+         bridged–simulated {mixed:?}, closest bridged–bridged {real:?}, {b}",
+        s["first_segregated_tick"]
+    );
+    // the start has every pair ≥ 0.3 m apart; a bridged robot follows its command a little
+    // late (real time, one tick of transport): a few millimetres under D_s at most
+    assert!(all.0 >= 0.21, "closest pair {all:?} (D_s = 0.22 m)");
+    assert!(mixed.0 >= 0.21, "closest bridged–simulated pair {mixed:?}");
+    assert!(
+        s["first_segregated_tick"].as_u64().is_some(),
+        "not segregated in 1500 ticks: {}",
+        s["final_error"]
+    );
+}

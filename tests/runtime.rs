@@ -920,3 +920,40 @@ fn after_the_run_the_live_view_links_and_serves_report_html() {
     let stdout = live.stdout.join().unwrap();
     assert!(st.success(), "{stdout}");
 }
+
+#[test]
+fn lockstep_run_with_the_barrier_certificate_equals_sim_bit_for_bit() {
+    // `[barrier]` runs in the engine, after the actions are in and before the bridges' commands
+    // leave: the same QP on the same states in both drivers
+    let rt = unique_dir("rt-barrier");
+    let sc = unique_dir("sc-barrier").join("barrier.toml");
+    let base = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples/radial-robotarium-unicycle.toml"),
+    )
+    .unwrap();
+    std::fs::write(
+        &sc,
+        format!(
+            "{base}\n[barrier]\nsafety_distance = 0.22\narena_min = [-1.6, -1.0]\n\
+             arena_max = [1.6, 1.0]\n"
+        ),
+    )
+    .unwrap();
+    let out = unique_dir("run-barrier");
+    let args = ["--steps", "600", "--seed", "2", "--record-every", "1"];
+    let mut a = vec!["run", sc.to_str().unwrap(), "-q", "--no-viz", "--out"];
+    a.push(out.to_str().unwrap());
+    a.extend_from_slice(&args);
+    let (st, stdout, err) = run_ok(cmd(&rt, &a), 300);
+    assert!(st.success(), "run failed: {stdout}\n{err}");
+    let run_traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut s_args = vec![sc.to_str().unwrap()];
+    s_args.extend_from_slice(&args);
+    let sim_traj = sim_trajectory(&rt, &s_args);
+    assert_eq!(run_traj.lines().count(), 1 + 15 * 600);
+    assert!(run_traj == sim_traj, "trajectory.csv of run and sim differ");
+    let s = summary(&out);
+    assert!(s["barrier"]["corrected"].as_u64().unwrap() > 0, "{s}");
+    assert_eq!(s["barrier"]["failures"], 0);
+}
