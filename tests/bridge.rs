@@ -1264,7 +1264,11 @@ fn velocities_from_poses_when_the_twist_is_zero_and_tick_0_is_measured() {
                 .trajectory
                 .lines()
                 .skip(1)
-                .map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect())
+                .map(|l| {
+                    l.split(',')
+                        .map(|x| x.parse().unwrap_or(f64::NAN))
+                        .collect()
+                })
                 .find(|row: &Vec<f64>| row[0] == 0.0 && row[2] as u32 == id)
                 .unwrap_or_else(|| panic!("{tag}: no tick-0 row of robot {id}"));
             let p = &r.initial[k];
@@ -1397,7 +1401,11 @@ fn closest_pair(traj: &str, which: impl Fn(u32, u32) -> bool) -> (f64, u64, u32,
             rows.clear();
             tick = Some(t);
         }
-        rows.push((f[2].parse().unwrap(), f[4].parse().unwrap(), f[5].parse().unwrap()));
+        rows.push((
+            f[2].parse().unwrap(),
+            f[4].parse().unwrap(),
+            f[5].parse().unwrap(),
+        ));
     }
     if let Some(k) = tick {
         scan(k, &rows, &mut best);

@@ -275,7 +275,10 @@ mod tests {
         let mut d = Differentiator::new(0.0, 0.0);
         d.update(&still(0, 3.1));
         let (_, w) = d.update(&still(1, -3.1)).unwrap();
-        assert!((w - (std::f64::consts::TAU - 6.2) / 0.05).abs() < 1e-9, "{w}");
+        assert!(
+            (w - (std::f64::consts::TAU - 6.2) / 0.05).abs() < 1e-9,
+            "{w}"
+        );
     }
 
     #[test]

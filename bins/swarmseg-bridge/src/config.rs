@@ -606,7 +606,10 @@ mod tests {
         assert_eq!(r[0].velocity_source, VelocitySource::Differentiate);
         assert_eq!(r[1].velocity_source, VelocitySource::Twist);
         assert_eq!(
-            BridgeConfig::parse("", "x").unwrap().defaults.velocity_source,
+            BridgeConfig::parse("", "x")
+                .unwrap()
+                .defaults
+                .velocity_source,
             VelocitySource::Auto
         );
     }

@@ -673,7 +673,10 @@ impl<M: Clone> Engine<M> {
             }
             Err(e) => {
                 counts.failures += 1;
-                tracing::warn!("tick {}: barrier certificate failed ({e}): all robots stop", self.tick);
+                tracing::warn!(
+                    "tick {}: barrier certificate failed ({e}): all robots stop",
+                    self.tick
+                );
                 for &i in &idx {
                     self.actions[i].accel = -self.states[i].velocity / dt;
                 }

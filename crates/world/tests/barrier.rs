@@ -44,7 +44,15 @@ fn run(f: &ScenarioFile, tag: &str) -> (serde_json::Value, f64, String) {
     let summary = sim.summary("sim", 0.0, false);
     rec.finish(&summary).unwrap();
     let metrics = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
-    let start: f64 = metrics.lines().nth(1).unwrap().split(',').nth(6).unwrap().parse().unwrap();
+    let start: f64 = metrics
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .nth(6)
+        .unwrap()
+        .parse()
+        .unwrap();
     let traj = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
     (serde_json::to_value(&summary).unwrap(), start, traj)
@@ -56,7 +64,10 @@ fn the_barrier_keeps_every_pair_apart_and_a_disabled_table_changes_nothing() {
     let (s_off, start, traj_off) = run(&off, "off");
     assert!(s_off.get("barrier").is_none(), "{s_off}");
     let d_off = s_off["min_distance"].as_f64().unwrap();
-    assert!(d_off < 0.05, "without the barrier the points came no closer than {d_off}");
+    assert!(
+        d_off < 0.05,
+        "without the barrier the points came no closer than {d_off}"
+    );
 
     let mut on = off.clone();
     on.barrier = Some(barrier());
@@ -82,7 +93,10 @@ fn the_barrier_keeps_every_pair_apart_and_a_disabled_table_changes_nothing() {
         ..barrier()
     });
     let (s_dis, _, traj_dis) = run(&disabled, "disabled");
-    assert!(traj_dis == traj_off, "a disabled [barrier] changed the trajectory");
+    assert!(
+        traj_dis == traj_off,
+        "a disabled [barrier] changed the trajectory"
+    );
     assert!(s_dis.get("barrier").is_none());
 }
 
@@ -93,7 +107,10 @@ fn the_barrier_is_deterministic() {
     f.barrier = Some(barrier());
     let (_, _, a) = run(&f, "det-a");
     let (_, _, b) = run(&f, "det-b");
-    assert!(a == b, "two runs of the same scenario with [barrier] differ");
+    assert!(
+        a == b,
+        "two runs of the same scenario with [barrier] differ"
+    );
 }
 
 #[test]
@@ -115,20 +132,30 @@ fn bad_barrier_tables_name_field_value_and_constraint() {
         arena_max: None,
         ..barrier()
     });
-    assert!(e.contains("barrier.arena_min") && e.contains("together"), "{e}");
+    assert!(
+        e.contains("barrier.arena_min") && e.contains("together"),
+        "{e}"
+    );
     let e = err(BarrierFile {
         arena_max: Some([-2.0, 1.0]),
         ..barrier()
     });
-    assert!(e.contains("barrier.arena_max") && e.contains("above"), "{e}");
+    assert!(
+        e.contains("barrier.arena_max") && e.contains("above"),
+        "{e}"
+    );
     // a double integrator has no wheel limits to take the speed limit from
     let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/radial-s2.toml");
     let mut f = ScenarioFile::load(&p).unwrap();
     f.barrier = Some(barrier());
     let e = f.validate().unwrap_err().to_string();
-    assert!(e.contains("barrier.max_speed") && e.contains("physics.max_speed"), "{e}");
+    assert!(
+        e.contains("barrier.max_speed") && e.contains("physics.max_speed"),
+        "{e}"
+    );
     // 3D controllers are refused
-    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/curve-helicoid.toml");
+    let p =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/curve-helicoid.toml");
     let mut f = ScenarioFile::load(&p).unwrap();
     f.barrier = Some(BarrierFile {
         max_speed: Some(1.0),
@@ -137,7 +164,10 @@ fn bad_barrier_tables_name_field_value_and_constraint() {
     let e = f.validate().unwrap_err().to_string();
     assert!(e.contains("barrier") && e.contains("plane"), "{e}");
     // the table's unknown fields are refused by the parser
-    let text = format!("{}\n[barrier]\nsafety_distanse = 0.2\n", example().to_toml());
+    let text = format!(
+        "{}\n[barrier]\nsafety_distanse = 0.2\n",
+        example().to_toml()
+    );
     assert!(ScenarioFile::parse(&text, std::path::Path::new("x.toml")).is_err());
 }
 
