@@ -1151,6 +1151,58 @@ fn bad_bridge_input_is_refused_with_the_field_and_exit_code_2() {
     );
 }
 
+/// `swarmseg-hw-emulator` for `names` at `poses` (with `emulator_args`; its stderr in
+/// `dir/emulator.err`) behind the router at `endpoint`, and a real-time run (30.3 Hz) bridged
+/// to it.
+struct EmulatedRun<'a> {
+    endpoint: &'a str,
+    dir: &'a Path,
+    names: &'a [String],
+    poses: &'a [[f64; 3]],
+    emulator_args: &'a [&'a str],
+}
+
+impl EmulatedRun<'_> {
+    /// Start the emulator, run `sc` with the bridge `cfg` to its end (watchdog `secs`), stop
+    /// the emulator; both must succeed. The run directory.
+    fn run(&self, sc: &Path, rid: &str, cfg: &PathBuf, secs: f64) -> PathBuf {
+        let mut procs = Procs::default();
+        let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+        e.args(["--connect", self.endpoint, "--names", &self.names.join(",")])
+            .arg(poses_arg(self.poses))
+            .args(["--rate", "30.3"])
+            .args(self.emulator_args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(self.dir.join("emulator.err")).unwrap());
+        let em = procs.spawn("hw emulator", e);
+        wait_line(procs.child(em), "READY", 30);
+        let out = self.dir.join("run");
+        let run = procs.spawn(
+            "swarmseg run",
+            run_cmd(
+                self.dir,
+                sc,
+                &["--mode", "realtime", "--rate", "30.3"],
+                rid,
+                Some(cfg),
+                &out,
+                &self.dir.join("runtime"),
+            ),
+        );
+        let st = procs.wait(run, secs);
+        assert!(
+            st.success(),
+            "swarmseg run in {}: {st}: {}",
+            self.dir.display(),
+            std::fs::read_to_string(self.dir.join("run.err")).unwrap_or_default()
+        );
+        let st = procs.term(em, 30.0);
+        assert!(st.success(), "emulator in {}: {st}", self.dir.display());
+        out
+    }
+}
+
 /// One real-time run of the radial swarm with 5 robots bridged to `swarmseg-hw-emulator`
 /// (the emulator started `offset` away from the scenario's start, with `--zero-twist` if
 /// asked) and the bridge's `velocity_source`: the summary, the bridge's counters, the
@@ -1177,50 +1229,27 @@ fn velocity_run(
         p[0] += 0.04;
         p[1] -= 0.03;
     }
-    let mut procs = Procs::default();
     let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
     let report = dir.join("emulator.json");
-    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
-    e.args(["--connect", endpoint, "--names", &names.join(",")])
-        .arg(poses_arg(&poses))
-        .args(["--rate", "30.3", "--node-name", &format!("emu_{tag}")])
-        .arg("--report")
-        .arg(&report)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(dir.join("emulator.err")).unwrap());
-    if zero_twist {
-        e.arg("--zero-twist");
-    }
-    let em = procs.spawn("hw emulator", e);
-    wait_line(procs.child(em), "READY", 30);
     let cfg = bridge_config(&dir, endpoint, "");
     let text = std::fs::read_to_string(&cfg).unwrap().replace(
         "name_template = \"gb_{id}\"\n",
         &format!("name_template = \"gb_{{id}}\"\nvelocity_source = \"{source}\"\n"),
     );
     std::fs::write(&cfg, text).unwrap();
-    let out = dir.join("run");
-    let run = procs.spawn(
-        "swarmseg run",
-        run_cmd(
-            &dir,
-            &sc,
-            &["--mode", "realtime", "--rate", "30.3"],
-            &rid,
-            Some(&cfg),
-            &out,
-            &dir.join("runtime"),
-        ),
-    );
-    let st = procs.wait(run, 150.0);
-    assert!(
-        st.success(),
-        "swarmseg run ({tag}): {st}: {}",
-        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
-    );
-    let st = procs.term(em, 30.0);
-    assert!(st.success(), "emulator ({tag}): {st}");
+    let node = format!("emu_{tag}");
+    let mut extra = vec!["--node-name", &node, "--report", report.to_str().unwrap()];
+    if zero_twist {
+        extra.push("--zero-twist");
+    }
+    let run = EmulatedRun {
+        endpoint,
+        dir: &dir,
+        names: &names,
+        poses: &poses,
+        emulator_args: &extra,
+    };
+    let out = run.run(&sc, &rid, &cfg, 150.0);
     let n = json(&report);
     VelocityRun {
         summary: json(&out.join("summary.json")),
@@ -1431,37 +1460,15 @@ fn a_mixed_swarm_keeps_the_safety_distance_with_the_scenario_barrier() {
     let mut procs = Procs::default();
     let endpoint = start_router(&mut procs, &py, Stdio::null());
     let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
-    let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
-    e.args(["--connect", &endpoint, "--names", &names.join(",")])
-        .arg(poses_arg(&poses))
-        .args(["--rate", "30.3"])
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(dir.join("emulator.err")).unwrap());
-    let em = procs.spawn("hw emulator", e);
-    wait_line(procs.child(em), "READY", 30);
     let cfg = bridge_config(&dir, &endpoint, "");
-    let out = dir.join("run");
-    let run = procs.spawn(
-        "swarmseg run",
-        run_cmd(
-            &dir,
-            &sc,
-            &["--mode", "realtime", "--rate", "30.3"],
-            &rid,
-            Some(&cfg),
-            &out,
-            &dir.join("runtime"),
-        ),
-    );
-    let st = procs.wait(run, 200.0);
-    assert!(
-        st.success(),
-        "swarmseg run: {st}: {}",
-        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
-    );
-    let st = procs.term(em, 30.0);
-    assert!(st.success(), "emulator: {st}");
+    let run = EmulatedRun {
+        endpoint: &endpoint,
+        dir: &dir,
+        names: &names,
+        poses: &poses,
+        emulator_args: &[],
+    };
+    let out = run.run(&sc, &rid, &cfg, 200.0);
     let s = json(&out.join("summary.json"));
     let b = &s["barrier"];
     assert_eq!(b["failures"], 0, "{b}");

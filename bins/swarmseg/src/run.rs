@@ -314,14 +314,7 @@ fn add_launcher_stats(dir: &Path, done: &Supervised) -> anyhow::Result<serde_jso
     if let Some(rt) = summary.get_mut("runtime").and_then(|v| v.as_object_mut()) {
         done.stats.write_into(rt);
     }
-    if let Err(e) = swarmseg_world::recorder::write_summary(dir, &summary) {
-        anyhow::bail!(
-            "the world process ended ({}) without writing {}, and the launcher's minimal one \
-             failed too: {e}",
-            done.world_status,
-            dir.join("summary.json").display()
-        );
-    }
+    swarmseg_world::recorder::write_summary(dir, &summary)?;
     Ok(summary)
 }
 
