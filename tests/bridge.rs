@@ -530,6 +530,12 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
         rt["bridge_late_ticks"], 0,
         "lockstep waited in vain for the bridge"
     );
+    // tick 0 waits for the first pose: no tick without a fresh report (it was 1 per robot)
+    assert_eq!(
+        rt["bridge_stale_ticks_per_robot"],
+        serde_json::json!([0, 0, 0, 0, 0]),
+        "{rt}"
+    );
 
     // the pictures mark the bridged robots (the replay's data names them)
     let o = Command::new(swarmseg_bin())
