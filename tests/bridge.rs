@@ -530,6 +530,12 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
         rt["bridge_late_ticks"], 0,
         "lockstep waited in vain for the bridge"
     );
+    // tick 0 waits for the first pose: no tick without a fresh report (it was 1 per robot)
+    assert_eq!(
+        rt["bridge_stale_ticks_per_robot"],
+        serde_json::json!([0, 0, 0, 0, 0]),
+        "{rt}"
+    );
 
     // the pictures mark the bridged robots (the replay's data names them)
     let o = Command::new(swarmseg_bin())
@@ -1148,5 +1154,349 @@ fn bad_bridge_input_is_refused_with_the_field_and_exit_code_2() {
         t.elapsed() < Duration::from_secs(30),
         "took {:?}",
         t.elapsed()
+    );
+}
+
+/// `swarmseg-hw-emulator` for `names` at `poses` (with `emulator_args`; its stderr in
+/// `dir/emulator.err`) behind the router at `endpoint`, and a real-time run (30.3 Hz) bridged
+/// to it.
+struct EmulatedRun<'a> {
+    endpoint: &'a str,
+    dir: &'a Path,
+    names: &'a [String],
+    poses: &'a [[f64; 3]],
+    emulator_args: &'a [&'a str],
+}
+
+impl EmulatedRun<'_> {
+    /// Start the emulator, run `sc` with the bridge `cfg` to its end (watchdog `secs`), stop
+    /// the emulator; both must succeed. The run directory.
+    fn run(&self, sc: &Path, rid: &str, cfg: &PathBuf, secs: f64) -> PathBuf {
+        let mut procs = Procs::default();
+        let mut e = Command::new(env!("CARGO_BIN_EXE_swarmseg-hw-emulator"));
+        e.args(["--connect", self.endpoint, "--names", &self.names.join(",")])
+            .arg(poses_arg(self.poses))
+            .args(["--rate", "30.3"])
+            .args(self.emulator_args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(self.dir.join("emulator.err")).unwrap());
+        let em = procs.spawn("hw emulator", e);
+        wait_line(procs.child(em), "READY", 30);
+        let out = self.dir.join("run");
+        let run = procs.spawn(
+            "swarmseg run",
+            run_cmd(
+                self.dir,
+                sc,
+                &["--mode", "realtime", "--rate", "30.3"],
+                rid,
+                Some(cfg),
+                &out,
+                &self.dir.join("runtime"),
+            ),
+        );
+        let st = procs.wait(run, secs);
+        assert!(
+            st.success(),
+            "swarmseg run in {}: {st}: {}",
+            self.dir.display(),
+            std::fs::read_to_string(self.dir.join("run.err")).unwrap_or_default()
+        );
+        let st = procs.term(em, 30.0);
+        assert!(st.success(), "emulator in {}: {st}", self.dir.display());
+        out
+    }
+}
+
+/// One real-time run of the radial swarm with 5 robots bridged to `swarmseg-hw-emulator`
+/// (the emulator started `offset` away from the scenario's start, with `--zero-twist` if
+/// asked) and the bridge's `velocity_source`: the summary, the bridge's counters, the
+/// trajectory and the emulator's initial poses.
+struct VelocityRun {
+    summary: serde_json::Value,
+    bridge: serde_json::Value,
+    trajectory: String,
+    initial: Vec<Vec<f64>>,
+}
+
+fn velocity_run(
+    endpoint: &str,
+    tag: &str,
+    source: &str,
+    zero_twist: bool,
+    bridged: &[u32],
+) -> VelocityRun {
+    let rid = run_id(&format!("bridge-vel-{tag}"));
+    let dir = unique_dir(&format!("vel-{tag}"));
+    let (sc, mut poses) = scenario(&dir, 11, 600, bridged);
+    // the robots stand elsewhere than the scenario's start: tick 0 must show where they are
+    for p in &mut poses {
+        p[0] += 0.04;
+        p[1] -= 0.03;
+    }
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let report = dir.join("emulator.json");
+    let cfg = bridge_config(&dir, endpoint, "");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "name_template = \"gb_{id}\"\n",
+        &format!("name_template = \"gb_{{id}}\"\nvelocity_source = \"{source}\"\n"),
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let node = format!("emu_{tag}");
+    let mut extra = vec!["--node-name", &node, "--report", report.to_str().unwrap()];
+    if zero_twist {
+        extra.push("--zero-twist");
+    }
+    let run = EmulatedRun {
+        endpoint,
+        dir: &dir,
+        names: &names,
+        poses: &poses,
+        emulator_args: &extra,
+    };
+    let out = run.run(&sc, &rid, &cfg, 150.0);
+    let n = json(&report);
+    VelocityRun {
+        summary: json(&out.join("summary.json")),
+        bridge: json(&out.join("bridge-ros2.json")),
+        trajectory: std::fs::read_to_string(out.join("trajectory.csv")).unwrap(),
+        initial: serde_json::from_value(n["initial_poses"].clone()).unwrap(),
+    }
+}
+
+#[test]
+fn velocities_from_poses_when_the_twist_is_zero_and_tick_0_is_measured() {
+    // issue 20 items 1 and 2: a driver that publishes odometry with a zero twist; the bridge
+    // differentiates its poses (`differentiate`, and `auto`, the default) and the swarm
+    // segregates about as fast as with a filled twist; `twist` believes the zeros and is slow
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let dir = unique_dir("vel-router");
+    let mut procs = Procs::default();
+    let endpoint = start_router(
+        &mut procs,
+        &py,
+        std::fs::File::create(dir.join("router.err"))
+            .unwrap()
+            .into(),
+    );
+    let bridged = [2u32, 5, 8, 11, 14];
+    let runs: Vec<(&str, &str, bool)> = vec![
+        ("filled", "twist", false),
+        ("diff", "differentiate", true),
+        ("auto", "auto", true),
+        ("zeroed", "twist", true),
+    ];
+    let mut first = Vec::new();
+    for &(tag, source, zero) in &runs {
+        let r = velocity_run(&endpoint, tag, source, zero, &bridged);
+        let rt = &r.summary["runtime"];
+        // item 1: tick 0 holds each bridged robot's reported pose (its controlled point
+        // 0.05 m ahead), not the scenario's start 5 cm away
+        for (k, &id) in bridged.iter().enumerate() {
+            let row: Vec<f64> = r
+                .trajectory
+                .lines()
+                .skip(1)
+                .map(|l| {
+                    l.split(',')
+                        .map(|x| x.parse().unwrap_or(f64::NAN))
+                        .collect()
+                })
+                .find(|row: &Vec<f64>| row[0] == 0.0 && row[2] as u32 == id)
+                .unwrap_or_else(|| panic!("{tag}: no tick-0 row of robot {id}"));
+            let p = &r.initial[k];
+            let (px, py) = (p[0] + 0.05 * p[2].cos(), p[1] + 0.05 * p[2].sin());
+            let gap = (row[4] - px).hypot(row[5] - py);
+            assert!(
+                gap < 1e-6,
+                "{tag}: robot {id} at tick 0: world ({}, {}), robot ({px}, {py})",
+                row[4],
+                row[5]
+            );
+        }
+        let stale: Vec<u64> = rt["bridge_stale_ticks_per_robot"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert!(
+            stale.iter().all(|&s| s <= 3),
+            "{tag}: stale ticks {stale:?} (tick 0 is measured now)"
+        );
+        let diffed = r.bridge["differentiated_poses"].as_u64().unwrap();
+        let reports = r.bridge["reports_to_world"].as_u64().unwrap();
+        match source {
+            // the filled twist's first poses (at rest) are zero: auto differentiates those
+            "twist" => assert_eq!(diffed, 0, "{tag}: {}", r.bridge),
+            _ => assert_eq!(diffed, reports, "{tag}: {}", r.bridge),
+        }
+        let t = r.summary["first_segregated_tick"].as_u64();
+        let _ = writeln!(
+            std::io::stderr(),
+            "velocity source {source}, zero twist {zero}: first segregated at {t:?}, \
+             stale ticks {stale:?}, min distance {}",
+            r.summary["min_distance"]
+        );
+        first.push(t);
+    }
+    let base = first[0].expect("the twist-filled run segregated") as f64;
+    for (k, &(tag, ..)) in runs.iter().enumerate().skip(1).take(2) {
+        let t = first[k].unwrap_or_else(|| panic!("{tag}: not segregated in 600 ticks")) as f64;
+        assert!(
+            (t - base).abs() <= 0.15 * base,
+            "{tag}: segregated at tick {t}, the twist-filled run at {base} (> 15 % apart)"
+        );
+    }
+    // the control: believing the zeroed twist is what the issue saw (about twice as slow)
+    assert!(
+        first[3].is_none_or(|t| t as f64 > 1.15 * base),
+        "twist with a zeroed twist segregated at {:?}, as fast as the filled run ({base})",
+        first[3]
+    );
+}
+
+#[test]
+fn a_claimed_robot_without_a_pose_stops_the_run_before_tick_0() {
+    // item 1's error: the bridge claims robots 3 and 6, but nothing publishes their poses
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("bridge-nopose");
+    let dir = unique_dir("no-pose");
+    let (sc, _) = scenario(&dir, 3, 50, &[3, 6]);
+    let mut text = std::fs::read_to_string(&sc).unwrap();
+    text.push_str("claim_timeout = 4.0\n");
+    std::fs::write(&sc, text).unwrap();
+    let mut procs = Procs::default();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let out = dir.join("run");
+    let t = Instant::now();
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            Some(&cfg),
+            &out,
+            &dir.join("runtime"),
+        ),
+    );
+    let st = procs.wait(run, 60.0);
+    let err = std::fs::read_to_string(dir.join("run.err")).unwrap_or_default();
+    assert!(!st.success(), "the run went on without poses: {err}");
+    assert!(
+        err.contains("reported no pose of robots [3, 6]")
+            && err.contains("bridge.claim_timeout = 4"),
+        "{err}"
+    );
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "took {:?}",
+        t.elapsed()
+    );
+    assert!(
+        !out.join("trajectory.csv").exists()
+            || std::fs::read_to_string(out.join("trajectory.csv"))
+                .unwrap()
+                .lines()
+                .count()
+                <= 1,
+        "a tick was recorded without the bridged robots' poses"
+    );
+}
+
+/// The smallest distance between two robots' points in `trajectory.csv` (every tick), over
+/// the pairs `which(i, j)` selects: (distance, tick, i, j).
+fn closest_pair(traj: &str, which: impl Fn(u32, u32) -> bool) -> (f64, u64, u32, u32) {
+    let mut best = (f64::INFINITY, 0, 0, 0);
+    let mut tick: Option<u64> = None;
+    let mut rows: Vec<(u32, f64, f64)> = Vec::new();
+    let scan = |t: u64, rows: &[(u32, f64, f64)], best: &mut (f64, u64, u32, u32)| {
+        for (a, &(i, xi, yi)) in rows.iter().enumerate() {
+            for &(j, xj, yj) in &rows[a + 1..] {
+                let d = (xi - xj).hypot(yi - yj);
+                if which(i, j) && d < best.0 {
+                    *best = (d, t, i, j);
+                }
+            }
+        }
+    };
+    for l in traj.lines().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let t: u64 = f[0].parse().unwrap();
+        if tick != Some(t) {
+            if let Some(k) = tick {
+                scan(k, &rows, &mut best);
+            }
+            rows.clear();
+            tick = Some(t);
+        }
+        rows.push((
+            f[2].parse().unwrap(),
+            f[4].parse().unwrap(),
+            f[5].parse().unwrap(),
+        ));
+    }
+    if let Some(k) = tick {
+        scan(k, &rows, &mut best);
+    }
+    best
+}
+
+#[test]
+fn a_mixed_swarm_keeps_the_safety_distance_with_the_scenario_barrier() {
+    // issue 20 item 3: `[barrier]` in the scenario: the engine's certificate over all 15
+    // robots, the 5 bridged ones (emulated, real time) driven by the same QP's answer
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("bridge-barrier");
+    let dir = unique_dir("barrier");
+    let bridged = [2u32, 5, 8, 11, 14];
+    let (sc, poses) = scenario(&dir, 11, 1500, &bridged);
+    let mut text = std::fs::read_to_string(&sc).unwrap();
+    text.push_str(
+        "[barrier]\nsafety_distance = 0.22\narena_min = [-1.6, -1.0]\narena_max = [1.6, 1.0]\n",
+    );
+    std::fs::write(&sc, text).unwrap();
+    let mut procs = Procs::default();
+    let endpoint = start_router(&mut procs, &py, Stdio::null());
+    let names: Vec<String> = bridged.iter().map(|i| format!("gb_{i}")).collect();
+    let cfg = bridge_config(&dir, &endpoint, "");
+    let run = EmulatedRun {
+        endpoint: &endpoint,
+        dir: &dir,
+        names: &names,
+        poses: &poses,
+        emulator_args: &[],
+    };
+    let out = run.run(&sc, &rid, &cfg, 200.0);
+    let s = json(&out.join("summary.json"));
+    let b = &s["barrier"];
+    assert_eq!(b["failures"], 0, "{b}");
+    assert!(b["corrected"].as_u64().unwrap() > 0, "{b}");
+    let traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let is_bridged = |i: u32| bridged.contains(&i);
+    let all = closest_pair(&traj, |_, _| true);
+    let mixed = closest_pair(&traj, |i, j| is_bridged(i) != is_bridged(j));
+    let real = closest_pair(&traj, |i, j| is_bridged(i) && is_bridged(j));
+    let _ = writeln!(
+        std::io::stderr(),
+        "barrier, mixed swarm: first segregated {}, closest pair {all:?}, closest \
+         bridged–simulated {mixed:?}, closest bridged–bridged {real:?}, {b}",
+        s["first_segregated_tick"]
+    );
+    // the start has every pair ≥ 0.3 m apart; a bridged robot follows its command a little
+    // late (real time, one tick of transport): a few millimetres under D_s at most
+    assert!(all.0 >= 0.21, "closest pair {all:?} (D_s = 0.22 m)");
+    assert!(mixed.0 >= 0.21, "closest bridged–simulated pair {mixed:?}");
+    assert!(
+        s["first_segregated_tick"].as_u64().is_some(),
+        "not segregated in 1500 ticks: {}",
+        s["final_error"]
     );
 }

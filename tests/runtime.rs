@@ -112,6 +112,24 @@ fn when_the_world_dies_every_robot_exits_within_a_second() {
         !st.success(),
         "a run whose world was killed must not report success"
     );
+    // the launcher wrote the minimal summary of a lost world, with the ticks it saw
+    let s = summary(&out);
+    assert_eq!(s["world_lost"], true, "{s}");
+    assert!(s["world_exit"].as_str().unwrap().contains('9'), "{s}");
+    assert_eq!(s["runtime"]["run_id"], id.as_str());
+    assert_eq!(s["robots"], 15);
+    let ticks = s["ticks_run"].as_u64().unwrap();
+    let recorded = s["last_recorded_tick"].as_u64().unwrap();
+    // the world's progress line comes every 100 ms, its CSV flush too: the two agree to
+    // within a few hundred ticks (it ran > 2000 bytes of metrics before the kill)
+    assert!(ticks > 0 && recorded > 0, "{s}");
+    assert!(ticks.abs_diff(recorded + 1) <= 2000, "{s}");
+    assert_eq!(s["segregated"], serde_json::Value::Null);
+    // and the directory stays readable: the report draws it and shows the mark
+    let (st, _, err) = run_ok(cmd(&rt, &["report", out.to_str().unwrap()]), 120);
+    assert!(st.success(), "report of a lost world's run: {err}");
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("world_lost"), "the report hides the mark");
     assert!(pids_of_run(&id, None).is_empty());
     // the launcher reaped everything and removed the run's shared memory
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
@@ -901,4 +919,41 @@ fn after_the_run_the_live_view_links_and_serves_report_html() {
     let st = wait_with_watchdog(&mut live.child, 60);
     let stdout = live.stdout.join().unwrap();
     assert!(st.success(), "{stdout}");
+}
+
+#[test]
+fn lockstep_run_with_the_barrier_certificate_equals_sim_bit_for_bit() {
+    // `[barrier]` runs in the engine, after the actions are in and before the bridges' commands
+    // leave: the same QP on the same states in both drivers
+    let rt = unique_dir("rt-barrier");
+    let sc = unique_dir("sc-barrier").join("barrier.toml");
+    let base = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../examples/radial-robotarium-unicycle.toml"),
+    )
+    .unwrap();
+    std::fs::write(
+        &sc,
+        format!(
+            "{base}\n[barrier]\nsafety_distance = 0.22\narena_min = [-1.6, -1.0]\n\
+             arena_max = [1.6, 1.0]\n"
+        ),
+    )
+    .unwrap();
+    let out = unique_dir("run-barrier");
+    let args = ["--steps", "600", "--seed", "2", "--record-every", "1"];
+    let mut a = vec!["run", sc.to_str().unwrap(), "-q", "--no-viz", "--out"];
+    a.push(out.to_str().unwrap());
+    a.extend_from_slice(&args);
+    let (st, stdout, err) = run_ok(cmd(&rt, &a), 300);
+    assert!(st.success(), "run failed: {stdout}\n{err}");
+    let run_traj = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let mut s_args = vec![sc.to_str().unwrap()];
+    s_args.extend_from_slice(&args);
+    let sim_traj = sim_trajectory(&rt, &s_args);
+    assert_eq!(run_traj.lines().count(), 1 + 15 * 600);
+    assert!(run_traj == sim_traj, "trajectory.csv of run and sim differ");
+    let s = summary(&out);
+    assert!(s["barrier"]["corrected"].as_u64().unwrap() > 0, "{s}");
+    assert_eq!(s["barrier"]["failures"], 0);
 }
