@@ -75,8 +75,8 @@ PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_INPUT=1 \
     "$VPY" -m pip install --quiet --progress-bar off --only-binary=:all: -r "$REQ" >&2 \
     || die "pip install failed"
 
-# Import check: the three top-level packages must load without a display.
-MPLBACKEND=Agg "$VPY" -c 'import zenoh, zenoh_ros2_sdk, rps.robotarium' >&2 \
+# Import check: the top-level packages must load without a display.
+MPLBACKEND=Agg "$VPY" -c 'import zenoh, zenoh_ros2_sdk, rps.robotarium, pymavlink.mavutil' >&2 \
     || die "installed packages do not import"
 
 want_stamp "$VPY" >"$STAMP"

@@ -18,6 +18,21 @@ pub struct BridgeConfig {
     /// One entry per bridged robot; robots given only by `--robots` get `name_template`.
     #[serde(default, rename = "robot")]
     pub robots: Vec<RobotFile>,
+    /// Which robots the bridge speaks to: ROS 2 over Zenoh (the tables above) or MAVLink
+    /// (`[mavlink]`, docs/mavlink.md).
+    #[serde(default)]
+    pub backend: Backend,
+    #[serde(default)]
+    pub mavlink: crate::mavlink::config::MavlinkFile,
+}
+
+/// The bridge's backend (`backend = "ros2"` or `"mavlink"`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    #[default]
+    Ros2,
+    Mavlink,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -310,7 +325,8 @@ impl BridgeConfig {
         self.check_defaults(path)?;
         self.check_positive(path)?;
         self.check_safety(path)?;
-        self.check_robots(path)
+        self.check_robots(path)?;
+        self.check_mavlink(path)
     }
 
     /// The zenoh mode, its endpoints and the node name.

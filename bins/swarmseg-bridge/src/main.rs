@@ -3,6 +3,9 @@
 //! loop is `swarmseg_bridge::driver::Bridge`; this file parses the flags and checks them
 //! before anything starts.
 //!
+//! With `backend = "mavlink"` in the config the robots are MAVLink vehicles over UDP instead
+//! (docs/mavlink.md); the flags are the same.
+//!
 //! Signals: SIGUSR1 latches the e-stop, SIGUSR2 re-arms it (so does the Zenoh key
 //! `swarmseg/<node_name>/estop` with payload `stop` / `arm`); SIGINT / SIGTERM stop the robots
 //! and exit.
@@ -11,7 +14,8 @@ use anyhow::Context;
 use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use swarmseg_bridge::config::BridgeConfig;
+use swarmseg_bridge::config::{Backend, BridgeConfig};
+use swarmseg_bridge::mavlink::driver::{MavBridge, MavSetup};
 use swarmseg_bridge::driver::{self, Bridge, BridgeSetup, Exit};
 use swarmseg_runtime::cli::{self, Interrupt};
 use swarmseg_runtime::console;
@@ -31,9 +35,10 @@ struct Args {
     /// Robot ids to claim, e.g. 3,7 (default: the [[robot]] entries of the config).
     #[arg(long, value_delimiter = ',')]
     robots: Option<Vec<u32>>,
-    /// A name for this bridge in logs and the run directory.
-    #[arg(long, default_value = "ros2")]
-    name: String,
+    /// A name for this bridge in logs and the run directory (default: the backend, "ros2" or
+    /// "mavlink").
+    #[arg(long)]
+    name: Option<String>,
     /// Where to write the counters at exit (default: <run dir>/bridge-<name>.json).
     #[arg(long)]
     stats: Option<PathBuf>,
@@ -59,6 +64,10 @@ struct BadInput(String);
 
 fn run(a: Args) -> anyhow::Result<ExitCode> {
     let cfg = BridgeConfig::load(&a.config).map_err(|e| BadInput(e.to_string()))?;
+    if cfg.backend == Backend::Mavlink {
+        return run_mavlink(a, cfg);
+    }
+    let name = a.name.unwrap_or_else(|| "ros2".into());
     let specs = cfg.resolve(a.robots.as_deref()).map_err(BadInput)?;
     let ids: Vec<u32> = specs.iter().map(|s| s.id).collect();
     // the run and the ids first: a typo should not wait for a Zenoh session
@@ -70,7 +79,7 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
     driver::install_operator_signals();
     let mut bridge = Bridge::open(BridgeSetup {
         run: a.run,
-        name: a.name,
+        name,
         cfg,
         specs,
         stats: a.stats,
@@ -82,6 +91,42 @@ fn run(a: Args) -> anyhow::Result<ExitCode> {
         ids.iter().map(u32::to_string).collect::<Vec<_>>().join(",")
     ));
     // every way out of the loop (an error too) goes through the final stop
+    let outcome = bridge.run();
+    let exit = *outcome.as_ref().unwrap_or(&Exit::Error);
+    bridge.shutdown(exit)?;
+    outcome?;
+    Ok(if exit == Exit::WorldGone {
+        ExitCode::from(3)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+/// `backend = "mavlink"`: the same checks, then the vehicles' start-up (heartbeat, position,
+/// mode, arming) before the claim; READY once the world can have the robots.
+fn run_mavlink(a: Args, cfg: BridgeConfig) -> anyhow::Result<ExitCode> {
+    let vehicles = cfg
+        .resolve_vehicles(a.robots.as_deref())
+        .map_err(BadInput)?;
+    let ids: Vec<u32> = vehicles.iter().map(|v| v.id).collect();
+    let info = swarmseg_ipc::registry::RunInfo::load(&a.run)
+        .map_err(|e| BadInput(format!("--run {}: {e}", a.run)))?;
+    swarmseg_ipc::bridge::check_claim(&info, &ids)
+        .map_err(|e| BadInput(format!("--robots: {e}")))?;
+    let quit = Interrupt::install().context("installing the signal handler")?;
+    swarmseg_bridge::mavlink::driver::install_operator_signals();
+    let mut bridge = MavBridge::open(MavSetup {
+        run: a.run,
+        name: a.name.unwrap_or_else(|| "mavlink".into()),
+        cfg,
+        vehicles,
+        stats: a.stats,
+        quit,
+    })?;
+    console::line(format_args!(
+        "READY {}",
+        ids.iter().map(u32::to_string).collect::<Vec<_>>().join(",")
+    ));
     let outcome = bridge.run();
     let exit = *outcome.as_ref().unwrap_or(&Exit::Error);
     bridge.shutdown(exit)?;
