@@ -216,10 +216,6 @@ impl MavBridge {
     }
 
     pub fn run(&mut self) -> anyhow::Result<Exit> {
-        // the first poses came during the start-up: the world has them before tick 0's command
-        for k in 0..self.fleet.vehicles.len() {
-            self.report(k)?;
-        }
         loop {
             if let Some(exit) = self.step()? {
                 return Ok(exit);

@@ -1,0 +1,658 @@
+//! The bridge's MAVLink backend end to end, against a MAVLink implementation we did not write:
+//! `tests/bridge/mavlink_vehicles.py`, N point-mass vehicles on pymavlink (MAVLink 2, common
+//! dialect), one system id each, and `swarmseg run --bridge` on a 3D curve (helicoid) swarm
+//! with some robots' bodies owned by `swarmseg-bridge` (`backend = "mavlink"`).
+//!
+//! The Python side comes from `scripts/py-env.sh` (`SWARMSEG_PEER_PYTHON` overrides). Without it
+//! the tests print why and pass, unless `SWARMSEG_REQUIRE_BRIDGE_PEERS` is set, in which case
+//! they fail. Every child has a watchdog and dies with the test.
+
+use std::io::{BufRead, BufReader, Write as _};
+use std::os::unix::process::CommandExt as _;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use swarmseg_bridge::mavlink::frame;
+
+/// One swarm at a time (they measure reaction times a busier machine would blur).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn swarmseg_bin() -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_BIN_EXE_swarmseg-bridge")).with_file_name("swarmseg");
+    assert!(
+        p.exists(),
+        "{} missing: build the workspace (cargo test --workspace builds it)",
+        p.display()
+    );
+    p
+}
+
+/// A run id of this test process only (the iceoryx2 prefix is made from it).
+fn run_id(tag: &str) -> String {
+    format!("{tag}-{}", std::process::id())
+}
+
+fn unique_dir(tag: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("mavlink-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The venv's python (with pymavlink), or None (skip) when it cannot be set up here.
+fn python() -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os("SWARMSEG_PEER_PYTHON") {
+        return Some(PathBuf::from(p));
+    }
+    let out = Command::new("bash")
+        .arg(repo().join("scripts/py-env.sh"))
+        .current_dir(repo())
+        .stdin(Stdio::null())
+        .output();
+    let found = match &out {
+        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .last()
+            .map(|l| PathBuf::from(l.trim()))
+            .filter(|p| p.exists()),
+        _ => None,
+    };
+    if found.is_none() {
+        let why = match &out {
+            Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
+            Err(e) => e.to_string(),
+        };
+        if std::env::var_os("SWARMSEG_REQUIRE_BRIDGE_PEERS").is_some() {
+            panic!("SWARMSEG_REQUIRE_BRIDGE_PEERS is set but scripts/py-env.sh failed: {why}");
+        }
+        let _ = writeln!(
+            std::io::stderr(),
+            "SKIPPED MAVLink bridge test: the Python peer (pymavlink) is not available ({why})"
+        );
+    }
+    found
+}
+
+/// Children that die with the test (SIGTERM, then SIGKILL of the group).
+#[derive(Default)]
+struct Procs(Vec<(String, Child)>);
+
+impl Procs {
+    fn spawn(&mut self, name: &str, mut c: Command) -> usize {
+        let child = c
+            .process_group(0)
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
+        self.0.push((name.into(), child));
+        self.0.len() - 1
+    }
+
+    fn child(&mut self, k: usize) -> &mut Child {
+        &mut self.0[k].1
+    }
+
+    /// Wait for child k at most `secs` (the watchdog).
+    fn wait(&mut self, k: usize, secs: f64) -> std::process::ExitStatus {
+        let t = Instant::now();
+        loop {
+            if let Some(st) = self.child(k).try_wait().unwrap() {
+                return st;
+            }
+            if t.elapsed().as_secs_f64() > secs {
+                panic!("watchdog: {} still running after {secs} s", self.0[k].0);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn term(&mut self, k: usize, secs: f64) -> std::process::ExitStatus {
+        signal(self.child(k).id(), libc::SIGTERM);
+        self.wait(k, secs)
+    }
+}
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            if c.try_wait().ok().flatten().is_none() {
+                signal(c.id(), libc::SIGTERM);
+            }
+        }
+        let t = Instant::now();
+        for (_, c) in &mut self.0 {
+            while c.try_wait().ok().flatten().is_none() && t.elapsed() < Duration::from_secs(3) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if c.try_wait().ok().flatten().is_none() {
+                // SAFETY: signalling the process group of a child this test started.
+                unsafe {
+                    libc::kill(-(c.id() as i32), libc::SIGKILL);
+                }
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+fn signal(pid: u32, sig: i32) {
+    // SAFETY: a pid of a child this test started and has not reaped.
+    unsafe {
+        libc::kill(pid as i32, sig);
+    }
+}
+
+fn wait_line(child: &mut Child, prefix: &str, secs: u64) -> String {
+    let out = child.stdout.take().expect("piped stdout");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let want = prefix.to_string();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if line.starts_with(&want) {
+                let _ = tx.send(line);
+                break;
+            }
+        }
+    });
+    rx.recv_timeout(Duration::from_secs(secs))
+        .unwrap_or_else(|_| panic!("no {prefix:?} line within {secs} s"))
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&t).unwrap()
+}
+
+fn unix_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64
+}
+
+/// A free UDP port on loopback (bound and released; the bridge binds it a moment later).
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// The pid of a live process whose command line holds all of `args`.
+fn pid_with_args(args: &[&str]) -> Option<u32> {
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(raw) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let line = String::from_utf8_lossy(&raw).replace('\0', " ");
+        if args.iter().all(|a| line.contains(a)) && swarmseg_ipc::pid_alive(pid) {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// trajectory.csv as rows of numbers (tick, time, robot, group, x, y, z, ...).
+fn trajectory(out: &Path) -> Vec<Vec<f64>> {
+    std::fs::read_to_string(out.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect())
+        .collect()
+}
+
+/// `examples/curve-helicoid.toml` (Fig. 5.15b's curve, Robotarium scale: 20 robots in 7 uneven
+/// groups, seed 1; `swarmseg sim` segregates it for good from tick 3,165) with `steps`, every
+/// tick recorded, and `bridged` owned by the bridge. Returns the scenario and each bridged
+/// robot's tick-0 position (from `swarmseg sim`, which a lockstep run reproduces bit for bit),
+/// so that the vehicles start where the world starts them.
+fn scenario(dir: &Path, steps: u64, bridged: &[u32]) -> (PathBuf, Vec<[f64; 3]>) {
+    let base = std::fs::read_to_string(repo().join("examples/curve-helicoid.toml")).unwrap();
+    let ids: Vec<String> = bridged.iter().map(u32::to_string).collect();
+    let text = base
+        .replace("steps = 20000", &format!("steps = {steps}"))
+        .replace("[record]\nevery = 20", "[record]\nevery = 1")
+        + &format!("\n[bridge]\nrobots = [{}]\n", ids.join(", "));
+    assert!(text.contains(&format!("steps = {steps}\n")) && text.contains("every = 1\n"));
+    let path = dir.join("scenario.toml");
+    std::fs::write(&path, text).unwrap();
+    let sim = dir.join("sim0");
+    let o = Command::new(swarmseg_bin())
+        .arg("sim")
+        .arg(&path)
+        .args(["--steps", "1", "--no-viz", "--force", "--out"])
+        .arg(&sim)
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = trajectory(&sim);
+    let start = bridged
+        .iter()
+        .map(|&id| {
+            let r = rows
+                .iter()
+                .find(|r| r[0] == 0.0 && r[2] as u32 == id)
+                .expect("tick-0 row");
+            [r[4], r[5], r[6]]
+        })
+        .collect();
+    (path, start)
+}
+
+/// Each vehicle's local NED origin in the world: away from where it starts, so that a wrong
+/// axis map or a forgotten origin shows in the trajectory check.
+fn origins(start: &[[f64; 3]]) -> Vec<[f64; 3]> {
+    start
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let s = (k + 1) as f64;
+            [p[0] - 0.3 * s, p[1] + 0.2 * s, p[2] - 0.5]
+        })
+        .collect()
+}
+
+fn bridge_config(
+    dir: &Path,
+    port: u16,
+    bridged: &[u32],
+    sysids: &[u8],
+    origins: &[[f64; 3]],
+    extra: &str,
+) -> PathBuf {
+    let mut t = format!(
+        "backend = \"mavlink\"\n[mavlink]\nlisten = \"127.0.0.1:{port}\"\nmax_speed = 0.2\n\
+         connect_timeout_s = 30\n"
+    );
+    for ((id, s), o) in bridged.iter().zip(sysids).zip(origins) {
+        t.push_str(&format!(
+            "[[mavlink.vehicle]]\nid = {id}\nsystem_id = {s}\norigin = [{}, {}, {}]\n",
+            o[0], o[1], o[2]
+        ));
+    }
+    t.push_str("[safety]\narena_min = [-8.0, -8.0]\narena_max = [8.0, 8.0]\n");
+    t.push_str(extra);
+    let p = dir.join("bridge.toml");
+    std::fs::write(&p, t).unwrap();
+    p
+}
+
+/// `--positions` for the vehicles: each one's start in its own local NED frame.
+fn ned_positions(start: &[[f64; 3]], origins: &[[f64; 3]]) -> String {
+    let each: Vec<String> = start
+        .iter()
+        .zip(origins)
+        .map(|(p, o)| {
+            let n = frame::world_position_to_ned(*o, &(*p).into());
+            format!("{},{},{}", n[0], n[1], n[2])
+        })
+        .collect();
+    format!("--positions={}", each.join(";"))
+}
+
+fn vehicles_cmd(py: &Path, dir: &Path, port: u16, sysids: &[u8], extra: &[&str]) -> Command {
+    let ids: Vec<String> = sysids.iter().map(u8::to_string).collect();
+    let mut c = Command::new(py);
+    c.arg(repo().join("tests/bridge/mavlink_vehicles.py"))
+        .args(["--bridge", &format!("127.0.0.1:{port}")])
+        .args(["--sysids", &ids.join(",")])
+        .arg("--report")
+        .arg(dir.join("vehicles.json"))
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(dir.join("vehicles.err")).unwrap());
+    c
+}
+
+fn run_cmd(dir: &Path, sc: &Path, args: &[&str], rid: &str, bridge: &Path) -> Command {
+    let mut c = Command::new(swarmseg_bin());
+    c.arg("run")
+        .arg(sc)
+        .args(args)
+        .args(["--no-viz", "-q", "--run-id", rid, "--bridge"])
+        .arg(bridge)
+        .arg("--out")
+        .arg(dir.join("run"))
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(dir.join("run.out")).unwrap())
+        .stderr(std::fs::File::create(dir.join("run.err")).unwrap());
+    c
+}
+
+/// No process of the run is left and its shared memory is gone.
+fn assert_clean(rid: &str) {
+    let t = Instant::now();
+    while pid_with_args(&[rid]).is_some() && t.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(pid_with_args(&[rid]), None, "a process of run {rid} is left");
+    let prefix = swarmseg_ipc::registry::RunInfo::prefix_for(rid);
+    let left = swarmseg_ipc::services::files_with_prefix(&prefix);
+    assert!(left.is_empty(), "shared memory of {rid} left: {left:?}");
+}
+
+#[test]
+fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("mav-e2e");
+    let dir = unique_dir("e2e");
+    let bridged = [2u32, 6, 9, 13, 17];
+    let sysids = [11u8, 12, 13, 14, 15];
+    let steps = 4000;
+    let (sc, start) = scenario(&dir, steps, &bridged);
+    let orig = origins(&start);
+    let port = free_udp_port();
+    let cfg = bridge_config(&dir, port, &bridged, &sysids, &orig, "");
+    let mut procs = Procs::default();
+    let pos = ned_positions(&start, &orig);
+    let veh = procs.spawn(
+        "mavlink vehicles",
+        vehicles_cmd(&py, &dir, port, &sysids, &["--lockstep", "--dt", "0.033", &pos]),
+    );
+    wait_line(procs.child(veh), "READY", 60);
+    let t = Instant::now();
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(&dir, &sc, &["--mode", "lockstep"], &rid, &cfg),
+    );
+    let st = procs.wait(run, 400.0);
+    let run_s = t.elapsed().as_secs_f64();
+    assert!(
+        st.success(),
+        "swarmseg run: {st}: {}",
+        std::fs::read_to_string(dir.join("run.err")).unwrap_or_default()
+    );
+    let st = procs.term(veh, 30.0);
+    assert!(
+        st.success(),
+        "vehicles: {st}: {}",
+        std::fs::read_to_string(dir.join("vehicles.err")).unwrap_or_default()
+    );
+    let out = dir.join("run");
+    let s = json(&out.join("summary.json"));
+    let rt = &s["runtime"];
+    eprintln!(
+        "MAVLink e2e: {steps} ticks in {run_s:.1} s, first segregated at tick {}",
+        s["first_segregated_tick"]
+    );
+    assert_eq!(
+        s["segregated"], true,
+        "not segregated: final error {}",
+        s["final_error"]
+    );
+    assert!(s["first_segregated_tick"].as_u64().is_some());
+    assert_eq!(rt["bridged_robots"], serde_json::json!(bridged));
+    for r in rt["bridge_reports_per_robot"].as_array().unwrap() {
+        assert!(r.as_u64().unwrap() >= steps - 10, "{r} reports in {steps} ticks");
+    }
+    assert_eq!(rt["bridge_late_ticks"], 0, "lockstep waited in vain");
+
+    let b = json(&out.join("bridge-mavlink.json"));
+    assert_eq!(b["exit"], "world said stop", "{b}");
+    assert_eq!(b["backend"], "mavlink");
+    assert_eq!(b["commands_from_world"], steps, "{b}");
+    assert!(
+        b["setpoints_sent"].as_u64().unwrap() >= bridged.len() as u64 * steps,
+        "{b}"
+    );
+    assert_eq!(b["malformed_datagrams"], 0, "{b}");
+    assert_eq!(b["mavlink"]["unknown_systems"], 0, "{b}");
+    assert!(b["max_setpoint_norm"].as_f64().unwrap() <= 0.2 + 1e-9, "{b}");
+    assert!(
+        b["mavlink"]["heartbeats_received"].as_u64().unwrap() >= bridged.len() as u64,
+        "{b}"
+    );
+
+    let v = json(&dir.join("vehicles.json"));
+    let rows = trajectory(&out);
+    for (k, (&id, &sys)) in bridged.iter().zip(&sysids).enumerate() {
+        let r = &v[sys.to_string()];
+        assert_eq!(r["armed"], true, "{sys}: not armed");
+        assert_eq!(r["custom_mode"], 4, "{sys}: not in GUIDED");
+        assert_eq!(r["wrong_target"], 0, "{sys}");
+        assert_eq!(r["wrong_frame"], 0, "{sys}");
+        assert_eq!(r["bad_mask"], 0, "{sys}: a type mask other than velocity-only");
+        assert!(r["gcs_heartbeats"].as_u64().unwrap() >= 1, "{sys}: no HEARTBEAT from the bridge");
+        assert_eq!(r["gcs_sysids"], serde_json::json!([255]), "{sys}");
+        let cmds: Vec<u64> = r["commands"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c[0].as_u64().unwrap())
+            .collect();
+        assert!(cmds.contains(&176) && cmds.contains(&400), "{sys}: {cmds:?}");
+        assert!(r["setpoints"].as_u64().unwrap() >= steps, "{sys}: {}", r["setpoints"]);
+        // commands within limits, as the vehicle received them (float32 on the wire)
+        let max = r["max_speed"].as_f64().unwrap();
+        assert!(max <= 0.2 * (1.0 + 1e-6), "{sys}: a set-point of {max} m/s");
+        assert!(max > 0.01, "{sys}: never moved ({max} m/s)");
+        // every trajectory row of a bridged robot, tick 0 included, is a pose this vehicle
+        // reported, through the documented map world = origin + (ned.y, ned.x, −ned.z)
+        let reported: Vec<[f64; 3]> = r["positions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| {
+                let n = [1, 2, 3].map(|i| p[i].as_f64().unwrap());
+                let w = frame::ned_position_to_world(orig[k], n);
+                [w.x, w.y, w.z]
+            })
+            .collect();
+        let mine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[2] as u32 == id).collect();
+        assert_eq!(mine.len() as u64, steps, "robot {id}: rows (ticks 0 to {steps} − 1)");
+        // from tick 1 on the row is exactly a reported pose (float32 on the wire, the same
+        // f64 arithmetic); tick 0 is the scenario's start, where the vehicle started (to its
+        // float32 rounding)
+        let mut worst = [0.0f64; 2];
+        for row in &mine {
+            let gap = reported
+                .iter()
+                .map(|p| {
+                    (p[0] - row[4])
+                        .abs()
+                        .max((p[1] - row[5]).abs())
+                        .max((p[2] - row[6]).abs())
+                })
+                .fold(f64::INFINITY, f64::min);
+            let w = &mut worst[usize::from(row[0] > 0.0)];
+            *w = w.max(gap);
+        }
+        eprintln!(
+            "robot {id} (system {sys}): largest gap row ↔ reported pose {:.2e} m at tick 0, \
+             {:.2e} m after",
+            worst[0], worst[1]
+        );
+        assert!(worst[0] < 1e-6, "robot {id}: tick 0 is {} m from the start", worst[0]);
+        assert!(
+            worst[1] < 1e-12,
+            "robot {id}: a trajectory row is {} m from every reported pose",
+            worst[1]
+        );
+        // and it went somewhere in 3D (the helicoid climbs 0.1 per unit of its parameter)
+        let (a, z) = (mine[0], mine[mine.len() - 1]);
+        let moved = ((z[4] - a[4]).powi(2) + (z[5] - a[5]).powi(2) + (z[6] - a[6]).powi(2)).sqrt();
+        assert!(moved > 0.05, "robot {id} moved {moved} m");
+    }
+    drop(procs);
+    assert_clean(&rid);
+}
+
+#[test]
+fn the_vehicles_get_hold_setpoints_when_the_world_is_killed_and_on_estop() {
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("mav-watchdog");
+    let dir = unique_dir("watchdog");
+    let bridged = [0u32, 5];
+    let sysids = [21u8, 22];
+    let (sc, start) = scenario(&dir, 1_000_000, &bridged);
+    let orig = origins(&start);
+    let port = free_udp_port();
+    let cfg = bridge_config(
+        &dir,
+        port,
+        &bridged,
+        &sysids,
+        &orig,
+        "world_gone_exit_s = 1.0\n",
+    );
+    let mut procs = Procs::default();
+    let pos = ned_positions(&start, &orig);
+    let veh = procs.spawn(
+        "mavlink vehicles",
+        vehicles_cmd(&py, &dir, port, &sysids, &["--rate", "50", &pos]),
+    );
+    wait_line(procs.child(veh), "READY", 60);
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(&dir, &sc, &["--mode", "realtime", "--rate", "30.3"], &rid, &cfg),
+    );
+    let out = dir.join("run");
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 3000 {
+        assert!(t.elapsed() < Duration::from_secs(120), "the run made no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // e-stop: SIGUSR1 latches hold set-points until SIGUSR2
+    let bridge = pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()]).expect("the bridge");
+    let estop_ns = unix_ns();
+    signal(bridge, libc::SIGUSR1);
+    std::thread::sleep(Duration::from_millis(1000));
+    let arm_ns = unix_ns();
+    signal(bridge, libc::SIGUSR2);
+    std::thread::sleep(Duration::from_millis(1500));
+    let info = json(&dir.join("runtime").join(format!("{rid}.json")));
+    let world = info["world_pid"].as_u64().unwrap() as u32;
+    let killed_ns = unix_ns();
+    // SAFETY: the world process our own launcher child started (pid from its run registry).
+    unsafe {
+        libc::kill(world as i32, libc::SIGKILL);
+    }
+    procs.wait(run, 60.0);
+    // the bridge stops its vehicles, lingers world_gone_exit_s, then exits
+    let t = Instant::now();
+    while pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()]).is_some() {
+        assert!(t.elapsed() < Duration::from_secs(20), "the bridge did not exit");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let st = procs.term(veh, 30.0);
+    assert!(st.success(), "vehicles: {st}");
+    std::fs::write(
+        dir.join("times.json"),
+        format!("{{\"estop_ns\": {estop_ns}, \"arm_ns\": {arm_ns}, \"killed_ns\": {killed_ns}}}\n"),
+    )
+    .unwrap();
+
+    let b = json(&out.join("bridge-mavlink.json"));
+    assert_eq!(b["exit"], "world gone", "{b}");
+    assert!(b["watchdog_trips"].as_u64().unwrap() >= 2, "{b}");
+    assert_eq!(b["estop_trips"], 1, "{b}");
+    let v = json(&dir.join("vehicles.json"));
+    for &sys in &sysids {
+        let log: Vec<(i64, [f64; 3])> = v[sys.to_string()]["command_log"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                (
+                    c[0].as_i64().unwrap(),
+                    [1, 2, 3].map(|i| c[i].as_f64().unwrap()),
+                )
+            })
+            .collect();
+        let moving = |c: &(i64, [f64; 3])| c.1 != [0.0; 3];
+        assert!(
+            log.iter().any(|c| c.0 < estop_ns && moving(c)),
+            "{sys}: never moved before the e-stop"
+        );
+        let hold = log
+            .iter()
+            .find(|c| c.0 > estop_ns && !moving(c))
+            .unwrap_or_else(|| panic!("{sys}: no hold after the e-stop"));
+        let hold_ms = (hold.0 - estop_ns) as f64 * 1e-6;
+        eprintln!("system {sys}: hold {hold_ms:.1} ms after the e-stop");
+        assert!(hold_ms < 100.0, "{sys}: hold {hold_ms:.0} ms after the e-stop");
+        assert!(
+            !log.iter().any(|c| c.0 > hold.0 && c.0 < arm_ns && moving(c)),
+            "{sys}: moved while the e-stop was latched"
+        );
+        assert!(
+            log.iter().any(|c| c.0 > arm_ns && c.0 < killed_ns && moving(c)),
+            "{sys}: never moved again after SIGUSR2"
+        );
+        let first = log
+            .iter()
+            .find(|c| c.0 > killed_ns && !moving(c))
+            .unwrap_or_else(|| panic!("{sys}: no hold after the world died"));
+        let after_ms = (first.0 - killed_ns) as f64 * 1e-6;
+        eprintln!("system {sys}: hold {after_ms:.1} ms after the world was killed");
+        // the 250 ms watchdog counts from the last command (before the kill), + scheduling
+        assert!(after_ms <= 250.0 + 100.0, "{sys}: hold {after_ms:.0} ms after the kill");
+        assert!(
+            !log.iter().any(|c| c.0 > first.0 && moving(c)),
+            "{sys}: moved again after the watchdog held it"
+        );
+    }
+    drop(procs);
+    assert_clean(&rid);
+}
+
+#[test]
+fn a_vehicle_that_refuses_to_arm_stops_the_start_with_its_name() {
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("mav-arm");
+    let dir = unique_dir("arm");
+    let bridged = [2u32, 3];
+    let sysids = [31u8, 32];
+    let (sc, start) = scenario(&dir, 100, &bridged);
+    let orig = origins(&start);
+    let port = free_udp_port();
+    let cfg = bridge_config(&dir, port, &bridged, &sysids, &orig, "");
+    let mut procs = Procs::default();
+    let pos = ned_positions(&start, &orig);
+    let veh = procs.spawn(
+        "mavlink vehicles",
+        vehicles_cmd(&py, &dir, port, &sysids, &["--rate", "50", "--refuse-arm", "32", &pos]),
+    );
+    wait_line(procs.child(veh), "READY", 60);
+    let t = Instant::now();
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(&dir, &sc, &["--mode", "lockstep"], &rid, &cfg),
+    );
+    let st = procs.wait(run, 60.0);
+    assert!(!st.success(), "the run went on without an armed vehicle");
+    let err = std::fs::read_to_string(dir.join("run.err")).unwrap();
+    assert!(
+        err.contains("system 32") && err.contains("MAV_RESULT_DENIED"),
+        "the error does not name the vehicle and the refusal: {err}"
+    );
+    assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
+    let st = procs.term(veh, 30.0);
+    assert!(st.success(), "vehicles: {st}");
+    let v = json(&dir.join("vehicles.json"));
+    assert_eq!(v["32"]["armed"], false);
+    // the one that did arm was disarmed again by the failed start-up
+    assert_eq!(v["31"]["armed"], false, "system 31 was left armed");
+    drop(procs);
+    assert_clean(&rid);
+}
