@@ -527,7 +527,8 @@ fn the_vehicles_get_hold_setpoints_when_the_world_is_killed_and_on_estop() {
     );
     let out = dir.join("run");
     let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 3000 {
+    // about 3 s of real time (a metrics row is some 190 bytes)
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 19_000 {
         assert!(t.elapsed() < Duration::from_secs(120), "the run made no progress");
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -43,7 +43,7 @@ pub struct Vehicle {
     pub filter: PoseFilter,
     /// The yaw of the latest ATTITUDE (NED, rad).
     yaw: Option<f64>,
-    /// Did the bridge arm it (then it disarms it if the start-up fails)?
+    /// Did the bridge send it an arm command (then it disarms it if the start-up fails)?
     pub armed_by_us: bool,
 }
 
@@ -379,9 +379,6 @@ impl Fleet {
                     )
                 })
             }, Some((cmd, [1.0, 0.0, 0.0])));
-            for v in self.vehicles.iter_mut() {
-                v.armed_by_us = v.armed;
-            }
             if let Err(e) = r {
                 self.disarm_ours();
                 return Err(e);
@@ -461,14 +458,17 @@ impl Fleet {
                 for k in 0..self.vehicles.len() {
                     if ok(self, k).is_err() {
                         self.command_long(k, cmd, p)?;
+                        if cmd == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM {
+                            self.vehicles[k].armed_by_us = true;
+                        }
                     }
                 }
             }
         }
     }
 
-    /// A failed start-up leaves no vehicle armed that the bridge armed (best effort: three
-    /// disarm commands each, 20 ms apart).
+    /// A failed arming phase leaves no vehicle armed that the bridge asked to arm (best effort:
+    /// three disarm commands each, 20 ms apart; a vehicle that was already disarmed ignores it).
     fn disarm_ours(&mut self) {
         for _ in 0..3 {
             for k in 0..self.vehicles.len() {

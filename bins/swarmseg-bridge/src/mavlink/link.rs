@@ -94,6 +94,8 @@ impl Link {
                         std::io::ErrorKind::WouldBlock
                             | std::io::ErrorKind::TimedOut
                             | std::io::ErrorKind::ConnectionRefused
+                            // an operator's SIGUSR1/2 lands here: the loop reads the flag next
+                            | std::io::ErrorKind::Interrupted
                     ) =>
                 {
                     return Ok(());
