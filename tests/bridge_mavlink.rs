@@ -12,6 +12,7 @@ use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+use mavlink::dialects::common::MavMessage;
 use swarmseg_bridge::mavlink::frame;
 
 /// One swarm at a time (they measure reaction times a busier machine would blur).
@@ -205,6 +206,37 @@ fn pid_with_args(args: &[&str]) -> Option<u32> {
     None
 }
 
+/// A MAVLink 2 frame of `msg` from `system`/`component` (the crate's framing, as a tool would).
+fn frame_bytes(system: u8, component: u8, msg: &MavMessage) -> Vec<u8> {
+    let mut b = Vec::new();
+    let h = mavlink::MavHeader {
+        system_id: u32::from(system),
+        component_id: component,
+        sequence: 0,
+    };
+    mavlink::write_v2_msg(&mut b, h, msg).unwrap();
+    b
+}
+
+fn foreign_heartbeat(system: u8) -> Vec<u8> {
+    frame_bytes(
+        system,
+        1,
+        &MavMessage::HEARTBEAT(mavlink::dialects::common::HEARTBEAT_DATA::DEFAULT),
+    )
+}
+
+fn foreign_position(system: u8, component: u8) -> Vec<u8> {
+    let p = mavlink::dialects::common::LOCAL_POSITION_NED_DATA {
+        time_boot_ms: u32::MAX,
+        x: 50.0,
+        y: 50.0,
+        z: -50.0,
+        ..mavlink::dialects::common::LOCAL_POSITION_NED_DATA::DEFAULT
+    };
+    frame_bytes(system, component, &MavMessage::LOCAL_POSITION_NED(p))
+}
+
 /// trajectory.csv as rows of numbers (tick, time, robot, group, x, y, z, ...).
 fn trajectory(out: &Path) -> Vec<Vec<f64>> {
     std::fs::read_to_string(out.join("trajectory.csv"))
@@ -373,6 +405,22 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
         "swarmseg run",
         run_cmd(&dir, &sc, &["--mode", "lockstep"], &rid, &cfg),
     );
+    // once the swarm moves, what a broken or foreign sender might put on the bridge's port:
+    // 3 datagrams that are not MAVLink, a HEARTBEAT of a system that is not bridged, and a
+    // far-away LOCAL_POSITION_NED of a bridged system from another component (a companion)
+    let out = dir.join("run");
+    let t_wait = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 40_000 {
+        assert!(t_wait.elapsed() < Duration::from_secs(120), "the run made no progress");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let rogue = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let to = format!("127.0.0.1:{port}");
+    for g in [&[][..], &[0xfd, 1, 2, 3][..], &[0x55; 40][..]] {
+        rogue.send_to(g, &to).unwrap();
+    }
+    rogue.send_to(&foreign_heartbeat(99), &to).unwrap();
+    rogue.send_to(&foreign_position(sysids[0], 7), &to).unwrap();
     let st = procs.wait(run, 400.0);
     let run_s = t.elapsed().as_secs_f64();
     assert!(
@@ -386,7 +434,6 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
         "vehicles: {st}: {}",
         std::fs::read_to_string(dir.join("vehicles.err")).unwrap_or_default()
     );
-    let out = dir.join("run");
     let s = json(&out.join("summary.json"));
     let rt = &s["runtime"];
     eprintln!(
@@ -413,8 +460,9 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
         b["setpoints_sent"].as_u64().unwrap() >= bridged.len() as u64 * steps,
         "{b}"
     );
-    assert_eq!(b["malformed_datagrams"], 0, "{b}");
-    assert_eq!(b["mavlink"]["unknown_systems"], 0, "{b}");
+    assert_eq!(b["malformed_datagrams"], 3, "{b}");
+    assert_eq!(b["mavlink"]["unknown_systems"], 1, "{b}");
+    assert_eq!(b["mavlink"]["other_components"], 1, "{b}");
     assert!(b["max_setpoint_norm"].as_f64().unwrap() <= 0.2 + 1e-9, "{b}");
     assert!(
         b["mavlink"]["heartbeats_received"].as_u64().unwrap() >= bridged.len() as u64,
@@ -654,6 +702,75 @@ fn a_vehicle_that_refuses_to_arm_stops_the_start_with_its_name() {
     assert_eq!(v["32"]["armed"], false);
     // the one that did arm was disarmed again by the failed start-up
     assert_eq!(v["31"]["armed"], false, "system 31 was left armed");
+    drop(procs);
+    assert_clean(&rid);
+}
+
+#[test]
+fn bad_mavlink_input_and_silent_vehicles_end_the_start_with_a_clear_error() {
+    // no Python needed: a bad field is refused before anything starts (exit 2), and a
+    // vehicle that never sends a HEARTBEAT stops the run after connect_timeout_s
+    let dir = unique_dir("bad-input");
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "backend = \"mavlink\"\n[mavlink]\nmax_speed = -1\n[[mavlink.vehicle]]\nid = 1\nsystem_id = 3\n",
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"))
+        .args(["--run", "no-such-run", "--config"])
+        .arg(&bad)
+        .env("SWARMSEG_RUNTIME_DIR", dir.join("runtime"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("mavlink.max_speed = -1: must be > 0"), "{err}");
+    let nobody = dir.join("nobody.toml");
+    std::fs::write(
+        &nobody,
+        "backend = \"mavlink\"\n[[mavlink.vehicle]]\nid = 1\nsystem_id = 3\n",
+    )
+    .unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_swarmseg-bridge"))
+        .args(["--run", "x", "--robots", "1,2", "--config"])
+        .arg(&nobody)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("robot 2 has no [[mavlink.vehicle]] entry"), "{err}");
+
+    let rid = run_id("mav-silent");
+    let (sc, start) = scenario(&dir, 100, &[1]);
+    let port = free_udp_port();
+    let cfg = bridge_config(
+        &dir,
+        port,
+        &[1],
+        &[3],
+        &origins(&start),
+        "",
+    );
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("connect_timeout_s = 30", "connect_timeout_s = 1");
+    std::fs::write(&cfg, text).unwrap();
+    let t = Instant::now();
+    let mut procs = Procs::default();
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(&dir, &sc, &["--mode", "lockstep"], &rid, &cfg),
+    );
+    let st = procs.wait(run, 60.0);
+    assert!(!st.success(), "the run went on without its vehicle");
+    let err = std::fs::read_to_string(dir.join("run.err")).unwrap();
+    assert!(
+        err.contains("within mavlink.connect_timeout_s = 1 s")
+            && err.contains("vehicle mav_3 (system 3, robot 1): no HEARTBEAT"),
+        "{err}"
+    );
+    assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
     drop(procs);
     assert_clean(&rid);
 }
