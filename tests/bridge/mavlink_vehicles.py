@@ -13,7 +13,9 @@ the bridge (`udpout`), like a flight controller configured with a ground-station
   control mode (GUIDED = 4 for ardupilot, OFFBOARD = 6 << 16 for px4), as an autopilot would;
 - integrates a point mass per vehicle: velocity set-points are followed at once, acceleration
   set-points integrate into the velocity; no set-point for `--cmd-timeout` s = stop;
-- publishes LOCAL_POSITION_NED (and ATTITUDE, yaw 0).
+- publishes LOCAL_POSITION_NED and ATTITUDE, or with `--feedback odometry` ODOMETRY (pose in
+  MAV_FRAME_LOCAL_NED, velocity in MAV_FRAME_BODY_FRD, rotated by the vehicle's constant
+  `--yaw`).
 
 `--lockstep`: one integration step of `--dt` per set-point received, then the position at once
 (a lockstep world waits for it); otherwise steps at `--rate` Hz of wall clock.
@@ -52,6 +54,8 @@ class Vehicle:
             dialect="common",
         )
         self.autopilot = args.autopilot
+        self.feedback = args.feedback
+        self.yaw = args.yaw
         self.p = list(ned)
         self.v = [0.0, 0.0, 0.0]
         self.a = [0.0, 0.0, 0.0]
@@ -175,11 +179,30 @@ class Vehicle:
     def publish(self, now):
         self.last_pub = now
         t = int(self.t_ms)
-        self.conn.mav.local_position_ned_send(t, *self.p, *self.v)
-        self.conn.mav.attitude_send(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if self.feedback == "odometry":
+            c, s = math.cos(self.yaw), math.sin(self.yaw)
+            # NED → body FRD for a vehicle yawed by `yaw` (level): the transpose of Rz(yaw)
+            body = [c * self.v[0] + s * self.v[1], -s * self.v[0] + c * self.v[1], self.v[2]]
+            q = [math.cos(self.yaw / 2), 0.0, 0.0, math.sin(self.yaw / 2)]
+            self.conn.mav.odometry_send(
+                int(self.t_ms * 1000),
+                mavutil.mavlink.MAV_FRAME_LOCAL_NED,
+                mavutil.mavlink.MAV_FRAME_BODY_FRD,
+                *self.p,
+                q,
+                *body,
+                0.0,
+                0.0,
+                0.0,
+                [float("nan")] * 21,
+                [float("nan")] * 21,
+            )
+        else:
+            self.conn.mav.local_position_ned_send(t, *self.p, *self.v)
+            self.conn.mav.attitude_send(t, 0.0, 0.0, self.yaw, 0.0, 0.0, 0.0)
         pos = self.report["positions"]
         if len(pos) < 50000:
-            pos.append([t] + [f32(x) for x in self.p])
+            pos.append([t] + [f32(x) for x in self.p] + list(self.v))
 
     def poll(self, args, now_ns):
         """Every waiting message; True when a set-point moved this vehicle (lockstep)."""
@@ -218,6 +241,8 @@ def main():
     ap.add_argument("--lockstep", action="store_true")
     ap.add_argument("--dt", type=float, default=0.033)
     ap.add_argument("--rate", type=float, default=50.0)
+    ap.add_argument("--feedback", choices=["local_position_ned", "odometry"], default="local_position_ned")
+    ap.add_argument("--yaw", type=float, default=0.0, help="every vehicle's constant yaw (NED, rad)")
     ap.add_argument("--cmd-timeout", type=float, default=3.0)
     ap.add_argument("--refuse-arm", default="", help="system ids that answer DENIED to arming")
     ap.add_argument("--ignore-arm", default="", help="system ids that never answer arming")
