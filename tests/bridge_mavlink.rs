@@ -7,12 +7,12 @@
 //! the tests print why and pass, unless `SWARMSEG_REQUIRE_BRIDGE_PEERS` is set, in which case
 //! they fail. Every child has a watchdog and dies with the test.
 
+use mavlink::dialects::common::MavMessage;
 use std::io::{BufRead, BufReader, Write as _};
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
-use mavlink::dialects::common::MavMessage;
 use swarmseg_bridge::mavlink::frame;
 
 /// One swarm at a time (they measure reaction times a busier machine would blur).
@@ -248,7 +248,11 @@ fn row_gaps(rows: &[&Vec<f64>], reported: &[[f64; 3]]) -> [f64; 2] {
     for row in rows {
         let gap = reported
             .iter()
-            .map(|p| (0..3).map(|i| (p[i] - row[4 + i]).abs()).fold(0.0, f64::max))
+            .map(|p| {
+                (0..3)
+                    .map(|i| (p[i] - row[4 + i]).abs())
+                    .fold(0.0, f64::max)
+            })
             .fold(f64::INFINITY, f64::min);
         let w = &mut worst[usize::from(row[0] >= 2.0)];
         *w = w.max(gap);
@@ -262,7 +266,11 @@ fn trajectory(out: &Path) -> Vec<Vec<f64>> {
         .unwrap()
         .lines()
         .skip(1)
-        .map(|l| l.split(',').map(|x| x.parse().unwrap_or(f64::NAN)).collect())
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
         .collect()
 }
 
@@ -393,7 +401,11 @@ fn assert_clean(rid: &str) {
     while pid_with_args(&[rid]).is_some() && t.elapsed() < Duration::from_secs(5) {
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert_eq!(pid_with_args(&[rid]), None, "a process of run {rid} is left");
+    assert_eq!(
+        pid_with_args(&[rid]),
+        None,
+        "a process of run {rid} is left"
+    );
     let prefix = swarmseg_ipc::registry::RunInfo::prefix_for(rid);
     let left = swarmseg_ipc::services::files_with_prefix(&prefix);
     assert!(left.is_empty(), "shared memory of {rid} left: {left:?}");
@@ -416,7 +428,13 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
     let pos = ned_positions(&start, &orig);
     let veh = procs.spawn(
         "mavlink vehicles",
-        vehicles_cmd(&py, &dir, port, &sysids, &["--lockstep", "--dt", "0.033", &pos]),
+        vehicles_cmd(
+            &py,
+            &dir,
+            port,
+            &sysids,
+            &["--lockstep", "--dt", "0.033", &pos],
+        ),
     );
     wait_line(procs.child(veh), "READY", 60);
     let t = Instant::now();
@@ -430,7 +448,10 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
     let out = dir.join("run");
     let t_wait = Instant::now();
     while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 40_000 {
-        assert!(t_wait.elapsed() < Duration::from_secs(120), "the run made no progress");
+        assert!(
+            t_wait.elapsed() < Duration::from_secs(120),
+            "the run made no progress"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     let rogue = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -467,7 +488,10 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
     assert!(s["first_segregated_tick"].as_u64().is_some());
     assert_eq!(rt["bridged_robots"], serde_json::json!(bridged));
     for r in rt["bridge_reports_per_robot"].as_array().unwrap() {
-        assert!(r.as_u64().unwrap() >= steps - 10, "{r} reports in {steps} ticks");
+        assert!(
+            r.as_u64().unwrap() >= steps - 10,
+            "{r} reports in {steps} ticks"
+        );
     }
     assert_eq!(rt["bridge_late_ticks"], 0, "lockstep waited in vain");
 
@@ -482,7 +506,10 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
     assert_eq!(b["malformed_datagrams"], 3, "{b}");
     assert_eq!(b["mavlink"]["unknown_systems"], 1, "{b}");
     assert_eq!(b["mavlink"]["other_components"], 1, "{b}");
-    assert!(b["max_setpoint_norm"].as_f64().unwrap() <= 0.2 + 1e-9, "{b}");
+    assert!(
+        b["max_setpoint_norm"].as_f64().unwrap() <= 0.2 + 1e-9,
+        "{b}"
+    );
     assert!(
         b["mavlink"]["heartbeats_received"].as_u64().unwrap() >= bridged.len() as u64,
         "{b}"
@@ -496,8 +523,14 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
         assert_eq!(r["custom_mode"], 4, "{sys}: not in GUIDED");
         assert_eq!(r["wrong_target"], 0, "{sys}");
         assert_eq!(r["wrong_frame"], 0, "{sys}");
-        assert_eq!(r["bad_mask"], 0, "{sys}: a type mask other than velocity-only");
-        assert!(r["gcs_heartbeats"].as_u64().unwrap() >= 1, "{sys}: no HEARTBEAT from the bridge");
+        assert_eq!(
+            r["bad_mask"], 0,
+            "{sys}: a type mask other than velocity-only"
+        );
+        assert!(
+            r["gcs_heartbeats"].as_u64().unwrap() >= 1,
+            "{sys}: no HEARTBEAT from the bridge"
+        );
         assert_eq!(r["gcs_sysids"], serde_json::json!([255]), "{sys}");
         let cmds: Vec<u64> = r["commands"]
             .as_array()
@@ -505,8 +538,15 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
             .iter()
             .map(|c| c[0].as_u64().unwrap())
             .collect();
-        assert!(cmds.contains(&176) && cmds.contains(&400), "{sys}: {cmds:?}");
-        assert!(r["setpoints"].as_u64().unwrap() >= steps, "{sys}: {}", r["setpoints"]);
+        assert!(
+            cmds.contains(&176) && cmds.contains(&400),
+            "{sys}: {cmds:?}"
+        );
+        assert!(
+            r["setpoints"].as_u64().unwrap() >= steps,
+            "{sys}: {}",
+            r["setpoints"]
+        );
         // commands within limits, as the vehicle received them (float32 on the wire)
         let max = r["max_speed"].as_f64().unwrap();
         assert!(max <= 0.2 * (1.0 + 1e-6), "{sys}: a set-point of {max} m/s");
@@ -524,14 +564,22 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
             })
             .collect();
         let mine: Vec<&Vec<f64>> = rows.iter().filter(|r| r[2] as u32 == id).collect();
-        assert_eq!(mine.len() as u64, steps, "robot {id}: rows (ticks 0 to {steps} − 1)");
+        assert_eq!(
+            mine.len() as u64,
+            steps,
+            "robot {id}: rows (ticks 0 to {steps} − 1)"
+        );
         let worst = row_gaps(&mine, &reported);
         eprintln!(
             "robot {id} (system {sys}): largest gap row ↔ reported pose {:.2e} m at ticks 0–1, \
              {:.2e} m after",
             worst[0], worst[1]
         );
-        assert!(worst[0] < 1e-6, "robot {id}: ticks 0–1 are {} m off", worst[0]);
+        assert!(
+            worst[0] < 1e-6,
+            "robot {id}: ticks 0–1 are {} m off",
+            worst[0]
+        );
         assert!(
             worst[1] < 1e-12,
             "robot {id}: a trajectory row is {} m from every reported pose",
@@ -574,13 +622,22 @@ fn the_vehicles_get_hold_setpoints_when_the_world_is_killed_and_on_estop() {
     wait_line(procs.child(veh), "READY", 60);
     let run = procs.spawn(
         "swarmseg run",
-        run_cmd(&dir, &sc, &["--mode", "realtime", "--rate", "30.3"], &rid, &cfg),
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            &cfg,
+        ),
     );
     let out = dir.join("run");
     let t = Instant::now();
     // about 3 s of real time (a metrics row is some 190 bytes)
     while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 19_000 {
-        assert!(t.elapsed() < Duration::from_secs(120), "the run made no progress");
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the run made no progress"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     // e-stop: SIGUSR1 latches hold set-points until SIGUSR2
@@ -602,7 +659,10 @@ fn the_vehicles_get_hold_setpoints_when_the_world_is_killed_and_on_estop() {
     // the bridge stops its vehicles, lingers world_gone_exit_s, then exits
     let t = Instant::now();
     while pid_with_args(&["swarmseg-bridge", "--run", rid.as_str()]).is_some() {
-        assert!(t.elapsed() < Duration::from_secs(20), "the bridge did not exit");
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "the bridge did not exit"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     let st = procs.term(veh, 30.0);
@@ -641,13 +701,18 @@ fn the_vehicles_get_hold_setpoints_when_the_world_is_killed_and_on_estop() {
             .unwrap_or_else(|| panic!("{sys}: no hold after the e-stop"));
         let hold_ms = (hold.0 - estop_ns) as f64 * 1e-6;
         eprintln!("system {sys}: hold {hold_ms:.1} ms after the e-stop");
-        assert!(hold_ms < 100.0, "{sys}: hold {hold_ms:.0} ms after the e-stop");
         assert!(
-            !log.iter().any(|c| c.0 > hold.0 && c.0 < arm_ns && moving(c)),
+            hold_ms < 100.0,
+            "{sys}: hold {hold_ms:.0} ms after the e-stop"
+        );
+        assert!(
+            !log.iter()
+                .any(|c| c.0 > hold.0 && c.0 < arm_ns && moving(c)),
             "{sys}: moved while the e-stop was latched"
         );
         assert!(
-            log.iter().any(|c| c.0 > arm_ns && c.0 < killed_ns && moving(c)),
+            log.iter()
+                .any(|c| c.0 > arm_ns && c.0 < killed_ns && moving(c)),
             "{sys}: never moved again after SIGUSR2"
         );
         let first = log
@@ -657,7 +722,10 @@ fn the_vehicles_get_hold_setpoints_when_the_world_is_killed_and_on_estop() {
         let after_ms = (first.0 - killed_ns) as f64 * 1e-6;
         eprintln!("system {sys}: hold {after_ms:.1} ms after the world was killed");
         // the 250 ms watchdog counts from the last command (before the kill), + scheduling
-        assert!(after_ms <= 250.0 + 100.0, "{sys}: hold {after_ms:.0} ms after the kill");
+        assert!(
+            after_ms <= 250.0 + 100.0,
+            "{sys}: hold {after_ms:.0} ms after the kill"
+        );
         assert!(
             !log.iter().any(|c| c.0 > first.0 && moving(c)),
             "{sys}: moved again after the watchdog held it"
@@ -683,7 +751,13 @@ fn a_vehicle_that_refuses_to_arm_stops_the_start_with_its_name() {
     let pos = ned_positions(&start, &orig);
     let veh = procs.spawn(
         "mavlink vehicles",
-        vehicles_cmd(&py, &dir, port, &sysids, &["--rate", "50", "--refuse-arm", "32", &pos]),
+        vehicles_cmd(
+            &py,
+            &dir,
+            port,
+            &sysids,
+            &["--rate", "50", "--refuse-arm", "32", &pos],
+        ),
     );
     wait_line(procs.child(veh), "READY", 60);
     let t = Instant::now();
@@ -698,7 +772,11 @@ fn a_vehicle_that_refuses_to_arm_stops_the_start_with_its_name() {
         err.contains("system 32") && err.contains("MAV_RESULT_DENIED"),
         "the error does not name the vehicle and the refusal: {err}"
     );
-    assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "took {:?}",
+        t.elapsed()
+    );
     let st = procs.term(veh, 30.0);
     assert!(st.success(), "vehicles: {st}");
     let v = json(&dir.join("vehicles.json"));
@@ -743,19 +821,15 @@ fn bad_mavlink_input_and_silent_vehicles_end_the_start_with_a_clear_error() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("robot 2 has no [[mavlink.vehicle]] entry"), "{err}");
+    assert!(
+        err.contains("robot 2 has no [[mavlink.vehicle]] entry"),
+        "{err}"
+    );
 
     let rid = run_id("mav-silent");
     let (sc, start) = scenario(&dir, 100, &[1]);
     let port = free_udp_port();
-    let cfg = bridge_config(
-        &dir,
-        port,
-        &[1],
-        &[3],
-        &origins(&start),
-        "",
-    );
+    let cfg = bridge_config(&dir, port, &[1], &[3], &origins(&start), "");
     let text = std::fs::read_to_string(&cfg)
         .unwrap()
         .replace("connect_timeout_s = 30", "connect_timeout_s = 1");
@@ -774,7 +848,11 @@ fn bad_mavlink_input_and_silent_vehicles_end_the_start_with_a_clear_error() {
             && err.contains("vehicle mav_3 (system 3, robot 1): no HEARTBEAT"),
         "{err}"
     );
-    assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
+    assert!(
+        t.elapsed() < Duration::from_secs(30),
+        "took {:?}",
+        t.elapsed()
+    );
     drop(procs);
     assert_clean(&rid);
 }
@@ -834,7 +912,10 @@ fn px4_offboard_with_acceleration_setpoints_and_odometry_feedback() {
     let out = dir.join("run");
     let b = json(&out.join("bridge-mavlink.json"));
     assert_eq!(b["exit"], "world said stop", "{b}");
-    assert!(b["max_setpoint_norm"].as_f64().unwrap() <= 1.0 + 1e-9, "{b}");
+    assert!(
+        b["max_setpoint_norm"].as_f64().unwrap() <= 1.0 + 1e-9,
+        "{b}"
+    );
     assert_eq!(b["mavlink"]["odometry_frames_refused"], 0, "{b}");
     let v = json(&dir.join("vehicles.json"));
     let rows = trajectory(&out);
@@ -871,10 +952,21 @@ fn px4_offboard_with_acceleration_setpoints_and_odometry_feedback() {
         for row in mine.iter().filter(|r| r[0] >= 2.0) {
             let (_, p) = reported
                 .iter()
-                .map(|p| ((0..3).map(|i| (p.0[i] - row[4 + i]).abs()).fold(0.0, f64::max), p))
+                .map(|p| {
+                    (
+                        (0..3)
+                            .map(|i| (p.0[i] - row[4 + i]).abs())
+                            .fold(0.0, f64::max),
+                        p,
+                    )
+                })
                 .min_by(|a, b| a.0.total_cmp(&b.0))
                 .unwrap();
-            vgap = vgap.max((0..3).map(|i| (p.1[i] - row[7 + i]).abs()).fold(0.0, f64::max));
+            vgap = vgap.max(
+                (0..3)
+                    .map(|i| (p.1[i] - row[7 + i]).abs())
+                    .fold(0.0, f64::max),
+            );
         }
         eprintln!(
             "robot {id} (system {sys}): position gap {:.2e} m (ticks 0–1), {:.2e} m (after), \

@@ -15,8 +15,8 @@ use clap::Parser;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use swarmseg_bridge::config::{Backend, BridgeConfig};
-use swarmseg_bridge::mavlink::driver::{MavBridge, MavSetup};
 use swarmseg_bridge::driver::{self, Bridge, BridgeSetup, Exit};
+use swarmseg_bridge::mavlink::driver::{MavBridge, MavSetup};
 use swarmseg_runtime::cli::{self, Interrupt};
 use swarmseg_runtime::console;
 

@@ -316,9 +316,7 @@ impl BridgeConfig {
         ids.iter()
             .map(|&id| {
                 let v = m.vehicles.iter().find(|v| v.id == id).ok_or_else(|| {
-                    format!(
-                        "robot {id} has no [[mavlink.vehicle]] entry: its system_id is needed"
-                    )
+                    format!("robot {id} has no [[mavlink.vehicle]] entry: its system_id is needed")
                 })?;
                 Ok(VehicleSpec {
                     id,

@@ -160,7 +160,10 @@ impl MavBridge {
             (None, None) => None,
             (xy, z) => {
                 let ((lx, ly), (hx, hy)) = xy.map_or(
-                    ((f64::NEG_INFINITY, f64::NEG_INFINITY), (f64::INFINITY, f64::INFINITY)),
+                    (
+                        (f64::NEG_INFINITY, f64::NEG_INFINITY),
+                        (f64::INFINITY, f64::INFINITY),
+                    ),
                     |(lo, hi)| ((lo[0], lo[1]), (hi[0], hi[1])),
                 );
                 let (lz, hz) = z.map_or((f64::NEG_INFINITY, f64::INFINITY), |[a, b]| (a, b));

@@ -168,7 +168,9 @@ impl Fleet {
             MavMessage::HEARTBEAT(h) => {
                 v.last_heartbeat = Some(now);
                 v.custom_mode = h.custom_mode;
-                v.armed = h.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                v.armed = h
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 v.heartbeats += 1;
                 self.stats.heartbeats_received += 1;
                 return None;
@@ -218,7 +220,12 @@ impl Fleet {
             _ => return None,
         };
         self.stats.positions_received += 1;
-        if !(m.position.iter().chain(m.velocity.iter()).all(|x| x.is_finite())) {
+        if !(m
+            .position
+            .iter()
+            .chain(m.velocity.iter())
+            .all(|x| x.is_finite()))
+        {
             self.stats.non_finite_poses += 1;
             return None;
         }
@@ -239,7 +246,10 @@ impl Fleet {
     /// Send the bridge's HEARTBEAT to every vehicle with a known address, when it is due.
     pub fn heartbeat(&mut self) -> anyhow::Result<()> {
         let period = Duration::from_secs_f64(self.cfg.heartbeat_period_ms * 1e-3);
-        if self.last_heartbeat_out.is_some_and(|t| t.elapsed() < period) {
+        if self
+            .last_heartbeat_out
+            .is_some_and(|t| t.elapsed() < period)
+        {
             return Ok(());
         }
         self.last_heartbeat_out = Some(Instant::now());
@@ -351,9 +361,13 @@ impl Fleet {
             let (p2, p3) = self.cfg.autopilot.set_mode_params();
             let name = self.cfg.autopilot.mode_name();
             let cmd = MavCmd::MAV_CMD_DO_SET_MODE;
-            self.wait_for(quit, self.cfg.arm_timeout_s, "mavlink.arm_timeout_s", |f, k| {
-                let v = &f.vehicles[k];
-                (v.custom_mode == want).then_some(()).ok_or_else(|| {
+            self.wait_for(
+                quit,
+                self.cfg.arm_timeout_s,
+                "mavlink.arm_timeout_s",
+                |f, k| {
+                    let v = &f.vehicles[k];
+                    (v.custom_mode == want).then_some(()).ok_or_else(|| {
                     format!(
                         "{} did not enter {name} (custom mode {want}): its HEARTBEAT says custom \
                          mode {}; last COMMAND_ACK of MAV_CMD_DO_SET_MODE: {}",
@@ -362,23 +376,31 @@ impl Fleet {
                         v.ack_text(cmd)
                     )
                 })
-            }, Some((cmd, [1.0, p2, p3])))?;
+                },
+                Some((cmd, [1.0, p2, p3])),
+            )?;
             self.stats.mode_s = t.elapsed().as_secs_f64();
         }
         if self.cfg.arm {
             let t = Instant::now();
             let cmd = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;
-            let r = self.wait_for(quit, self.cfg.arm_timeout_s, "mavlink.arm_timeout_s", |f, k| {
-                let v = &f.vehicles[k];
-                v.armed.then_some(()).ok_or_else(|| {
-                    format!(
-                        "{} did not arm: its HEARTBEAT says disarmed; last COMMAND_ACK of \
+            let r = self.wait_for(
+                quit,
+                self.cfg.arm_timeout_s,
+                "mavlink.arm_timeout_s",
+                |f, k| {
+                    let v = &f.vehicles[k];
+                    v.armed.then_some(()).ok_or_else(|| {
+                        format!(
+                            "{} did not arm: its HEARTBEAT says disarmed; last COMMAND_ACK of \
                          MAV_CMD_COMPONENT_ARM_DISARM: {}",
-                        v.label(),
-                        v.ack_text(cmd)
-                    )
-                })
-            }, Some((cmd, [1.0, 0.0, 0.0])));
+                            v.label(),
+                            v.ack_text(cmd)
+                        )
+                    })
+                },
+                Some((cmd, [1.0, 0.0, 0.0])),
+            );
             if let Err(e) = r {
                 self.disarm_ours();
                 return Err(e);
@@ -437,13 +459,13 @@ impl Fleet {
                 }
             }
             if quit.is_set() {
-                anyhow::bail!("interrupted during the MAVLink start-up: {}", missing.join("; "));
-            }
-            if t.elapsed().as_secs_f64() > timeout_s {
                 anyhow::bail!(
-                    "within {field} = {timeout_s} s: {}",
+                    "interrupted during the MAVLink start-up: {}",
                     missing.join("; ")
                 );
+            }
+            if t.elapsed().as_secs_f64() > timeout_s {
+                anyhow::bail!("within {field} = {timeout_s} s: {}", missing.join("; "));
             }
             if last_hold.is_none_or(|h| h.elapsed() >= Duration::from_millis(100)) {
                 last_hold = Some(Instant::now());
@@ -473,8 +495,7 @@ impl Fleet {
         for _ in 0..3 {
             for k in 0..self.vehicles.len() {
                 if self.vehicles[k].armed_by_us {
-                    let _ =
-                        self.command_long(k, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 3]);
+                    let _ = self.command_long(k, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.0; 3]);
                 }
             }
             std::thread::sleep(Duration::from_millis(20));

@@ -183,7 +183,10 @@ mod tests {
         // 1 m north, 2 m east, 3 m down of an origin at (10, 20, 30)
         let w = ned_position_to_world([10.0, 20.0, 30.0], [1.0, 2.0, 3.0]);
         assert_eq!(w, Vec3::new(12.0, 21.0, 27.0));
-        assert_eq!(world_position_to_ned([10.0, 20.0, 30.0], &w), [1.0, 2.0, 3.0]);
+        assert_eq!(
+            world_position_to_ned([10.0, 20.0, 30.0], &w),
+            [1.0, 2.0, 3.0]
+        );
         assert_eq!(ned_to_world([0.0, 0.0, -1.0]), Vec3::new(0.0, 0.0, 1.0));
         // facing north: world heading +y; facing east: +x
         assert!((yaw_to_heading(0.0) - FRAC_PI_2).abs() < 1e-12);

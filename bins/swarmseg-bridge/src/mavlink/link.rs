@@ -2,10 +2,10 @@
 //! common dialect), any MAVLink 1 or 2 frame in. Vehicles are told apart by the system id in
 //! each frame's header; the bridge answers a system id at the address its packets came from.
 
-use anyhow::Context;
 use ::mavlink::dialects::common::MavMessage;
 use ::mavlink::error::MessageReadError;
 use ::mavlink::{MavHeader, MavlinkReader};
+use anyhow::Context;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Duration;
 
@@ -61,8 +61,9 @@ impl Link {
         };
         self.seq = self.seq.wrapping_add(1);
         self.out.clear();
-        ::mavlink::write_v2_msg(&mut self.out, header, msg)
-            .map_err(|e| anyhow::anyhow!("encoding {}: {e:?}", ::mavlink::Message::message_name(msg)))?;
+        ::mavlink::write_v2_msg(&mut self.out, header, msg).map_err(|e| {
+            anyhow::anyhow!("encoding {}: {e:?}", ::mavlink::Message::message_name(msg))
+        })?;
         match self.sock.send_to(&self.out, to) {
             Ok(_) => {
                 self.sent += 1;
