@@ -926,7 +926,9 @@ fn px4_offboard_with_acceleration_setpoints_and_odometry_feedback() {
         assert_eq!(r["bad_mask"], 0, "{sys}");
         let log = r["command_log"].as_array().unwrap();
         let accel = log.iter().filter(|c| c[7] == 0x0C3F).count() as u64;
-        assert!(accel >= steps, "{sys}: {accel} acceleration set-points");
+        // one per tick; ticks 0 and 1 may come in one poll (lockstep does not wait on tick 0,
+        // see row_gaps) and get one set-point
+        assert!(accel >= steps - 1, "{sys}: {accel} acceleration set-points");
         // velocity-mask set-points are only the zero holds (start-up, final stop)
         assert_eq!(r["max_speed"], 0.0, "{sys}");
         let max = r["max_accel"].as_f64().unwrap();
