@@ -1,5 +1,5 @@
 //! Property tests of what the bridge reads from outside (issue 14): the CDR decoders of the ROS 2
-//! messages, rmw_zenoh's attachment, and the TOML config. Random bytes and damaged valid
+//! messages, rmw_zenoh's attachment, the MAVLink datagram decoder, and the TOML config. Random bytes and damaged valid
 //! encodings must decode to a value or an error, never a panic or a huge allocation; a config
 //! with one field changed to an arbitrary value loads or says what is wrong.
 
@@ -10,6 +10,7 @@ mod toml_mutate;
 
 use proptest::prelude::*;
 use swarmseg_bridge::config::BridgeConfig;
+use swarmseg_bridge::mavlink::link::decode_datagram;
 use swarmseg_bridge::ros2::{self, Attachment, Measured, MsgType};
 use toml_mutate::{edit, mutate};
 
@@ -134,6 +135,86 @@ proptest! {
         e in edit(),
     ) {
         let text = mutate(&config_seed(), at, e);
+        if let Err(err) = BridgeConfig::parse(&text, "fuzz.toml") {
+            prop_assert!(err.to_string().len() > 10, "{err}");
+        }
+    }
+}
+
+/// A MAVLink 2 LOCAL_POSITION_NED frame, as a vehicle sends it.
+fn mav_position(system: u8, x: f32, t: u32) -> Vec<u8> {
+    use mavlink::dialects::common::{LOCAL_POSITION_NED_DATA, MavMessage};
+    let mut b = Vec::new();
+    let h = mavlink::MavHeader {
+        system_id: u32::from(system),
+        component_id: 1,
+        sequence: 0,
+    };
+    let m = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: t,
+        x,
+        ..LOCAL_POSITION_NED_DATA::DEFAULT
+    });
+    mavlink::write_v2_msg(&mut b, h, &m).unwrap();
+    b
+}
+
+fn mav_config_seed() -> toml::Table {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../examples/bridge-mavlink.toml"
+    );
+    let text = std::fs::read_to_string(path).unwrap();
+    BridgeConfig::parse(&text, path).expect("the example config loads");
+    text.parse().unwrap()
+}
+
+proptest! {
+    #![proptest_config(fuzz_cases::config(3000))]
+
+    #[test]
+    fn an_intact_mavlink_frame_decodes_to_itself(system in 1..=254u8, x in any::<f32>(), t in any::<u32>()) {
+        let mut got = Vec::new();
+        let (n, bad) = decode_datagram(&mav_position(system, x, t), |h, m| got.push((h, m)));
+        prop_assert_eq!((n, bad), (1, 0));
+        prop_assert_eq!(got[0].0.system_id, u32::from(system));
+        match &got[0].1 {
+            mavlink::dialects::common::MavMessage::LOCAL_POSITION_NED(p) => {
+                prop_assert_eq!(p.time_boot_ms, t);
+                prop_assert!(p.x.to_bits() == x.to_bits());
+            }
+            other => prop_assert!(false, "{other:?}"),
+        }
+    }
+
+    #[test]
+    fn random_and_damaged_mavlink_datagrams_never_panic_the_decoder(
+        tail in prop::collection::vec(any::<u8>(), 0..300),
+        x in any::<f32>(),
+        at in any::<prop::sample::Index>(),
+        flip in 1..=255u8,
+        cut in any::<prop::sample::Index>(),
+    ) {
+        LARGEST.store(0, std::sync::atomic::Ordering::Relaxed);
+        let _ = decode_datagram(&tail, |_, _| {});
+        let mut b = mav_position(7, x, 3);
+        let k = at.index(b.len());
+        b[k] ^= flip;
+        // a damaged byte breaks the CRC (or the header): that frame is not taken
+        let (n, _) = decode_datagram(&b, |_, _| {});
+        prop_assert_eq!(n, 0, "a damaged frame (byte {}) was taken", k);
+        b.truncate(cut.index(b.len()));
+        let _ = decode_datagram(&b, |_, _| {});
+        let largest = LARGEST.load(std::sync::atomic::Ordering::Relaxed);
+        prop_assert!(largest < 1 << 20, "the decoder asked for {largest} bytes");
+    }
+
+    #[test]
+    fn a_mavlink_config_with_one_field_changed_loads_or_says_what_is_wrong(
+        at in any::<prop::sample::Index>(),
+        e in edit(),
+    ) {
+        let text = mutate(&mav_config_seed(), at, e);
         if let Err(err) = BridgeConfig::parse(&text, "fuzz.toml") {
             prop_assert!(err.to_string().len() > 10, "{err}");
         }

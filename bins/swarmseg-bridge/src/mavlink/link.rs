@@ -108,24 +108,32 @@ impl Link {
     }
 
     fn decode(&mut self, from: SocketAddr, n: usize, out: &mut Vec<Received>) {
-        let mut reader = MavlinkReader::new(&self.buf[..n]);
-        let mut frames = 0;
-        // a datagram holds a few frames at most; the bound keeps a hostile one cheap
-        for _ in 0..64 {
-            match reader.read_any_message::<MavMessage>() {
-                Ok((header, msg)) => {
-                    frames += 1;
-                    out.push(Received { from, header, msg });
-                }
-                Err(MessageReadError::Parse(_)) => {
-                    frames += 1;
-                    self.undecodable += 1;
-                }
-                Err(_) => break, // the end of the datagram
-            }
-        }
-        if frames == 0 {
+        let (frames, bad) = decode_datagram(&self.buf[..n], |header, msg| {
+            out.push(Received { from, header, msg });
+        });
+        self.undecodable += u64::from(bad);
+        if frames + bad == 0 {
             self.malformed += 1;
         }
     }
+}
+
+/// Every MAVLink 1 or 2 frame of the common dialect in one datagram, handed to `each`.
+/// Returns (frames decoded, CRC-valid frames that did not parse: an unknown message id, an
+/// enum value out of range). Bytes that are no frame are skipped; at most 64 frames are read,
+/// so a hostile datagram stays cheap.
+pub fn decode_datagram(bytes: &[u8], mut each: impl FnMut(MavHeader, MavMessage)) -> (u32, u32) {
+    let mut reader = MavlinkReader::new(bytes);
+    let (mut frames, mut bad) = (0, 0);
+    for _ in 0..64 {
+        match reader.read_any_message::<MavMessage>() {
+            Ok((header, msg)) => {
+                frames += 1;
+                each(header, msg);
+            }
+            Err(MessageReadError::Parse(_)) => bad += 1,
+            Err(_) => break, // the end of the datagram
+        }
+    }
+    (frames, bad)
 }
