@@ -982,3 +982,115 @@ fn px4_offboard_with_acceleration_setpoints_and_odometry_feedback() {
     drop(procs);
     assert_clean(&rid);
 }
+
+#[test]
+fn a_vehicle_whose_heartbeat_stops_or_that_disarms_is_held() {
+    // real time: after 6 s system 51 stops its HEARTBEAT (positions go on) and system 52
+    // disarms by itself; the bridge must hold each (reasons "heartbeat" and "mode") and count it
+    let Some(py) = python() else { return };
+    let _one = serial();
+    let rid = run_id("mav-hb");
+    let dir = unique_dir("heartbeat");
+    let bridged = [4u32, 10];
+    let sysids = [51u8, 52];
+    let (sc, start) = scenario(&dir, 1_000_000, &bridged);
+    let orig = origins(&start);
+    let port = free_udp_port();
+    let cfg = bridge_config(&dir, port, &bridged, &sysids, &orig, "");
+    let text = std::fs::read_to_string(&cfg)
+        .unwrap()
+        .replace("[mavlink]\n", "[mavlink]\nheartbeat_timeout_ms = 2500\n");
+    std::fs::write(&cfg, text).unwrap();
+    let mut procs = Procs::default();
+    let pos = ned_positions(&start, &orig);
+    let args = [
+        "--rate",
+        "50",
+        "--mute-heartbeat",
+        "51:6",
+        "--disarm-after",
+        "52:6",
+        &pos,
+    ];
+    let veh = procs.spawn(
+        "mavlink vehicles",
+        vehicles_cmd(&py, &dir, port, &sysids, &args),
+    );
+    wait_line(procs.child(veh), "READY", 60);
+    let started = Instant::now();
+    let run = procs.spawn(
+        "swarmseg run",
+        run_cmd(
+            &dir,
+            &sc,
+            &["--mode", "realtime", "--rate", "30.3"],
+            &rid,
+            &cfg,
+        ),
+    );
+    std::thread::sleep(Duration::from_secs(11).saturating_sub(started.elapsed()));
+    let st = procs.term(run, 60.0);
+    assert_eq!(st.code(), Some(130), "an interrupted run exits 130");
+    let st = procs.term(veh, 30.0);
+    assert!(st.success(), "vehicles: {st}");
+    let b = json(&dir.join("run/bridge-mavlink.json"));
+    assert_eq!(b["heartbeat_losses"], 1, "{b}");
+    assert_eq!(b["disengaged"], 1, "{b}");
+    let stops: Vec<(u64, i64, String)> = b["stops"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s[0].as_u64().unwrap(),
+                s[1].as_i64().unwrap(),
+                s[2].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let v = json(&dir.join("vehicles.json"));
+    let log = |sys: u8| -> Vec<(i64, bool)> {
+        v[sys.to_string()]["command_log"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                let moving = [1, 2, 3].iter().any(|&i| c[i].as_f64().unwrap() != 0.0);
+                (c[0].as_i64().unwrap(), moving)
+            })
+            .collect()
+    };
+    for (id, sys, why, key, bound_ms) in [
+        // muted_ns is the first HEARTBEAT not sent, the last one went about 1 s earlier: held
+        // 2.5 − 1 = 1.5 s after it (a 1 Hz HEARTBEAT needs a timeout of a few periods: with
+        // 1 s both vehicles flapped on this machine)
+        (4u64, 51u8, "heartbeat", "muted_ns", 2500.0),
+        // the next HEARTBEAT says disarmed: held at once
+        (10, 52, "mode", "self_disarmed_ns", 100.0),
+    ] {
+        let at = v[sys.to_string()][key]
+            .as_i64()
+            .unwrap_or_else(|| panic!("{sys}: no {key}: {}", v[sys.to_string()]));
+        let stop = stops
+            .iter()
+            .find(|s| s.0 == id && s.2 == why)
+            .unwrap_or_else(|| panic!("robot {id}: no {why} stop: {stops:?}"));
+        let ms = (stop.1 - at) as f64 * 1e-6;
+        eprintln!("system {sys}: held ({why}) {ms:.0} ms after the vehicle changed");
+        assert!(
+            ms > 0.0 && ms < bound_ms,
+            "{sys}: {why} stop {ms:.0} ms after"
+        );
+        let l = log(sys);
+        assert!(
+            l.iter().any(|c| c.0 < at && c.1),
+            "{sys}: never moved before"
+        );
+        assert!(
+            !l.iter().any(|c| c.0 > stop.1 && c.1),
+            "{sys}: moved again after the {why} stop"
+        );
+    }
+    drop(procs);
+    assert_clean(&rid);
+}

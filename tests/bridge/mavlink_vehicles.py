@@ -8,6 +8,8 @@ the bridge (`udpout`), like a flight controller configured with a ground-station
 - sends HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR; armed flag and custom mode as they are);
 - honours MAV_CMD_DO_SET_MODE (COMMAND_LONG) and SET_MODE, and MAV_CMD_COMPONENT_ARM_DISARM,
   answering COMMAND_ACK (`--refuse-arm` answers DENIED, `--ignore-arm` never answers);
+- `--mute-heartbeat SYSID:S` stops that vehicle's HEARTBEAT after S s (positions go on),
+  `--disarm-after SYSID:S` disarms it by itself after S s;
 - takes SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED with the velocity-only
   (0x0DC7) or acceleration-only (0x0C3F) type mask, only while armed and in the external
   control mode (GUIDED = 4 for ardupilot, OFFBOARD = 6 << 16 for px4), as an autopilot would;
@@ -65,6 +67,9 @@ class Vehicle:
         self.refuse_arm = sysid in args.refuse_arm
         self.ignore_arm = sysid in args.ignore_arm
         self.t_ms = 0.0
+        t0 = time.monotonic()
+        self.mute_at = t0 + args.mute_heartbeat[sysid] if sysid in args.mute_heartbeat else None
+        self.disarm_at = t0 + args.disarm_after[sysid] if sysid in args.disarm_after else None
         self.last_sp = None
         self.last_hb = 0.0
         self.last_pub = 0.0
@@ -91,6 +96,14 @@ class Vehicle:
     def heartbeat(self, now):
         if now - self.last_hb < 1.0:
             return
+        if self.mute_at is not None and now >= self.mute_at:
+            # a vehicle whose link half-failed: positions, but no HEARTBEAT
+            self.report.setdefault("muted_ns", time.time_ns())
+            return
+        if self.disarm_at is not None and now >= self.disarm_at and self.armed:
+            # a vehicle that disarms by itself (a failsafe, the pilot); the HEARTBEAT says so
+            self.armed = False
+            self.report["self_disarmed_ns"] = time.time_ns()
         self.last_hb = now
         base = mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self.armed:
@@ -246,12 +259,17 @@ def main():
     ap.add_argument("--cmd-timeout", type=float, default=3.0)
     ap.add_argument("--refuse-arm", default="", help="system ids that answer DENIED to arming")
     ap.add_argument("--ignore-arm", default="", help="system ids that never answer arming")
+    ap.add_argument("--mute-heartbeat", default="", help="SYSID:S,... stop HEARTBEAT after S s")
+    ap.add_argument("--disarm-after", default="", help="SYSID:S,... disarm by itself after S s")
     ap.add_argument("--max-seconds", type=float, default=900.0, help="exit after this long")
     ap.add_argument("--report", default=None)
     args = ap.parse_args()
     ids = lambda s: [int(x) for x in s.split(",") if x.strip()]  # noqa: E731
     args.refuse_arm = ids(args.refuse_arm)
     args.ignore_arm = ids(args.ignore_arm)
+    after = lambda s: {int(k): float(v) for k, v in (x.split(":") for x in s.split(",") if x)}  # noqa: E731
+    args.mute_heartbeat = after(args.mute_heartbeat)
+    args.disarm_after = after(args.disarm_after)
     sysids = ids(args.sysids)
     poses = [[float(x) for x in p.split(",")] for p in args.positions.split(";") if p]
     if not poses:
