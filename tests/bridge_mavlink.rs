@@ -499,8 +499,9 @@ fn a_helicoid_swarm_segregates_with_five_mavlink_vehicles() {
     assert_eq!(b["exit"], "world said stop", "{b}");
     assert_eq!(b["backend"], "mavlink");
     assert_eq!(b["commands_from_world"], steps, "{b}");
+    // one per tick and vehicle, but ticks 0 and 1 may come in one poll (see row_gaps)
     assert!(
-        b["setpoints_sent"].as_u64().unwrap() >= bridged.len() as u64 * steps,
+        b["setpoints_sent"].as_u64().unwrap() >= bridged.len() as u64 * (steps - 1),
         "{b}"
     );
     assert_eq!(b["malformed_datagrams"], 3, "{b}");
