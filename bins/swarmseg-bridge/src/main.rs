@@ -23,13 +23,14 @@ use swarmseg_runtime::console;
 #[derive(Parser, Debug)]
 #[command(
     version,
-    about = "Drive some robots of a swarmseg run as ROS 2 robots over Zenoh"
+    about = "Drive some robots of a swarmseg run as ROS 2 robots over Zenoh, or as MAVLink vehicles over UDP"
 )]
 struct Args {
     /// The run to attach to (`swarmseg run` prints its id; `--run-id` chooses it).
     #[arg(long)]
     run: String,
-    /// The bridge's TOML file (router, topics, body, safety; docs/bridge.md).
+    /// The bridge's TOML file (router, topics, body, safety; docs/bridge.md), or with
+    /// `backend = "mavlink"` its vehicles (docs/mavlink.md).
     #[arg(long)]
     config: PathBuf,
     /// Robot ids to claim, e.g. 3,7 (default: the [[robot]] entries of the config).
