@@ -8,177 +8,14 @@
 //! they fail. Every child has a watchdog and dies with the test.
 
 use mavlink::dialects::common::MavMessage;
-use std::io::{BufRead, BufReader, Write as _};
-use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 use swarmseg_bridge::mavlink::frame;
 
-/// One swarm at a time (they measure reaction times a busier machine would blur).
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn swarmseg_bin() -> PathBuf {
-    let p = PathBuf::from(env!("CARGO_BIN_EXE_swarmseg-bridge")).with_file_name("swarmseg");
-    assert!(
-        p.exists(),
-        "{} missing: build the workspace (cargo test --workspace builds it)",
-        p.display()
-    );
-    p
-}
-
-/// A run id of this test process only (the iceoryx2 prefix is made from it).
-fn run_id(tag: &str) -> String {
-    format!("{tag}-{}", std::process::id())
-}
-
-fn unique_dir(tag: &str) -> PathBuf {
-    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("mavlink-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// The venv's python (with pymavlink), or None (skip) when it cannot be set up here.
-fn python() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("SWARMSEG_PEER_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let out = Command::new("bash")
-        .arg(repo().join("scripts/py-env.sh"))
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .output();
-    let found = match &out {
-        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
-            .lines()
-            .last()
-            .map(|l| PathBuf::from(l.trim()))
-            .filter(|p| p.exists()),
-        _ => None,
-    };
-    if found.is_none() {
-        let why = match &out {
-            Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-            Err(e) => e.to_string(),
-        };
-        if std::env::var_os("SWARMSEG_REQUIRE_BRIDGE_PEERS").is_some() {
-            panic!("SWARMSEG_REQUIRE_BRIDGE_PEERS is set but scripts/py-env.sh failed: {why}");
-        }
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED MAVLink bridge test: the Python peer (pymavlink) is not available ({why})"
-        );
-    }
-    found
-}
-
-/// Children that die with the test (SIGTERM, then SIGKILL of the group).
-#[derive(Default)]
-struct Procs(Vec<(String, Child)>);
-
-impl Procs {
-    fn spawn(&mut self, name: &str, mut c: Command) -> usize {
-        let child = c
-            .process_group(0)
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawning {name}: {e}"));
-        self.0.push((name.into(), child));
-        self.0.len() - 1
-    }
-
-    fn child(&mut self, k: usize) -> &mut Child {
-        &mut self.0[k].1
-    }
-
-    /// Wait for child k at most `secs` (the watchdog).
-    fn wait(&mut self, k: usize, secs: f64) -> std::process::ExitStatus {
-        let t = Instant::now();
-        loop {
-            if let Some(st) = self.child(k).try_wait().unwrap() {
-                return st;
-            }
-            if t.elapsed().as_secs_f64() > secs {
-                panic!("watchdog: {} still running after {secs} s", self.0[k].0);
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    fn term(&mut self, k: usize, secs: f64) -> std::process::ExitStatus {
-        signal(self.child(k).id(), libc::SIGTERM);
-        self.wait(k, secs)
-    }
-}
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.0 {
-            if c.try_wait().ok().flatten().is_none() {
-                signal(c.id(), libc::SIGTERM);
-            }
-        }
-        let t = Instant::now();
-        for (_, c) in &mut self.0 {
-            while c.try_wait().ok().flatten().is_none() && t.elapsed() < Duration::from_secs(3) {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            if c.try_wait().ok().flatten().is_none() {
-                // SAFETY: signalling the process group of a child this test started.
-                unsafe {
-                    libc::kill(-(c.id() as i32), libc::SIGKILL);
-                }
-                let _ = c.kill();
-                let _ = c.wait();
-            }
-        }
-    }
-}
-
-fn signal(pid: u32, sig: i32) {
-    // SAFETY: a pid of a child this test started and has not reaped.
-    unsafe {
-        libc::kill(pid as i32, sig);
-    }
-}
-
-fn wait_line(child: &mut Child, prefix: &str, secs: u64) -> String {
-    let out = child.stdout.take().expect("piped stdout");
-    let (tx, rx) = std::sync::mpsc::channel();
-    let want = prefix.to_string();
-    std::thread::spawn(move || {
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            if line.starts_with(&want) {
-                let _ = tx.send(line);
-                break;
-            }
-        }
-    });
-    rx.recv_timeout(Duration::from_secs(secs))
-        .unwrap_or_else(|_| panic!("no {prefix:?} line within {secs} s"))
-}
-
-fn json(p: &Path) -> serde_json::Value {
-    let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
-    serde_json::from_str(&t).unwrap()
-}
-
-fn unix_ns() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_nanos() as i64
-}
+#[path = "bridge_support/mod.rs"]
+mod support;
+use support::*;
 
 /// A free UDP port on loopback (bound and released; the bridge binds it a moment later).
 fn free_udp_port() -> u16 {
@@ -187,23 +24,6 @@ fn free_udp_port() -> u16 {
         .local_addr()
         .unwrap()
         .port()
-}
-
-/// The pid of a live process whose command line holds all of `args`.
-fn pid_with_args(args: &[&str]) -> Option<u32> {
-    for e in std::fs::read_dir("/proc").ok()?.flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(raw) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let line = String::from_utf8_lossy(&raw).replace('\0', " ");
-        if args.iter().all(|a| line.contains(a)) && swarmseg_ipc::pid_alive(pid) {
-            return Some(pid);
-        }
-    }
-    None
 }
 
 /// A MAVLink 2 frame of `msg` from `system`/`component` (the crate's framing, as a tool would).
