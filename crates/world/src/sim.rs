@@ -9,7 +9,7 @@ use crate::medium::Traffic;
 use crate::recorder::{Recorder, Summary};
 use crate::scenario::Scenario;
 use swarmseg_control::registry::BuildCtx;
-use swarmseg_control::{ControllerKind, KindVisitor, RobotBrain};
+use swarmseg_control::{Controller, ControllerKind, KindVisitor, RobotBrain};
 use swarmseg_core::RobotId;
 use swarmseg_core::rng::{Purpose, robot_rng};
 
@@ -59,35 +59,47 @@ impl<K: ControllerKind> Sim<K> {
     }
 
     /// One tick: sense and control every alive robot in id order, then route, measure, record,
-    /// act.
+    /// act ([`step_brains`]).
     pub fn step(&mut self, recorder: Option<&mut Recorder>) -> Result<TickMetrics, WorldError> {
-        let dt = self.engine.scenario().dt;
-        for &(r, f) in self.engine.begin_tick() {
-            if let crate::faults::RobotFault::Regroup { group } = f {
-                self.brains[r as usize].regroup(swarmseg_core::GroupId(group));
-            }
-        }
-        let rounds = self.engine.rounds();
-        for r in 0..rounds {
-            let (senses, outs, active) = self.engine.round_senses(r);
-            for (i, brain) in self.brains.iter_mut().enumerate() {
-                if active[i] {
-                    brain.round(dt, r, &senses.observation(i), &mut outs[i]);
-                }
-            }
-            if r + 1 < rounds {
-                self.engine.route_round();
-            }
-        }
-        let (senses, actions, alive) = self.engine.sense_and_actions();
-        for (i, brain) in self.brains.iter_mut().enumerate() {
-            if alive[i] {
-                let obs = senses.observation(i);
-                brain.step(dt, &obs, &mut actions[i]);
-            }
-        }
-        self.engine.finish_tick(recorder)
+        step_brains(&mut self.engine, &mut self.brains, recorder)
     }
+}
+
+/// One tick of `engine` with one brain per robot, of any [`Controller`] (not only a registered
+/// kind: the Python package steps controllers written in Python through it): regroup faults,
+/// the communication rounds, every alive robot's step in id order, then route, measure, record,
+/// act.
+pub fn step_brains<C: Controller>(
+    engine: &mut Engine<C::Msg>,
+    brains: &mut [RobotBrain<C>],
+    recorder: Option<&mut Recorder>,
+) -> Result<TickMetrics, WorldError> {
+    let dt = engine.scenario().dt;
+    for &(r, f) in engine.begin_tick() {
+        if let crate::faults::RobotFault::Regroup { group } = f {
+            brains[r as usize].regroup(swarmseg_core::GroupId(group));
+        }
+    }
+    let rounds = engine.rounds();
+    for r in 0..rounds {
+        let (senses, outs, active) = engine.round_senses(r);
+        for (i, brain) in brains.iter_mut().enumerate() {
+            if active[i] {
+                brain.round(dt, r, &senses.observation(i), &mut outs[i]);
+            }
+        }
+        if r + 1 < rounds {
+            engine.route_round();
+        }
+    }
+    let (senses, actions, alive) = engine.sense_and_actions();
+    for (i, brain) in brains.iter_mut().enumerate() {
+        if alive[i] {
+            let obs = senses.observation(i);
+            brain.step(dt, &obs, &mut actions[i]);
+        }
+    }
+    engine.finish_tick(recorder)
 }
 
 /// What a driver needs of a `Sim` whatever its controller kind.
@@ -101,6 +113,14 @@ pub trait SimDriver: Send {
     fn summary(&self, mode: &str, wall: f64, interrupted: bool) -> Summary;
     /// What a live viewer is shown of the tick just run (reads the engine, changes nothing).
     fn live_frame(&self) -> Option<crate::live::LiveFrame>;
+    /// The bodies now (after the last tick run), robot-id order.
+    fn states(&self) -> &[swarmseg_core::dynamics::BodyState];
+    /// Each robot's group now (regroup faults change it).
+    fn groups(&self) -> &[u16];
+    /// Which robots are alive now.
+    fn alive(&self) -> &[bool];
+    /// Simulated time now, seconds.
+    fn time(&self) -> f64;
 }
 
 impl<K: ControllerKind> SimDriver for Sim<K> {
@@ -127,6 +147,18 @@ impl<K: ControllerKind> SimDriver for Sim<K> {
     }
     fn live_frame(&self) -> Option<crate::live::LiveFrame> {
         crate::live::LiveFrame::of_engine(&self.engine)
+    }
+    fn states(&self) -> &[swarmseg_core::dynamics::BodyState] {
+        self.engine.states()
+    }
+    fn groups(&self) -> &[u16] {
+        self.engine.groups()
+    }
+    fn alive(&self) -> &[bool] {
+        self.engine.alive()
+    }
+    fn time(&self) -> f64 {
+        self.engine.time()
     }
 }
 
