@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_runtime::cli::{self, Interrupt, Mode};
 use swarmseg_runtime::console;
-use swarmseg_runtime::supervisor::{BridgeSpawn, Launch, Supervised, Supervisor};
+use swarmseg_runtime::supervisor::{BridgeSpawn, Launch, RobotCmd, Supervised, Supervisor};
 use swarmseg_world::engine::BodyFate;
 use swarmseg_world::{Scenario, WorldError};
 
@@ -34,8 +34,17 @@ pub struct RunCmd {
     pub failed_body: BodyFate,
     /// Robot binary to spawn instead of swarmseg-robot (your own controller, built on the
     /// swarmseg-ipc robot API); it is called with --run ID --robot K.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "robot_cmd")]
     pub robot_bin: Option<PathBuf>,
+    /// Robot program with its first arguments, split on whitespace (no shell quoting), e.g.
+    /// "python my_robot.py" for a controller written in Python (docs/python.md); it is called
+    /// with --run ID --robot K appended.
+    #[arg(long)]
+    pub robot_cmd: Option<String>,
+    /// The robots --robot-cmd runs (default: all); the others run swarmseg-robot (a mixed
+    /// swarm).
+    #[arg(long, value_delimiter = ',', requires = "robot_cmd")]
+    pub robot_cmd_robots: Option<Vec<u32>>,
     /// Choose the run id (letters, digits, '-' and '_'; default: a fresh random one), e.g. to
     /// attach `swarmseg-bridge --run ID` from another terminal.
     #[arg(long)]
@@ -244,9 +253,32 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
         Some(p) => p.clone(),
         None => sibling("swarmseg-robot")?,
     };
+    let robot_cmd = match &a.robot_cmd {
+        None => None,
+        Some(c) => {
+            let argv: Vec<String> = c.split_whitespace().map(str::to_string).collect();
+            if argv.is_empty() {
+                return Err(WorldError::invalid("--robot-cmd", "\"\"", "must name a program").into());
+            }
+            let n = scenario.groups.len();
+            if let Some(&k) = a.robot_cmd_robots.iter().flatten().find(|&&k| k as usize >= n) {
+                return Err(WorldError::invalid(
+                    "--robot-cmd-robots",
+                    k,
+                    format!("must be robot ids below {n} (the scenario's robots)"),
+                )
+                .into());
+            }
+            Some(RobotCmd {
+                argv,
+                robots: a.robot_cmd_robots.clone(),
+            })
+        }
+    };
     Ok(Launch {
         world_bin,
         robot_bin,
+        robot_cmd,
         mode: a.mode,
         rate: a.rate,
         failed_body: a.failed_body,

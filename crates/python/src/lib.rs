@@ -720,21 +720,26 @@ impl Controller for PyController {
             out.clear();
             *self.error.lock().unwrap() = Some(e);
             if self.panic_on_error {
-                panic!("robot {}: the Python controller raised", ctx.robot.0);
+                // unwinds to serve_robot, which raises the stored exception
+                std::panic::panic_any(PythonRaised);
             }
         }
     }
 }
 
-/// Robot `robot`'s Python controller: `controller` itself when it has a `step` method,
-/// otherwise `controller(robot, group)` (a factory).
+/// The panic payload that ends a robot process's loop when its controller raised.
+struct PythonRaised;
+
+/// Robot `robot`'s Python controller: `controller(robot, group)` when it is a class or a
+/// callable without `step` (a factory), otherwise `controller` itself.
 fn controller_for(
     py: Python<'_>,
     controller: &Bound<'_, PyAny>,
     robot: u32,
     group: u16,
 ) -> PyResult<Py<PyAny>> {
-    if controller.hasattr("step")? {
+    let factory = controller.is_instance_of::<pyo3::types::PyType>() || !controller.hasattr("step")?;
+    if !factory {
         Ok(controller.clone().unbind())
     } else if controller.is_callable() {
         let c = controller.call1((robot, group))?;
@@ -1077,9 +1082,17 @@ fn serve_robot(py: Python<'_>, controller: &Bound<'_, PyAny>, run_id: &str, robo
     let dt = sc.dt;
     // the GIL stays held (the link's iceoryx2 ports may not change threads, which is what
     // releasing it would allow); a robot process runs no other Python thread
+    // the controller's exception unwinds as PythonRaised: no panic message for it
+    let prev = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !info.payload().is::<PythonRaised>() {
+            prev(info);
+        }
+    }));
     let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         swarmseg_ipc::robot::run_robot(&mut link, &mut brain, dt)
     }));
+    let _ = std::panic::take_hook();
     if let Some(e) = error.lock().unwrap().take() {
         return Err(e);
     }

@@ -86,6 +86,8 @@ pub fn launcher_died(launcher: u32) -> bool {
 pub struct Launch {
     pub world_bin: PathBuf,
     pub robot_bin: PathBuf,
+    /// Another robot program for some or all robots (`swarmseg run --robot-cmd`).
+    pub robot_cmd: Option<RobotCmd>,
     pub mode: Mode,
     pub rate: f64,
     pub failed_body: BodyFate,
@@ -94,6 +96,20 @@ pub struct Launch {
     pub bridge: Option<BridgeSpawn>,
     /// Test hook: robot K publishes malformed payloads before it starts.
     pub malformed_from: Option<u32>,
+}
+
+/// `swarmseg run --robot-cmd "python my_robot.py" [--robot-cmd-robots 0,3]`: the program and
+/// its first arguments (`--run ID --robot K` follow), and which robots run it (None: all).
+#[derive(Clone, Debug)]
+pub struct RobotCmd {
+    pub argv: Vec<String>,
+    pub robots: Option<Vec<u32>>,
+}
+
+impl RobotCmd {
+    fn runs(&self, robot: u32) -> bool {
+        self.robots.as_ref().is_none_or(|r| r.contains(&robot))
+    }
 }
 
 /// A bridge started with the run: `bin --run ID --config FILE --robots ids`.
@@ -261,7 +277,15 @@ impl Supervisor {
     /// only the launcher).
     fn spawn_robots(&mut self, launch: &Launch, info: &RunInfo) -> Result<(), RuntimeError> {
         for k in 0..info.robots {
-            let mut cmd = Command::new(&launch.robot_bin);
+            let custom = launch.robot_cmd.as_ref().filter(|c| c.runs(k));
+            let program = match custom {
+                Some(c) => std::ffi::OsString::from(&c.argv[0]),
+                None => launch.robot_bin.clone().into_os_string(),
+            };
+            let mut cmd = Command::new(&program);
+            if let Some(c) = custom {
+                cmd.args(&c.argv[1..]);
+            }
             cmd.args(["--run", &info.run_id, "--robot", &k.to_string()])
                 .stdin(Stdio::null())
                 .stdout(Stdio::null())
@@ -271,7 +295,7 @@ impl Supervisor {
             }
             let child = cmd.spawn().map_err(RuntimeError::io(format!(
                 "spawning {}",
-                launch.robot_bin.display()
+                program.to_string_lossy()
             )))?;
             self.robots.push(Some(child));
         }
