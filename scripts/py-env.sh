@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Create (idempotently) the Python venv used by the ROS 2 / Zenoh bridge tests.
+# Create (idempotently) the Python venv used by the ROS 2 / Zenoh bridge tests and by the
+# swarmseg Python package's tests (tests/python.rs).
 #
 #   scripts/py-env.sh            -> last line of stdout: path of the venv's python
 #   PY=$(scripts/py-env.sh | tail -n1)
@@ -75,8 +76,8 @@ PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_INPUT=1 \
     "$VPY" -m pip install --quiet --progress-bar off --only-binary=:all: -r "$REQ" >&2 \
     || die "pip install failed"
 
-# Import check: the three top-level packages must load without a display.
-MPLBACKEND=Agg "$VPY" -c 'import zenoh, zenoh_ros2_sdk, rps.robotarium' >&2 \
+# Import check: the top-level packages must load without a display.
+MPLBACKEND=Agg "$VPY" -c 'import zenoh, zenoh_ros2_sdk, rps.robotarium, numpy, pytest' >&2 \
     || die "installed packages do not import"
 
 want_stamp "$VPY" >"$STAMP"

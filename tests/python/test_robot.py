@@ -1,0 +1,69 @@
+"""A controller written in Python as robot processes of `swarmseg run` (swarmseg.robot.serve)."""
+
+import json
+import os
+import sys
+
+import numpy as np
+
+import swarmseg
+from conftest import EXAMPLES, cli, run_id
+from goto_robot import GoTo
+
+ROBOT = EXAMPLES / "goto_robot.py"
+
+
+def robot_cmd(script=ROBOT) -> str:
+    return f"{os.environ.get('SWARMSEG_TEST_PYTHON', sys.executable)} {script}"
+
+
+def test_python_robots_equal_the_in_process_sim(workdir):
+    steps = 120
+    live = workdir / "run"
+    cli("run", "--steps", str(steps), "--out", str(live), "--run-id", run_id("goto"),
+        "--no-viz", "-q", "--robot-cmd", robot_cmd())
+    s = swarmseg.Sim(swarmseg.Scenario(), controller=GoTo, steps=steps, out=workdir / "sim")
+    s.step(steps)
+    s.finish()
+    a, b = swarmseg.load_run(live), swarmseg.load_run(workdir / "sim")
+    assert a.positions.shape == (steps, 15, 3)
+    assert np.array_equal(a.positions, b.positions)
+    assert np.array_equal(a.velocities, b.velocities)
+    assert (live / "trajectory.csv").read_bytes() == (workdir / "sim/trajectory.csv").read_bytes()
+    summary = json.loads((live / "summary.json").read_text())
+    assert summary["failed_robots"] == [] and summary["ticks_run"] == steps
+    assert summary["runtime"]["robot_exit_codes"] == [0] * 15
+
+
+def test_mixed_swarm(workdir):
+    live = workdir / "mixed"
+    cli("run", "--steps", "60", "--out", str(live), "--run-id", run_id("mixed"), "--no-viz",
+        "-q", "--robot-cmd", robot_cmd(), "--robot-cmd-robots", "0,7")
+    r = swarmseg.load_run(live)
+    assert r.summary["ticks_run"] == 60 and r.summary["failed_robots"] == []
+    assert r.summary["runtime"]["robot_exit_codes"] == [0] * 15
+    # the two Python robots ran GoTo: the same first step as GoTo computes in-process
+    s = swarmseg.Sim(swarmseg.Scenario(), controller=GoTo, steps=60)
+    s.step(1)
+    first = s.state()["positions"]
+    assert np.array_equal(r.positions[1, [0, 7]], first[[0, 7]])
+
+
+def test_a_raising_python_robot_fails_alone(workdir):
+    bad = workdir / "bad_robot.py"
+    bad.write_text(
+        "import swarmseg.robot\n"
+        "class Bad:\n"
+        "    def step(self, obs):\n"
+        "        if obs['tick'] == 5:\n"
+        "            raise RuntimeError('robot gave up')\n"
+        "        return (0.0, 0.0)\n"
+        "swarmseg.robot.serve(Bad())\n"
+    )
+    live = workdir / "bad"
+    p = cli("run", "--steps", "40", "--out", str(live), "--run-id", run_id("bad"), "--no-viz",
+            "-q", "--robot-cmd", robot_cmd(bad), "--robot-cmd-robots", "3")
+    assert "robot gave up" in p.stderr  # the traceback reaches the terminal
+    s = json.loads((live / "summary.json").read_text())
+    assert [f["robot"] for f in s["failed_robots"]] == [3]
+    assert s["ticks_run"] == 40
