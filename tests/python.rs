@@ -34,6 +34,17 @@ fn built(name: &str) -> PathBuf {
     p
 }
 
+/// The cdylib this package's build made for this test: `cargo test` leaves the fresh one in
+/// deps/ (only `cargo build` copies it up to target/<profile>/).
+fn native_module() -> PathBuf {
+    let fresh = profile_dir().join("deps/lib_native.so");
+    if fresh.exists() {
+        fresh
+    } else {
+        built("lib_native.so")
+    }
+}
+
 /// The venv's python, or None (skip) when it cannot be set up here.
 fn python() -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("SWARMSEG_PEER_PYTHON") {
@@ -70,7 +81,8 @@ fn python() -> Option<PathBuf> {
 
 /// python/swarmseg with the freshly built native module, in a directory of this test run.
 fn stage_package() -> PathBuf {
-    let stage = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("py-{}", std::process::id()));
+    let stage =
+        PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("py-{}", std::process::id()));
     let pkg = stage.join("swarmseg");
     let _ = std::fs::remove_dir_all(&stage);
     std::fs::create_dir_all(&pkg).unwrap();
@@ -80,7 +92,7 @@ fn stage_package() -> PathBuf {
             std::fs::copy(&p, pkg.join(p.file_name().unwrap())).unwrap();
         }
     }
-    std::fs::copy(built("lib_native.so"), pkg.join("_native.abi3.so")).unwrap();
+    std::fs::copy(native_module(), pkg.join("_native.abi3.so")).unwrap();
     stage
 }
 
@@ -127,6 +139,9 @@ fn python_package_checks() {
     // whatever happened, no run of this test may leave shared memory behind
     let left = swarmseg_ipc::services::files_with_prefix(&format!("ss_{run_prefix}"));
     assert!(status.success(), "pytest failed: {status}");
-    assert!(left.is_empty(), "shared memory left by the Python runs: {left:?}");
+    assert!(
+        left.is_empty(),
+        "shared memory left by the Python runs: {left:?}"
+    );
     let _ = std::fs::remove_dir_all(&stage);
 }

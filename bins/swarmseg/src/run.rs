@@ -258,10 +258,17 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
         Some(c) => {
             let argv: Vec<String> = c.split_whitespace().map(str::to_string).collect();
             if argv.is_empty() {
-                return Err(WorldError::invalid("--robot-cmd", "\"\"", "must name a program").into());
+                return Err(
+                    WorldError::invalid("--robot-cmd", "\"\"", "must name a program").into(),
+                );
             }
             let n = scenario.groups.len();
-            if let Some(&k) = a.robot_cmd_robots.iter().flatten().find(|&&k| k as usize >= n) {
+            if let Some(&k) = a
+                .robot_cmd_robots
+                .iter()
+                .flatten()
+                .find(|&&k| k as usize >= n)
+            {
                 return Err(WorldError::invalid(
                     "--robot-cmd-robots",
                     k,

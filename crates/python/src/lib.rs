@@ -506,7 +506,9 @@ fn read_run<'py>(py: Python<'py>, dir: PathBuf) -> PyResult<Bound<'py, PyDict>> 
     let pos_cols = [col("x")?, col("y")?, col("z")?];
     let vel_cols = [col("vx")?, col("vy")?, col("vz")?];
     // the controller's columns follow the fixed ones
-    let fixed = swarmseg_world::recorder::TRAJECTORY_HEADER.split(',').count();
+    let fixed = swarmseg_world::recorder::TRAJECTORY_HEADER
+        .split(',')
+        .count();
     let extra: Vec<usize> = (fixed.min(header.len())..header.len()).collect();
     let rows = cols[ct].len();
     // ticks in file order; each row's frame index
@@ -673,9 +675,10 @@ fn vec3_of(v: &Bound<'_, PyAny>) -> PyResult<Vec3> {
 /// Read `step`'s return value into `out`: `accel`, or `(accel, message)` with `message` a list
 /// of floats broadcast on the range channel, a `{channel: list}` dict, or None.
 fn read_action(r: &Bound<'_, PyAny>, out: &mut Action<PyMsg>) -> PyResult<()> {
-    let pair = r.cast::<PyTuple>().ok().filter(|t| {
-        t.len() == 2 && t.get_item(0).is_ok_and(|a| a.extract::<f64>().is_err())
-    });
+    let pair = r
+        .cast::<PyTuple>()
+        .ok()
+        .filter(|t| t.len() == 2 && t.get_item(0).is_ok_and(|a| a.extract::<f64>().is_err()));
     let (accel, msg) = match pair {
         Some(t) => (t.get_item(0)?, Some(t.get_item(1)?)),
         None => (r.clone(), None),
@@ -707,7 +710,12 @@ impl Controller for PyController {
     type Msg = PyMsg;
     const COLUMNS: &'static [&'static str] = &[];
 
-    fn step(&mut self, ctx: &mut StepCtx<'_>, obs: &Observation<'_, PyMsg>, out: &mut Action<PyMsg>) {
+    fn step(
+        &mut self,
+        ctx: &mut StepCtx<'_>,
+        obs: &Observation<'_, PyMsg>,
+        out: &mut Action<PyMsg>,
+    ) {
         if self.error.lock().unwrap().is_some() {
             return;
         }
@@ -738,7 +746,8 @@ fn controller_for(
     robot: u32,
     group: u16,
 ) -> PyResult<Py<PyAny>> {
-    let factory = controller.is_instance_of::<pyo3::types::PyType>() || !controller.hasattr("step")?;
+    let factory =
+        controller.is_instance_of::<pyo3::types::PyType>() || !controller.hasattr("step")?;
     if !factory {
         Ok(controller.clone().unbind())
     } else if controller.is_callable() {
@@ -787,7 +796,7 @@ enum Driver {
     Native(AnySim),
     /// Every robot runs a Python controller.
     Python {
-        engine: Engine<PyMsg>,
+        engine: Box<Engine<PyMsg>>,
         brains: Vec<RobotBrain<PyController>>,
         error: Arc<Mutex<Option<PyErr>>>,
     },
@@ -898,7 +907,7 @@ impl Sim {
                     .map(|i| py_brain(py, c, sc.seed, i as u32, sc.groups[i].0, &error, false))
                     .collect::<PyResult<Vec<_>>>()?;
                 Driver::Python {
-                    engine: Engine::new(sc),
+                    engine: Box::new(Engine::new(sc)),
                     brains,
                     error,
                 }
@@ -1008,11 +1017,15 @@ impl Sim {
         d.set_item("time", time)?;
         d.set_item(
             "positions",
-            Array2::from_shape_vec((n, 3), p).expect("shape").into_pyarray(py),
+            Array2::from_shape_vec((n, 3), p)
+                .expect("shape")
+                .into_pyarray(py),
         )?;
         d.set_item(
             "velocities",
-            Array2::from_shape_vec((n, 3), v).expect("shape").into_pyarray(py),
+            Array2::from_shape_vec((n, 3), v)
+                .expect("shape")
+                .into_pyarray(py),
         )?;
         d.set_item("groups", Array1::from_vec(groups.to_vec()).into_pyarray(py))?;
         d.set_item("alive", Array1::from_vec(alive.to_vec()).into_pyarray(py))?;
@@ -1055,7 +1068,12 @@ impl Sim {
 /// `RobotLink` and answer the world's observations until it says stop (or disappears). A
 /// Python exception in the controller ends the robot and is raised here.
 #[pyfunction]
-fn serve_robot(py: Python<'_>, controller: &Bound<'_, PyAny>, run_id: &str, robot: u32) -> PyResult<()> {
+fn serve_robot(
+    py: Python<'_>,
+    controller: &Bound<'_, PyAny>,
+    run_id: &str,
+    robot: u32,
+) -> PyResult<()> {
     let ipc = |e: swarmseg_ipc::IpcError| PyRuntimeError::new_err(format!("robot {robot}: {e}"));
     let info = swarmseg_ipc::registry::RunInfo::load(run_id).map_err(ipc)?;
     let path = info.run_dir.join("scenario.toml");
@@ -1099,7 +1117,9 @@ fn serve_robot(py: Python<'_>, controller: &Bound<'_, PyAny>, run_id: &str, robo
     match ran {
         Ok(Ok(_stats)) => Ok(()),
         Ok(Err(e)) => Err(ipc(e)),
-        Err(_) => Err(PyRuntimeError::new_err(format!("robot {robot}: the robot loop panicked"))),
+        Err(_) => Err(PyRuntimeError::new_err(format!(
+            "robot {robot}: the robot loop panicked"
+        ))),
     }
 }
 
@@ -1111,6 +1131,9 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim_to_dir, m)?)?;
     m.add_function(wrap_pyfunction!(read_run, m)?)?;
     m.add_function(wrap_pyfunction!(serve_robot, m)?)?;
-    m.add("DEFAULT_SCENARIO", swarmseg_world::scenario::DEFAULT_SCENARIO)?;
+    m.add(
+        "DEFAULT_SCENARIO",
+        swarmseg_world::scenario::DEFAULT_SCENARIO,
+    )?;
     Ok(())
 }
