@@ -253,3 +253,21 @@ def test_factory_per_robot():
     assert made == [(i, i // 5) for i in range(15)]
     with pytest.raises(TypeError, match="step"):
         swarmseg.Sim(swarmseg.Scenario(), controller=lambda r, g: 42)
+
+
+def test_fig_5_18_example_runs(workdir):
+    import subprocess
+    import sys
+
+    from conftest import EXAMPLES
+
+    png = workdir / "m2.png"
+    p = subprocess.run(
+        [sys.executable, str(EXAMPLES / "fig_5_18_sweep.py"), "--groups", "2", "--steps", "300",
+         "--every", "30", "--out", str(png)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.count("M=2 n=") == 10
+    # matplotlib is in the test venv: the plot is written
+    assert png.exists() and png.stat().st_size > 1000
