@@ -22,6 +22,12 @@ def test_scenario_fields_from_python():
     back = swarmseg.Scenario.from_toml(text)
     assert back.get("controller.gamma") == 4.0 and back.groups == [10] * 10
     sc.validate()  # valid: returns the warnings (a list)
+    # numpy values are taken as the numbers they are
+    sc.set("groups.sizes", np.array([3, 4]))
+    sc.seed = np.int64(11)
+    assert sc.groups == [3, 4] and sc.seed == 11
+    sc.set("controller.gamma", np.float64(4.5))
+    assert sc.get("controller.gamma") == 4.5
 
 
 def test_unknown_field_is_a_scenario_error():

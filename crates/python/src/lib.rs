@@ -126,7 +126,10 @@ fn py_to_toml(v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
         }
         return Ok(toml::Value::Array(a));
     }
-    // numpy scalars and the like
+    // numpy scalars and the like (integers first: `__index__`)
+    if let Ok(i) = v.extract::<i64>() {
+        return Ok(toml::Value::Integer(i));
+    }
     if let Ok(f) = v.extract::<f64>() {
         return Ok(toml::Value::Float(f));
     }
@@ -942,14 +945,17 @@ impl Sim {
             Driver::Native(sim) => {
                 let rec = &mut st.recorder;
                 let last = &mut st.last;
-                py.detach(|| -> Result<(), WorldError> {
+                py.detach(|| -> PyResult<()> {
                     while ran < n && !sim.is_done() {
-                        *last = Some(sim.step(rec.as_mut())?);
+                        *last = Some(sim.step(rec.as_mut()).map_err(world_err)?);
                         ran += 1;
+                        // Ctrl-C stops a long step(n) between two ticks
+                        if ran % SIGNAL_CHECK_TICKS == 0 {
+                            Python::attach(|py| py.check_signals())?;
+                        }
                     }
                     Ok(())
                 })
-                .map_err(world_err)
             }
             Driver::Python {
                 engine,
