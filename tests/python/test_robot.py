@@ -67,3 +67,21 @@ def test_a_raising_python_robot_fails_alone(workdir):
     s = json.loads((live / "summary.json").read_text())
     assert [f["robot"] for f in s["failed_robots"]] == [3]
     assert s["ticks_run"] == 40
+
+
+def test_robot_cmd_flags_are_checked(workdir):
+    import subprocess
+
+    from conftest import swarmseg_bin
+
+    def refused(*args):
+        p = subprocess.run([swarmseg_bin(), "run", "--out", str(workdir / "x"), "--no-viz", "-q",
+                            *args], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2, p.stderr
+        return p.stderr
+
+    e = refused("--robot-cmd", robot_cmd(), "--robot-cmd-robots", "3,15")
+    assert "--robot-cmd-robots = 15 must be robot ids below 15" in e
+    assert "must name a program" in refused("--robot-cmd", "  ")
+    assert "cannot be used with" in refused("--robot-cmd", "x", "--robot-bin", "y")
+    assert not (workdir / "x" / "trajectory.csv").exists()
