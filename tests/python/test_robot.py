@@ -62,11 +62,18 @@ def test_a_raising_python_robot_fails_alone(workdir):
     )
     live = workdir / "bad"
     p = cli("run", "--steps", "40", "--out", str(live), "--run-id", run_id("bad"), "--no-viz",
-            "-q", "--robot-cmd", robot_cmd(bad), "--robot-cmd-robots", "3")
+            "-q", "--robot-cmd", robot_cmd(bad), "--robot-cmd-robots", "3", "--failed-body",
+            "remove")
     assert "robot gave up" in p.stderr  # the traceback reaches the terminal
     s = json.loads((live / "summary.json").read_text())
     assert [f["robot"] for f in s["failed_robots"]] == [3]
     assert s["ticks_run"] == 40
+    # the removed body has no rows at the end: NaN and group -1 in the arrays, 15 robots still
+    r = swarmseg.load_run(live)
+    assert r.positions.shape[1] == 15
+    assert np.isnan(r.positions[-1, 3]).all() and r.groups[-1, 3] == -1
+    assert not np.isnan(r.positions[0, 3]).any() and r.groups[0, 3] == 0
+    assert not np.isnan(np.delete(r.positions[-1], 3, axis=0)).any()
 
 
 def test_robot_cmd_flags_are_checked(workdir):
