@@ -601,9 +601,44 @@ fn read_run<'py>(py: Python<'py>, dir: PathBuf) -> PyResult<Bound<'py, PyDict>> 
 // ---------------------------------------------------------------------------------------------
 // Controllers written in Python
 
-/// What a Python controller broadcasts: a list of floats (its message on one channel).
+/// What a Python controller broadcasts: a list of floats (its message on one channel). On the
+/// wire it is tagged ([`PY_MSG_TAG`]), so that in a mixed swarm the bytes of a Rust
+/// controller's message are rejected rather than read as floats by chance.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "PyMsgWire", into = "PyMsgWire")]
 pub struct PyMsg(pub Vec<f64>);
+
+/// The first bytes of every Python controller's message.
+pub const PY_MSG_TAG: [u8; 4] = *b"pyms";
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PyMsgWire {
+    tag: [u8; 4],
+    values: Vec<f64>,
+}
+
+impl TryFrom<PyMsgWire> for PyMsg {
+    type Error = String;
+    fn try_from(w: PyMsgWire) -> Result<Self, String> {
+        if w.tag == PY_MSG_TAG {
+            Ok(PyMsg(w.values))
+        } else {
+            Err(format!(
+                "not a Python controller's message (tag {:?})",
+                w.tag
+            ))
+        }
+    }
+}
+
+impl From<PyMsg> for PyMsgWire {
+    fn from(m: PyMsg) -> Self {
+        PyMsgWire {
+            tag: PY_MSG_TAG,
+            values: m.0,
+        }
+    }
+}
 
 /// A robot's controller that calls a Python object's `step(obs)`. A Python exception is kept
 /// in `error` (shared by the swarm) and the robot does nothing from then on; the driver raises
