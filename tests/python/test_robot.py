@@ -92,3 +92,42 @@ def test_robot_cmd_flags_are_checked(workdir):
     assert "must name a program" in refused("--robot-cmd", "  ")
     assert "cannot be used with" in refused("--robot-cmd", "x", "--robot-bin", "y")
     assert not (workdir / "x" / "trajectory.csv").exists()
+
+
+def test_python_robots_hear_only_python_robots_in_a_mixed_swarm(workdir):
+    script = workdir / "listener.py"
+    script.write_text(
+        "import swarmseg.robot\n"
+        "from goto_robot import GoTo\n"
+        "heard = set()\n"
+        "class Listener(GoTo):\n"
+        "    def step(self, obs):\n"
+        "        heard.update(s for s, _, _ in obs['inbox'])\n"
+        "        return super().step(obs)\n"
+        "run, robot = swarmseg.robot.robot_args()\n"
+        "swarmseg.robot.serve(Listener)\n"
+        f"open({str(workdir)!r} + f'/heard-{{robot}}.txt', 'w').write(' '.join(map(str, sorted(heard))))\n"
+    )
+    # the robot processes import goto_robot from the examples
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([env.get("PYTHONPATH", ""), str(EXAMPLES)])
+    import subprocess
+
+    from conftest import swarmseg_bin
+
+    p = subprocess.run(
+        [swarmseg_bin(), "run", "--steps", "60", "--out", str(workdir / "mixed"), "--run-id",
+         run_id("listen"), "--no-viz", "-q", "--robot-cmd", robot_cmd(script),
+         "--robot-cmd-robots", "0,1"],
+        capture_output=True, text=True, timeout=120, env=env,
+    )
+    assert p.returncode == 0, p.stderr
+    heard = {k: (workdir / f"heard-{k}.txt").read_text().split() for k in (0, 1)}
+    # Rust robots came within range of robots 0 and 1 (so their broadcasts were routed to
+    # them), yet the Python robots heard no one but each other
+    r = swarmseg.load_run(workdir / "mixed")
+    c = swarmseg.Scenario().comm_radius
+    for k in (0, 1):
+        d = np.linalg.norm(r.positions[:, 2:, :] - r.positions[:, k : k + 1, :], axis=2)
+        assert (d < c).any(), f"no Rust robot came within range of robot {k}"
+    assert set(heard[0]) <= {"1"} and set(heard[1]) <= {"0"}, heard
