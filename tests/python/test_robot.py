@@ -30,6 +30,16 @@ def test_python_robots_equal_the_in_process_sim(workdir):
     assert np.array_equal(a.positions, b.positions)
     assert np.array_equal(a.velocities, b.velocities)
     assert (live / "trajectory.csv").read_bytes() == (workdir / "sim/trajectory.csv").read_bytes()
+    # the messages shaped that trajectory (so the robots' inboxes came through RobotLink): the
+    # same law without its inbox goes elsewhere
+    class Deaf(GoTo):
+        def step(self, obs):
+            obs["inbox"] = []
+            return super().step(obs)
+
+    deaf = swarmseg.Sim(swarmseg.Scenario(), controller=Deaf, steps=steps)
+    deaf.step(steps)
+    assert not np.array_equal(deaf.state()["positions"], s.state()["positions"])
     summary = json.loads((live / "summary.json").read_text())
     assert summary["failed_robots"] == [] and summary["ticks_run"] == steps
     assert summary["runtime"]["robot_exit_codes"] == [0] * 15
