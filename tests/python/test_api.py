@@ -277,3 +277,23 @@ def test_fig_5_18_example_runs(workdir):
     assert p.stdout.count("M=2 n=") == 10
     # matplotlib is in the test venv: the plot is written
     assert png.exists() and png.stat().st_size > 1000
+
+
+def test_to_rerun(workdir):
+    import importlib.util
+
+    import swarmseg.viz
+
+    assert swarmseg.viz.group_rgb(0) == (0x1F, 0x77, 0xB4) and swarmseg.viz.group_rgb(11) == (0x7B, 0x41, 0x73)
+    run = swarmseg.sim(swarmseg.Scenario(), steps=100, record_every=10)
+    if importlib.util.find_spec("rerun") is None:
+        # the CI venv has no rerun-sdk (~0.8 GB with pyarrow): the message says what to install
+        with pytest.raises(ImportError, match="pip install rerun-sdk"):
+            swarmseg.viz.to_rerun(run)
+        return
+    small = workdir / "small.rrd"
+    swarmseg.viz.to_rerun(swarmseg.sim(swarmseg.Scenario(), steps=20, record_every=10), save=small)
+    big = workdir / "run.rrd"
+    swarmseg.viz.to_rerun(run, save=big)
+    # more recorded ticks, more logged data
+    assert big.stat().st_size > small.stat().st_size > 0
