@@ -14,22 +14,21 @@ use swarmseg_world::sim::AnySim;
 pub struct SimCmd {
     #[command(flatten)]
     pub common: RunArgs,
-    /// Threads for a tick's per-robot work (sense → control, the range queries): 1 keeps
-    /// everything on one thread, N ≥ 2 spreads it over N threads at any swarm size. Default:
-    /// all cores, used from 512 robots on. A run's bits never depend on it.
+    /// Threads for a tick's per-robot work (sense → control, the range queries). Default 1:
+    /// on a 2-core machine more threads measured no faster (docs/benchmarks.md, "Parallel
+    /// tick"). A run's bits never depend on it.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
 }
 
 pub fn run(cmd: SimCmd) -> anyhow::Result<ExitCode> {
     let parallel = match cmd.threads {
-        None => Parallel::Auto,
+        None | Some(1) => Parallel::Off,
         Some(0) => {
             return Err(
                 swarmseg_world::WorldError::invalid("--threads", 0, "must be at least 1").into(),
             );
         }
-        Some(1) => Parallel::Off,
         Some(n) => {
             rayon::ThreadPoolBuilder::new()
                 .num_threads(n)

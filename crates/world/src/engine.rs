@@ -367,7 +367,7 @@ impl<M: Clone> Engine<M> {
             },
             round_clock: 0,
             scratch: Scratch::default(),
-            parallel: crate::parallel::Parallel::Auto,
+            parallel: crate::parallel::Parallel::Off,
             progress: Progress {
                 min_distance: f64::INFINITY,
                 disconnected_group_ticks: info.needs_connected_groups.then_some(0),

@@ -133,7 +133,7 @@ impl<M: Clone> Medium<M> {
             link_bad: HashMap::new(),
             segment: Vec::new(),
             neighbours: Neighbours::default(),
-            parallel: crate::parallel::Parallel::Auto,
+            parallel: crate::parallel::Parallel::Off,
             last: Traffic::default(),
             total: Traffic::default(),
         }
