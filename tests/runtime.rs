@@ -812,6 +812,9 @@ fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() 
     );
     drop(stalled);
     assert_eq!(summary(&out)["ticks_run"], 3000);
+    // ~300 MB of trajectory rows (the writing is what keeps the run long enough to fill the
+    // stalled socket): not left in target/tmp after a passing run
+    let _ = std::fs::remove_dir_all(&out);
 }
 
 /// `swarmseg watch RUN_ID` serves the live view of a run started without `--live`, and ends on
