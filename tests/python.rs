@@ -7,7 +7,8 @@
 //! it), in which case it fails. pytest runs under a watchdog and in its own process group; the
 //! runs it starts use run ids of this process only, and no shared memory of theirs may remain.
 
-use std::io::Write as _;
+#[path = "support/venv.rs"]
+mod venv;
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -47,36 +48,7 @@ fn native_module() -> PathBuf {
 
 /// The venv's python, or None (skip) when it cannot be set up here.
 fn python() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("SWARMSEG_PEER_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let out = Command::new("bash")
-        .arg(repo().join("scripts/py-env.sh"))
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .output();
-    let found = match &out {
-        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
-            .lines()
-            .last()
-            .map(|l| PathBuf::from(l.trim()))
-            .filter(|p| p.exists()),
-        _ => None,
-    };
-    if found.is_none() {
-        let why = match &out {
-            Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-            Err(e) => e.to_string(),
-        };
-        if std::env::var_os("SWARMSEG_REQUIRE_PYTHON").is_some() {
-            panic!("SWARMSEG_REQUIRE_PYTHON is set but scripts/py-env.sh failed: {why}");
-        }
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED python test: no Python venv ({why})"
-        );
-    }
-    found
+    venv::venv_python("SWARMSEG_REQUIRE_PYTHON", "python test: no Python venv")
 }
 
 /// python/swarmseg with the freshly built native module, in a directory of this test run.

@@ -5,10 +5,12 @@
 
 #![allow(dead_code)] // each test binary uses its own part
 
-use std::io::{BufRead, BufReader, Write as _};
+#[path = "../support/venv.rs"]
+mod venv;
+use std::io::{BufRead, BufReader};
 use std::os::unix::process::CommandExt as _;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 /// One bridge test at a time: each runs a 15-robot swarm, a router and a robot peer, and two of
@@ -53,36 +55,10 @@ pub fn unique_dir(tag: &str) -> PathBuf {
 
 /// The venv's python, or None (skip) when it cannot be set up here.
 pub fn python() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("SWARMSEG_PEER_PYTHON") {
-        return Some(PathBuf::from(p));
-    }
-    let out = Command::new("bash")
-        .arg(repo().join("scripts/py-env.sh"))
-        .current_dir(repo())
-        .stdin(Stdio::null())
-        .output();
-    let found = match &out {
-        Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
-            .lines()
-            .last()
-            .map(|l| PathBuf::from(l.trim()))
-            .filter(|p| p.exists()),
-        _ => None,
-    };
-    if found.is_none() {
-        let why = match &out {
-            Ok(o) => String::from_utf8_lossy(&o.stderr).into_owned(),
-            Err(e) => e.to_string(),
-        };
-        if std::env::var_os("SWARMSEG_REQUIRE_BRIDGE_PEERS").is_some() {
-            panic!("SWARMSEG_REQUIRE_BRIDGE_PEERS is set but scripts/py-env.sh failed: {why}");
-        }
-        let _ = writeln!(
-            std::io::stderr(),
-            "SKIPPED bridge test: the Python peers are not available ({why})"
-        );
-    }
-    found
+    venv::venv_python(
+        "SWARMSEG_REQUIRE_BRIDGE_PEERS",
+        "bridge test: the Python peers are not available",
+    )
 }
 
 /// Children that die with the test (SIGTERM, then SIGKILL), whatever happens.
