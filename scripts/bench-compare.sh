@@ -43,7 +43,6 @@ checkout() { # rev -> directory holding that commit (a worktree removed again at
   echo "$dir"
 }
 remember() { [ "$1" = "$ROOT" ] || CREATED+=("$1"); }
-}
 build() { # dir -> path of the bench executable
   (cd "$1" && cargo bench -q -p "$PKG" --bench "$BENCH" --no-run --message-format=json 2>/dev/null) |
     python3 -c '
