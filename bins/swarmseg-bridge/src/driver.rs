@@ -49,6 +49,38 @@ pub fn install_operator_signals() {
     }
 }
 
+/// The operator signals that came since the last call, applied to `estop` (both backends call
+/// this once per loop).
+pub fn apply_operator_signals(estop: &mut EStop) {
+    if ESTOP.swap(false, Ordering::SeqCst) {
+        estop.trip();
+    }
+    if ARM.swap(false, Ordering::SeqCst) {
+        estop.arm();
+    }
+}
+
+/// Why a backend's loop ends this round, if it does: the world said stop, a signal came, or the
+/// world has been gone for longer than `gone_exit_s`.
+pub fn exit_reason(
+    stop: bool,
+    quit: &Interrupt,
+    world_gone: Option<Instant>,
+    gone_exit_s: f64,
+) -> Option<Exit> {
+    if stop {
+        return Some(Exit::WorldSaidStop);
+    }
+    if quit.is_set() {
+        return Some(Exit::Signal);
+    }
+    let gone_for = world_gone.map(|t| t.elapsed().as_secs_f64());
+    if gone_for.is_some_and(|s| s > gone_exit_s) {
+        return Some(Exit::WorldGone);
+    }
+    None
+}
+
 /// Why the loop ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Exit {
@@ -377,12 +409,7 @@ impl Bridge {
 
     /// 2. Operator commands: the signals, and the Zenoh key `swarmseg/<node>/estop`.
     fn operator_commands(&mut self) {
-        if ESTOP.swap(false, Ordering::SeqCst) {
-            self.estop.trip();
-        }
-        if ARM.swap(false, Ordering::SeqCst) {
-            self.estop.arm();
-        }
+        apply_operator_signals(&mut self.estop);
         while let Ok(Some(s)) = self.estop_sub.try_recv() {
             match &*String::from_utf8_lossy(&s.payload().to_bytes()) {
                 "stop" => self.estop.trip(),
@@ -634,17 +661,12 @@ impl Bridge {
     }
 
     fn exit(&self, stop: bool) -> Option<Exit> {
-        if stop {
-            return Some(Exit::WorldSaidStop);
-        }
-        if self.quit.is_set() {
-            return Some(Exit::Signal);
-        }
-        let gone_for = self.world_gone.map(|t| t.elapsed().as_secs_f64());
-        if gone_for.is_some_and(|s| s > self.cfg.safety.world_gone_exit_s) {
-            return Some(Exit::WorldGone);
-        }
-        None
+        exit_reason(
+            stop,
+            &self.quit,
+            self.world_gone,
+            self.cfg.safety.world_gone_exit_s,
+        )
     }
 
     /// Stop every robot (several times: a lossy link may drop one), write the counters,

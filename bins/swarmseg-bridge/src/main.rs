@@ -115,7 +115,7 @@ fn run_mavlink(a: Args, cfg: BridgeConfig) -> anyhow::Result<ExitCode> {
     swarmseg_ipc::bridge::check_claim(&info, &ids)
         .map_err(|e| BadInput(format!("--robots: {e}")))?;
     let quit = Interrupt::install().context("installing the signal handler")?;
-    swarmseg_bridge::mavlink::driver::install_operator_signals();
+    driver::install_operator_signals(); // SIGUSR1 / SIGUSR2: one e-stop for both backends
     let mut bridge = MavBridge::open(MavSetup {
         run: a.run,
         name: a.name.unwrap_or_else(|| "mavlink".into()),

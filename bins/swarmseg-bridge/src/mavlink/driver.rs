@@ -13,37 +13,16 @@ use super::config::{Setpoint, VehicleSpec};
 use super::fleet::{Fleet, FleetStats};
 use super::frame::{self, Target};
 use crate::config::BridgeConfig;
-use crate::driver::Exit;
+use crate::driver::{Exit, exit_reason};
 use crate::node::now_ns;
 use crate::safety::{EStop, Watchdog};
 use anyhow::Context;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use swarmseg_core::Vec3;
 use swarmseg_ipc::bridge::{BridgeLink, FromWorld};
 use swarmseg_ipc::wire::{BridgeEntry, BridgeReport};
 use swarmseg_runtime::cli::Interrupt;
-
-static ESTOP: AtomicBool = AtomicBool::new(false);
-static ARM: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_operator_signal(sig: libc::c_int) {
-    match sig {
-        libc::SIGUSR1 => ESTOP.store(true, Ordering::SeqCst),
-        _ => ARM.store(true, Ordering::SeqCst),
-    }
-}
-
-/// SIGUSR1 latches the e-stop, SIGUSR2 re-arms it (as for the ROS 2 backend).
-pub fn install_operator_signals() {
-    for s in [libc::SIGUSR1, libc::SIGUSR2] {
-        // SAFETY: the handler only stores to atomics, which is async-signal-safe.
-        unsafe {
-            libc::signal(s, on_operator_signal as *const () as libc::sighandler_t);
-        }
-    }
-}
 
 /// `bridge-<name>.json` of a MAVLink bridge.
 #[derive(Debug, Default, serde::Serialize)]
@@ -229,12 +208,7 @@ impl MavBridge {
     pub fn step(&mut self) -> anyhow::Result<Option<Exit>> {
         let stop = self.take_commands()?;
         self.check_claim()?;
-        if ESTOP.swap(false, Ordering::SeqCst) {
-            self.estop.trip();
-        }
-        if ARM.swap(false, Ordering::SeqCst) {
-            self.estop.arm();
-        }
+        crate::driver::apply_operator_signals(&mut self.estop);
         let sent_ns = stop.1;
         for k in 0..self.fleet.vehicles.len() {
             self.command(k, sent_ns)?;
@@ -446,17 +420,12 @@ impl MavBridge {
     }
 
     fn exit(&self, stop: bool) -> Option<Exit> {
-        if stop {
-            return Some(Exit::WorldSaidStop);
-        }
-        if self.quit.is_set() {
-            return Some(Exit::Signal);
-        }
-        let gone_for = self.world_gone.map(|t| t.elapsed().as_secs_f64());
-        if gone_for.is_some_and(|s| s > self.cfg.safety.world_gone_exit_s) {
-            return Some(Exit::WorldGone);
-        }
-        None
+        exit_reason(
+            stop,
+            &self.quit,
+            self.world_gone,
+            self.cfg.safety.world_gone_exit_s,
+        )
     }
 
     /// Hold set-points to every vehicle (`stop_repeats` times, 20 ms apart), then the
