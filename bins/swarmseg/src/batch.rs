@@ -212,9 +212,7 @@ fn simulate(sc: Scenario, steps: u64, every: u64) -> Row {
         final_error: p.last.map_or(f64::NAN, |(e, _)| e.value()),
         final_thesis: p.last.map_or(f64::NAN, |(e, _)| thesis(&e)),
         info: p.information_sum / p.ticks_run.max(1) as f64,
-        info_until: p
-            .first_segregated_tick
-            .map(|t| p.information_sum_to_segregation / (t + 1) as f64),
+        info_until: p.mean_information_until_segregated(),
         wall: t.elapsed().as_secs_f64(),
         series,
         series_thesis,

@@ -153,6 +153,15 @@ pub struct BarrierCounts {
     pub failures: u64,
 }
 
+impl Progress {
+    /// The mean information fraction over ticks 0 ..= `first_segregated_tick` (None while the
+    /// swarm has not segregated).
+    pub fn mean_information_until_segregated(&self) -> Option<f64> {
+        self.first_segregated_tick
+            .map(|t| self.information_sum_to_segregation / (t + 1) as f64)
+    }
+}
+
 /// The bodies of the simulated robots, decided once in [`Engine::new`] from `[physics]`.
 /// A bridged (external) robot's body is not stepped whatever the kind.
 #[derive(Clone, Debug)]

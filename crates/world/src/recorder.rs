@@ -331,9 +331,7 @@ impl Summary {
             } else {
                 p.information_sum / p.ticks_run as f64
             },
-            mean_information_until_segregated: p
-                .first_segregated_tick
-                .map(|t| p.information_sum_to_segregation / (t + 1) as f64),
+            mean_information_until_segregated: p.mean_information_until_segregated(),
             robots: sc.groups.len(),
             groups: sc.group_sizes.len(),
             group_sizes: sc.group_sizes.clone(),
