@@ -32,29 +32,15 @@ pub fn now_ns() -> i64 {
         .unwrap_or(0)
 }
 
-/// The zenoh config of a bridge or emulator: the endpoints of the file, scouting off (no
-/// multicast, no gossip, no scouting delay), so a session opens at once on loopback.
+/// The zenoh config of a bridge or emulator: swarmseg's one set-up (`swarmseg_net::config`:
+/// the file's endpoints, scouting off, so a session opens at once on loopback).
 pub fn zenoh_config(z: &ZenohFile) -> anyhow::Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: String| {
-        c.insert_json5(k, &v)
-            .map_err(|e| anyhow!("zenoh config {k} = {v}: {e}"))
-    };
-    set(&mut c, "mode", format!("{:?}", z.mode))?;
-    set(
-        &mut c,
-        "connect/endpoints",
-        serde_json::to_string(&z.connect)?,
-    )?;
-    set(
-        &mut c,
-        "listen/endpoints",
-        serde_json::to_string(&z.listen)?,
-    )?;
-    set(&mut c, "scouting/multicast/enabled", "false".into())?;
-    set(&mut c, "scouting/gossip/enabled", "false".into())?;
-    set(&mut c, "scouting/delay", "0".into())?;
-    Ok(c)
+    swarmseg_net::config(&swarmseg_net::Endpoints {
+        mode: z.mode.clone(),
+        connect: z.connect.clone(),
+        listen: z.listen.clone(),
+        lease_ms: None,
+    })
 }
 
 impl RosNode {

@@ -35,7 +35,7 @@ enum Command {
     /// Run one scenario in this process (fast, bit-identical to a lockstep `run`).
     Sim(sim::SimCmd),
     /// Spawn the world and one OS process per robot, talking over iceoryx2 shared memory.
-    Run(run::RunCmd),
+    Run(Box<run::RunCmd>),
     /// Run a table of the thesis's experiments on all cores.
     Batch(batch::BatchArgs),
     /// Run one scenario over a grid of fault settings (or of any key) on all cores.
@@ -52,6 +52,14 @@ enum Command {
     Clean,
     /// Serve the live view of a running `swarmseg run` (started with or without --live).
     Watch(watch::WatchArgs),
+    /// Serve this machine's robots to runs on other machines (`swarmseg run --hosts`): runs
+    /// `swarmseg-host daemon` with these flags (see `swarmseg-host daemon --help`,
+    /// docs/multihost.md).
+    #[command(disable_help_flag = true)]
+    Host {
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -64,12 +72,13 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(a) => sim::run(a),
-        Command::Run(a) => run::run(a),
+        Command::Run(a) => run::run(*a),
         Command::Batch(a) => batch::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Report { dirs } => report(&dirs),
         Command::Clean => clean(),
         Command::Watch(a) => watch::run(a),
+        Command::Host { args } => host(&args),
     };
     match result {
         Ok(code) => code,
@@ -112,4 +121,24 @@ fn report(dirs: &[std::path::PathBuf]) -> anyhow::Result<ExitCode> {
         }
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `swarmseg host …` is `swarmseg-host daemon …` (the zenoh-linked binary of package
+/// swarmseg-host, next to this one): exec'd, so signals and the exit code are the daemon's.
+fn host(args: &[String]) -> anyhow::Result<ExitCode> {
+    use std::os::unix::process::CommandExt;
+    let exe = std::env::current_exe()?;
+    let bin = exe.with_file_name("swarmseg-host");
+    if !bin.exists() {
+        anyhow::bail!(
+            "{} not found next to {}; it is in package swarmseg-host: cargo build --release -p swarmseg-host",
+            bin.display(),
+            exe.display()
+        );
+    }
+    let err = std::process::Command::new(&bin)
+        .arg("daemon")
+        .args(args)
+        .exec();
+    Err(anyhow::anyhow!("running {}: {err}", bin.display()))
 }

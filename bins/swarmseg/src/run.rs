@@ -11,7 +11,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_runtime::cli::{self, Interrupt, Mode};
 use swarmseg_runtime::console;
-use swarmseg_runtime::supervisor::{BridgeSpawn, Launch, RobotCmd, Supervised, Supervisor};
+use swarmseg_runtime::supervisor::{
+    BridgeSpawn, Launch, RobotCmd, Supervised, Supervisor, UplinkSpawn,
+};
 use swarmseg_world::engine::BodyFate;
 use swarmseg_world::{Scenario, WorldError};
 
@@ -59,6 +61,89 @@ pub struct RunCmd {
     /// Test hook: robot K publishes malformed payloads before it starts.
     #[arg(long, hide = true)]
     pub malformed_from: Option<u32>,
+    /// Run robots on other machines: NAME[:N],NAME[:N],… of `swarmseg host --name NAME`
+    /// daemons (docs/multihost.md). With counts, robots go to the hosts in id order (those
+    /// left over stay on this machine); without, round-robin over every robot.
+    #[arg(long, value_delimiter = ',')]
+    pub hosts: Vec<String>,
+    /// Zenoh endpoints to connect to (the hosts' --listen, or a router), e.g.
+    /// tcp/10.0.0.2:7447.
+    #[arg(long, value_delimiter = ',', requires = "hosts")]
+    pub zenoh_connect: Vec<String>,
+    /// Zenoh endpoints this machine listens on (for hosts that --connect here).
+    #[arg(long, value_delimiter = ',', requires = "hosts")]
+    pub zenoh_listen: Vec<String>,
+    /// Seconds to wait for every host of --hosts to announce itself.
+    #[arg(long, default_value_t = 15.0, requires = "hosts")]
+    pub hosts_timeout: f64,
+}
+
+/// `--hosts NAME[:N],…` against the scenario's `n` robots: (host, its robot ids), in order.
+pub fn assign_hosts(hosts: &[String], n: usize) -> Result<Vec<(String, Vec<u32>)>, WorldError> {
+    let mut named: Vec<(String, Option<usize>)> = Vec::new();
+    for h in hosts {
+        let (name, count) = match h.split_once(':') {
+            None => (h.as_str(), None),
+            Some((name, c)) => match c.parse::<usize>() {
+                Ok(c) if c > 0 => (name, Some(c)),
+                _ => {
+                    return Err(WorldError::invalid(
+                        "--hosts",
+                        h,
+                        "a count after ':' must be a whole number of robots > 0",
+                    ));
+                }
+            },
+        };
+        let well_formed = !name.is_empty()
+            && name.len() <= 64
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if !well_formed {
+            return Err(WorldError::invalid(
+                "--hosts",
+                h,
+                "host names are 1–64 letters, digits, '-' or '_'",
+            ));
+        }
+        if named.iter().any(|(m, _)| m == name) {
+            return Err(WorldError::invalid("--hosts", h, "names a host twice"));
+        }
+        named.push((name.to_string(), count));
+    }
+    let counted = named.iter().filter(|(_, c)| c.is_some()).count();
+    if counted != 0 && counted != named.len() {
+        return Err(WorldError::invalid(
+            "--hosts",
+            hosts.join(","),
+            "give a count to every host or to none",
+        ));
+    }
+    let mut out: Vec<(String, Vec<u32>)> =
+        named.iter().map(|(n, _)| (n.clone(), Vec::new())).collect();
+    if counted == 0 {
+        for r in 0..n {
+            out[r % named.len()].1.push(r as u32);
+        }
+    } else {
+        let total: usize = named.iter().filter_map(|(_, c)| *c).sum();
+        if total > n {
+            return Err(WorldError::invalid(
+                "--hosts",
+                hosts.join(","),
+                format!("asks for {total} robots; the scenario has {n}"),
+            ));
+        }
+        let mut next = 0u32;
+        for (k, (_, c)) in named.iter().enumerate() {
+            for _ in 0..c.unwrap_or(0) {
+                out[k].1.push(next);
+                next += 1;
+            }
+        }
+    }
+    Ok(out)
 }
 
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
@@ -140,6 +225,10 @@ pub fn run(a: RunCmd) -> anyhow::Result<ExitCode> {
         launcher_pid: std::process::id(),
         world_pid: None,
         robot_timeout: a.robot_timeout,
+        remote_robots: launch
+            .uplink
+            .as_ref()
+            .map_or_else(Vec::new, |u| u.remote.clone()),
     };
     info.write()?;
     // the world publishes frames on the run's `swarmseg/live` service; a thread relays them
@@ -300,6 +389,43 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
             })
         }
     };
+    let uplink = if a.hosts.is_empty() {
+        None
+    } else {
+        if !(a.hosts_timeout.is_finite() && a.hosts_timeout > 0.0) {
+            return Err(
+                WorldError::invalid("--hosts-timeout", a.hosts_timeout, "must be > 0 s").into(),
+            );
+        }
+        let plan = assign_hosts(&a.hosts, scenario.groups.len())?;
+        let mut args = vec![
+            "--mode".to_string(),
+            a.mode.as_str().to_string(),
+            "--rate".to_string(),
+            a.rate.to_string(),
+            "--hosts-timeout".to_string(),
+            a.hosts_timeout.to_string(),
+        ];
+        let mut remote = Vec::new();
+        for (name, ids) in &plan {
+            let ids_s: Vec<String> = ids.iter().map(u32::to_string).collect();
+            args.push("--assign".into());
+            args.push(format!("{name}={}", ids_s.join(",")));
+            remote.extend_from_slice(ids);
+        }
+        for e in &a.zenoh_connect {
+            args.push(format!("--connect={e}"));
+        }
+        for e in &a.zenoh_listen {
+            args.push(format!("--listen={e}"));
+        }
+        remote.sort_unstable();
+        Some(UplinkSpawn {
+            bin: sibling_built("swarmseg-host", "swarmseg-host")?,
+            args,
+            remote,
+        })
+    };
     Ok(Launch {
         world_bin,
         robot_bin,
@@ -310,6 +436,7 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
         live_every: a.common.live.live_every,
         bridge,
         malformed_from: a.malformed_from,
+        uplink,
     })
 }
 
@@ -352,9 +479,43 @@ fn add_launcher_stats(dir: &Path, done: &Supervised) -> anyhow::Result<serde_jso
     })?;
     if let Some(rt) = summary.get_mut("runtime").and_then(|v| v.as_object_mut()) {
         done.stats.write_into(rt);
+        if let Some(hosts) = hosts_section(dir, rt) {
+            rt.insert("hosts".into(), hosts);
+        }
     }
     swarmseg_world::recorder::write_summary(dir, &summary)?;
     Ok(summary)
+}
+
+/// A multi-host run: the uplink's `hosts.json` (which robot ran where, round trips) with each
+/// host's late actions added from the world's `late_actions_per_robot`.
+fn hosts_section(
+    dir: &Path,
+    rt: &serde_json::Map<String, serde_json::Value>,
+) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("hosts.json")).ok()?;
+    let mut v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let late: Vec<u64> = rt
+        .get("late_actions_per_robot")?
+        .as_array()?
+        .iter()
+        .map(|x| x.as_u64().unwrap_or(0))
+        .collect();
+    let hosts = v.get_mut("hosts")?.as_array_mut()?;
+    for h in hosts.iter_mut() {
+        let robots: Vec<usize> = h["robots"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|x| x.as_u64())
+                    .map(|x| x as usize)
+                    .collect()
+            })
+            .unwrap_or_default();
+        let sum: u64 = robots.iter().filter_map(|&r| late.get(r)).sum();
+        h["late_actions"] = sum.into();
+    }
+    Some(serde_json::Value::Array(hosts.clone()))
 }
 
 /// The world died without its summary (`kill -9`, a crash): write what the launcher knows,

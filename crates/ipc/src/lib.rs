@@ -16,6 +16,7 @@ pub mod bridge;
 pub mod inject;
 pub mod live;
 pub mod registry;
+pub mod remote;
 pub mod robot;
 pub mod services;
 pub mod wire;

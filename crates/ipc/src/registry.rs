@@ -19,6 +19,10 @@ pub struct RunInfo {
     pub world_pid: Option<u32>,
     /// Seconds the world waits for a robot's action before it checks the robot (lockstep).
     pub robot_timeout: f64,
+    /// Robots that run on other hosts (`swarmseg run --hosts`): the world hands their
+    /// samples to the uplink instead of publishing them (docs/multihost.md).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub remote_robots: Vec<u32>,
 }
 
 pub fn runtime_dir() -> PathBuf {

@@ -156,6 +156,38 @@ pub fn bridge_wake_service(node: &Node<ipc::Service>) -> Result<Event, IpcError>
     )
 }
 
+/// World → uplink (the relay to the robots on other hosts, docs/multihost.md): one sample per
+/// tick or round holding every remote robot's observation.
+pub fn uplink_service(node: &Node<ipc::Service>) -> Result<PubSub, IpcError> {
+    ice!(
+        node.service_builder(&name("swarmseg/uplink")?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<Header>()
+            .max_publishers(1)
+            .max_subscribers(1)
+            .max_nodes(2)
+            .subscriber_max_buffer_size(16)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .open_or_create(),
+        "uplink service"
+    )
+}
+
+/// Wakes the uplink when a batch was published.
+pub fn uplink_wake_service(node: &Node<ipc::Service>) -> Result<Event, IpcError> {
+    ice!(
+        node.service_builder(&name("swarmseg/uplink-wake")?)
+            .event()
+            .max_listeners(1)
+            .max_notifiers(1)
+            .max_nodes(2)
+            .event_id_max_value(8)
+            .open_or_create(),
+        "uplink wake event"
+    )
+}
+
 pub fn done_service(node: &Node<ipc::Service>, n: usize) -> Result<Event, IpcError> {
     ice!(
         node.service_builder(&name("swarmseg/done")?)

@@ -32,6 +32,10 @@ pub enum Kind {
     /// world → watchers (`swarmseg/live`): a snapshot for the live view, body = the
     /// runtime's `LiveFrame`.
     LiveFrame = 10,
+    /// uplink → world: the robots of a host that is gone (its daemon died or its link was
+    /// lost), body = [`RobotsLost`]; taken only from the publisher those robots said hello
+    /// from (docs/multihost.md).
+    RobotsLost = 11,
 }
 
 impl Kind {
@@ -47,13 +51,14 @@ impl Kind {
             8 => Kind::RoundObservation,
             9 => Kind::RoundAction,
             10 => Kind::LiveFrame,
+            11 => Kind::RobotsLost,
             _ => return None,
         })
     }
 }
 
 /// The fixed header of every sample.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend, Serialize, Deserialize)]
 #[type_name("SwarmsegHeaderV1")]
 #[repr(C)]
 pub struct Header {
@@ -76,7 +81,7 @@ pub fn bincode_config() -> bincode::config::Configuration {
 
 /// Version of the tick protocol (services, bodies). A robot binary built from another version
 /// is refused at hello, with an error that says so, instead of half-working.
-pub const PROTOCOL_VERSION: u32 = 5;
+pub const PROTOCOL_VERSION: u32 = 6;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hello {
@@ -187,6 +192,27 @@ pub struct BridgeEntry {
     /// silent world.
     pub action_age_s: f64,
 }
+
+/// The robots of a host that is gone fail at the tick this arrives (uplink → world).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotsLost {
+    /// The host's name (`swarmseg host --name`).
+    pub host: String,
+    pub robots: Vec<u32>,
+    /// Why, for the log and `summary.json` (e.g. "liveliness token gone").
+    pub reason: String,
+}
+
+/// One sample as it crosses a host boundary (docs/multihost.md): the header and body of an
+/// iceoryx2 sample, unchanged. A [`Batch`] is what one zenoh message carries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    pub header: Header,
+    pub body: Vec<u8>,
+}
+
+/// The samples of one tick (or round) between the world and the robots of one host.
+pub type Batch = Vec<Frame>;
 
 pub fn encode<T: Serialize>(v: &T, buf: &mut Vec<u8>) {
     buf.clear();

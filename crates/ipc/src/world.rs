@@ -4,7 +4,8 @@
 use crate::registry::RunInfo;
 use crate::services::{self, EVENT_STOP, EVENT_TICK, Event, PubSub};
 use crate::wire::{
-    self, ActionWire, BridgeClaim, BridgeCommand, BridgeReport, Header, Hello, Kind, ObservationRef,
+    self, ActionWire, Batch, BridgeClaim, BridgeCommand, BridgeReport, Frame, Header, Hello, Kind,
+    ObservationRef, RobotsLost,
 };
 use crate::{IpcError, ice};
 use iceoryx2::identifiers::UniquePublisherId;
@@ -43,6 +44,8 @@ pub enum Incoming {
         round: u32,
         action: ActionWire,
     },
+    /// The uplink says a host is gone: its robots fail (docs/multihost.md).
+    RobotsLost(RobotsLost),
 }
 
 /// Why the world refused a sample of the action service (`rejected_by_reason` in
@@ -216,6 +219,21 @@ impl Gate {
                     report: r,
                 });
             }
+            Kind::RobotsLost => {
+                let l = wire::decode::<RobotsLost>(body).map_err(|_| Reject::Undecodable)?;
+                if !l.robots.iter().all(|&r| r < self.robots) {
+                    return Err(Reject::UnknownRobot);
+                }
+                // only the publisher every one of these robots said hello from
+                if !l
+                    .robots
+                    .iter()
+                    .all(|&r| self.owners[r as usize] == Some(from))
+                {
+                    return Err(Reject::ForeignPublisher);
+                }
+                f(Incoming::RobotsLost(l));
+            }
             Kind::Observation
             | Kind::Stop
             | Kind::BridgeCommand
@@ -248,6 +266,19 @@ pub struct WorldLink {
     gate: Gate,
     /// Bridge claims that arrived while waiting for the robots' hellos.
     pub early_claims: Vec<BridgeClaim>,
+    /// Robots on other hosts (`RunInfo::remote_robots`): their samples go into `batch`, and
+    /// the uplink carries the batch (one sample per tick or round) to their hosts.
+    remote: Vec<bool>,
+    #[allow(clippy::type_complexity)]
+    uplink: Option<(
+        Publisher<ipc::Service, [u8], Header>,
+        Notifier<ipc::Service>,
+        (PubSub, Event),
+    )>,
+    batch: Batch,
+    /// Hosts the uplink reported gone (any drain of the action service may find one; the
+    /// driver takes them at its next step).
+    pub lost: Vec<RobotsLost>,
 }
 
 impl WorldLink {
@@ -297,6 +328,30 @@ impl WorldLink {
         )?;
         let bw = services::bridge_wake_service(&node)?;
         let bridge_wake = ice!(bw.notifier_builder().create(), "bridge wake notifier")?;
+        let mut remote = vec![false; n];
+        for &r in &info.remote_robots {
+            if let Some(x) = remote.get_mut(r as usize) {
+                *x = true;
+            }
+        }
+        let uplink = if info.remote_robots.is_empty() {
+            None
+        } else {
+            let (s, e) = (
+                services::uplink_service(&node)?,
+                services::uplink_wake_service(&node)?,
+            );
+            let p = ice!(
+                s.publisher_builder()
+                    .initial_max_slice_len(4096)
+                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                    .max_loaned_samples(2)
+                    .create(),
+                "uplink publisher"
+            )?;
+            let w = ice!(e.notifier_builder().create(), "uplink wake notifier")?;
+            Some((p, w, (s, e)))
+        };
         services::restrict_to_owner(&info.prefix);
         Ok(Self {
             obs_pubs,
@@ -317,6 +372,10 @@ impl WorldLink {
                 bad_hellos: Vec::new(),
             },
             early_claims: Vec::new(),
+            remote,
+            uplink,
+            batch: Vec::new(),
+            lost: Vec::new(),
         })
     }
 
@@ -359,8 +418,7 @@ impl WorldLink {
         } else {
             &[][..]
         };
-        let mut s = ice!(p.loan_slice_uninit(body.len()), "loan observation")?;
-        *s.user_header_mut() = Header {
+        let header = Header {
             run: self.gate.tag,
             tick,
             seq: self.seq,
@@ -370,11 +428,54 @@ impl WorldLink {
             round,
         };
         self.seq += 1;
+        if self.remote[robot as usize] {
+            self.batch.push(Frame {
+                header,
+                body: body.to_vec(),
+            });
+            return Ok(());
+        }
+        let mut s = ice!(p.loan_slice_uninit(body.len()), "loan observation")?;
+        *s.user_header_mut() = header;
         ice!(s.write_from_slice(body).send(), "send observation")?;
         Ok(())
     }
 
+    /// Hand the samples of the robots on other hosts to the uplink: one sample holding them
+    /// all, and one wake-up. Called after each tick's (or round's) observations and by
+    /// [`WorldLink::stop_all`]; nothing happens when no robot is remote.
+    pub fn flush_remote(&mut self) -> Result<(), IpcError> {
+        let Some((p, w, _)) = &self.uplink else {
+            return Ok(());
+        };
+        if self.batch.is_empty() {
+            return Ok(());
+        }
+        wire::encode(&self.batch, &mut self.buf);
+        self.batch.clear();
+        let mut s = ice!(p.loan_slice_uninit(self.buf.len()), "loan uplink batch")?;
+        *s.user_header_mut() = Header {
+            run: self.gate.tag,
+            tick: 0,
+            seq: self.seq,
+            robot: 0,
+            kind: Kind::Observation as u32,
+            body_len: self.buf.len() as u32,
+            round: 0,
+        };
+        self.seq += 1;
+        ice!(s.write_from_slice(&self.buf).send(), "send uplink batch")?;
+        ice!(
+            w.notify_with_custom_event_id(EventId::new(EVENT_TICK)),
+            "wake uplink"
+        )?;
+        Ok(())
+    }
+
     fn wake(&self, robot: u32, event: usize) -> Result<(), IpcError> {
+        if self.remote[robot as usize] {
+            return Ok(());
+        }
         ice!(
             self.wake_notifiers[robot as usize].notify_with_custom_event_id(EventId::new(event)),
             "wake robot"
@@ -388,6 +489,7 @@ impl WorldLink {
             let _ = self.send(r, tick, 0, Kind::Stop);
             let _ = self.wake(r, EVENT_STOP);
         }
+        let _ = self.flush_remote();
         self.buf.clear();
         let _ = self.publish_bridge(tick, Kind::Stop);
         Ok(())
@@ -470,7 +572,13 @@ impl WorldLink {
             let h = *sample.user_header();
             let body: &[u8] = sample.payload();
             let from = sample.header().publisher_id();
-            if let Err(why) = self.gate.accept(&h, body, from, &mut f) {
+            let lost = &mut self.lost;
+            // a lost host is kept here, whichever drain finds it (bridges', rounds', ticks')
+            let mut route = |inc: Incoming| match inc {
+                Incoming::RobotsLost(l) => lost.push(l),
+                other => f(other),
+            };
+            if let Err(why) = self.gate.accept(&h, body, from, &mut route) {
                 self.rejected.add(why);
             }
         }
@@ -518,6 +626,9 @@ impl WorldLink {
         }
         for p in &self.obs_pubs {
             ice!(p.update_connections(), "connect observation publisher")?;
+        }
+        if let Some((p, _, _)) = &self.uplink {
+            ice!(p.update_connections(), "connect uplink publisher")?;
         }
         Ok(pids)
     }

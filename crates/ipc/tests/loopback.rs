@@ -149,6 +149,7 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
         launcher_pid: std::process::id(),
         world_pid: Some(std::process::id()),
         robot_timeout: 1.0,
+        remote_robots: Vec::new(),
     };
     info.write().unwrap();
     let mut world = WorldLink::create(&info).unwrap();

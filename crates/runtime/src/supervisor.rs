@@ -96,6 +96,18 @@ pub struct Launch {
     pub bridge: Option<BridgeSpawn>,
     /// Test hook: robot K publishes malformed payloads before it starts.
     pub malformed_from: Option<u32>,
+    /// Robots on other hosts (`swarmseg run --hosts`): not spawned here; the uplink relays
+    /// them (docs/multihost.md).
+    pub uplink: Option<UplinkSpawn>,
+}
+
+/// `swarmseg-host uplink …`, started once the world is ready, reaped with the run.
+#[derive(Clone, Debug)]
+pub struct UplinkSpawn {
+    pub bin: PathBuf,
+    /// Its flags after `uplink --run ID`.
+    pub args: Vec<String>,
+    pub remote: Vec<u32>,
 }
 
 /// `swarmseg run --robot-cmd "python my_robot.py" [--robot-cmd-robots 0,3]`: the program and
@@ -155,6 +167,7 @@ pub struct Supervisor {
     exit_codes: Vec<Option<i32>>,
     killed: u32,
     bridge: Option<Child>,
+    uplink: Option<Child>,
     /// The interrupt went on to the world (once).
     forwarded: bool,
     interrupt: Interrupt,
@@ -183,6 +196,9 @@ impl Supervisor {
         let mut s = Self::spawn_world(launch, info, interrupt)?;
         s.await_world_ready()?;
         let t_spawn = Instant::now();
+        if let Some(u) = &launch.uplink {
+            s.spawn_uplink(u, info)?;
+        }
         s.spawn_robots(launch, info)?;
         if let Some(b) = &launch.bridge {
             s.spawn_bridge(b, info)?;
@@ -242,6 +258,7 @@ impl Supervisor {
             exit_codes: vec![None; n],
             killed: 0,
             bridge: None,
+            uplink: None,
             forwarded: false,
             interrupt,
         };
@@ -283,6 +300,14 @@ impl Supervisor {
     /// only the launcher).
     fn spawn_robots(&mut self, launch: &Launch, info: &RunInfo) -> Result<(), RuntimeError> {
         for k in 0..info.robots {
+            if launch
+                .uplink
+                .as_ref()
+                .is_some_and(|u| u.remote.contains(&k))
+            {
+                self.robots.push(None);
+                continue;
+            }
             let custom = launch.robot_cmd.as_ref().filter(|c| c.runs(k));
             let program = match custom {
                 Some(c) => std::ffi::OsString::from(&c.argv[0]),
@@ -324,6 +349,43 @@ impl Supervisor {
         Ok(())
     }
 
+    fn spawn_uplink(&mut self, u: &UplinkSpawn, info: &RunInfo) -> Result<(), RuntimeError> {
+        let child = Command::new(&u.bin)
+            .args(["uplink", "--run", &info.run_id])
+            .args(&u.args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .process_group(0)
+            .follow_launcher(libc::SIGTERM)
+            .spawn()
+            .map_err(RuntimeError::io(format!("spawning {}", u.bin.display())))?;
+        self.uplink = Some(child);
+        Ok(())
+    }
+
+    /// An uplink that failed (a host missing, refused, of another version) ends the run before
+    /// tick 0, as a bridge that could not start does; it said why on stderr.
+    fn poll_uplink(&mut self) -> Result<(), RuntimeError> {
+        let Some(c) = &mut self.uplink else {
+            return Ok(());
+        };
+        let Some(st) = c
+            .try_wait()
+            .map_err(RuntimeError::io("waiting for the uplink"))?
+        else {
+            return Ok(());
+        };
+        self.uplink = None;
+        if !st.success() && !self.forwarded {
+            crate::console::error(
+                None,
+                format_args!("swarmseg-host uplink exited ({st}); stopping the run"),
+            );
+            self.forward_interrupt();
+        }
+        Ok(())
+    }
+
     /// Until the world exits: forward an interrupt, note robots that end, stop the run if its
     /// bridge could not start.
     fn watch(&mut self, progress: &mut impl FnMut(u64, u64)) -> Result<ExitStatus, RuntimeError> {
@@ -336,6 +398,7 @@ impl Supervisor {
             }
             self.poll_robots()?;
             self.poll_bridge()?;
+            self.poll_uplink()?;
             progress(
                 self.lines.tick.load(Ordering::Relaxed),
                 self.lines.alive.load(Ordering::Relaxed),
@@ -409,31 +472,35 @@ impl Supervisor {
             {
                 self.bridge = None;
             }
-            if running == 0 && self.bridge.is_none() {
+            if let Some(c) = &mut self.uplink
+                && c.try_wait()
+                    .map_err(RuntimeError::io("waiting for the uplink"))?
+                    .is_some()
+            {
+                self.uplink = None;
+            }
+            if running == 0 && self.bridge.is_none() && self.uplink.is_none() {
                 return Ok(());
             }
             if Instant::now() > grace {
                 self.stop_bridge();
+                self.stop_uplink();
                 return self.kill_robots();
             }
             std::thread::sleep(Duration::from_millis(20));
         }
     }
 
-    /// SIGTERM, and SIGKILL if it is still there after [`BRIDGE_GRACE`].
     fn stop_bridge(&mut self) {
-        let Some(mut c) = self.bridge.take() else {
-            return;
-        };
-        cli::signal(c.id(), libc::SIGTERM);
-        let t = Instant::now();
-        while matches!(c.try_wait(), Ok(None)) && t.elapsed() < BRIDGE_GRACE {
-            std::thread::sleep(Duration::from_millis(20));
+        if let Some(c) = self.bridge.take() {
+            terminate(c);
         }
-        if matches!(c.try_wait(), Ok(None)) {
-            cli::signal(c.id(), libc::SIGKILL);
+    }
+
+    fn stop_uplink(&mut self) {
+        if let Some(c) = self.uplink.take() {
+            terminate(c);
         }
-        let _ = c.wait();
     }
 
     fn kill_robots(&mut self) -> Result<(), RuntimeError> {
@@ -463,11 +530,26 @@ impl Drop for Supervisor {
             let _ = c.wait();
         }
         self.stop_bridge();
+        self.stop_uplink();
         if let Some(mut w) = self.world.take() {
             cli::signal(w.id(), libc::SIGKILL);
             let _ = w.wait();
         }
     }
+}
+
+/// SIGTERM to a helper child (bridge, uplink), and SIGKILL if it is still there after
+/// [`BRIDGE_GRACE`]; reaped.
+fn terminate(mut c: Child) {
+    cli::signal(c.id(), libc::SIGTERM);
+    let t = Instant::now();
+    while matches!(c.try_wait(), Ok(None)) && t.elapsed() < BRIDGE_GRACE {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if matches!(c.try_wait(), Ok(None)) {
+        cli::signal(c.id(), libc::SIGKILL);
+    }
+    let _ = c.wait();
 }
 
 /// The world's stdout: `READY` once, then `T <tick> <alive>` lines.

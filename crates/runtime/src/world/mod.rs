@@ -7,7 +7,8 @@ mod bridges;
 mod stats;
 
 pub use stats::{
-    BridgeClaimStats, BridgeStats, LatenessHistogram, LostBridgeStats, RealtimeStats, RuntimeStats,
+    BridgeClaimStats, BridgeStats, LatenessHistogram, LostBridgeStats, LostHostStats,
+    RealtimeStats, RuntimeStats,
 };
 
 use crate::RuntimeError;
@@ -157,6 +158,7 @@ impl WorldStart {
             lateness_ms: LatenessHistogram::new(),
             thaw: Vec::new(),
             deliveries: Vec::new(),
+            lost_hosts: Vec::new(),
             t0: Instant::now(),
             ready_seconds,
             interrupt: self.interrupt,
@@ -228,6 +230,8 @@ pub struct WorldDriver {
     /// Frozen robot processes to continue: (tick, pid).
     thaw: Vec<(u64, u32)>,
     deliveries: Vec<DeliveryWire>,
+    /// Hosts the uplink reported gone, and the tick their robots failed.
+    lost_hosts: Vec<LostHostStats>,
     t0: Instant,
     ready_seconds: f64,
     interrupt: Interrupt,
@@ -270,6 +274,7 @@ impl WorldDriver {
         let k = self.engine.tick();
         let tick_start = Instant::now();
         self.apply_robot_faults(k);
+        self.fail_lost_hosts(k);
         self.fail_lost_bridges(k, false);
         self.sync_bridged_bodies();
         let deadline = self.deadline(k, tick_start);
@@ -279,6 +284,7 @@ impl WorldDriver {
         self.publish_observations(k, None)?;
         // 2. control happens in the robot processes
         self.collect_actions(k, deadline)?;
+        self.fail_lost_hosts(k);
         self.settle_missing_actions(k);
         // the barrier certificate (if any) before the bridged robots' commands leave: the
         // bridges drive their bodies with the same QP's answer as the simulated ones get
@@ -333,6 +339,35 @@ impl WorldDriver {
                 true
             }
         });
+    }
+
+    /// The robots of a host the uplink reported gone fail at tick `k`, their bodies by
+    /// `--failed-body` (docs/multihost.md).
+    fn fail_lost_hosts(&mut self, k: u64) {
+        for l in std::mem::take(&mut self.link.lost) {
+            let robots: Vec<u32> = l
+                .robots
+                .iter()
+                .copied()
+                .filter(|&r| self.engine.alive()[r as usize])
+                .collect();
+            tracing::warn!(
+                "host {:?} is gone at tick {k} ({}): robots {:?} fail",
+                l.host,
+                l.reason,
+                robots
+            );
+            for &r in &robots {
+                self.engine.fail(r as usize, self.opts.failed_body);
+                self.got[r as usize] = true;
+            }
+            self.lost_hosts.push(LostHostStats {
+                name: l.host,
+                tick: k,
+                robots,
+                reason: l.reason,
+            });
+        }
     }
 
     /// A dead bridge's robots fail (their bodies stop where they were last measured).
@@ -432,6 +467,7 @@ impl WorldDriver {
                 Some(r) => self.link.send_round_observation(i as u32, k, r, &wire)?,
             }
         }
+        self.link.flush_remote()?;
         Ok(())
     }
 
@@ -448,6 +484,11 @@ impl WorldDriver {
     /// the deadline passes.
     fn collect_actions(&mut self, k: u64, deadline: Instant) -> Result<(), RuntimeError> {
         loop {
+            for l in &self.link.lost {
+                for &r in &l.robots {
+                    self.got[r as usize] = true;
+                }
+            }
             let pending = self.got.iter().any(|g| !g);
             if self.opts.mode == Mode::Lockstep && !pending {
                 return Ok(());
@@ -490,7 +531,7 @@ impl WorldDriver {
                 tick,
                 report,
             } => bridges.report(robot, tick, report),
-            Incoming::Hello { .. } => {}
+            Incoming::Hello { .. } | Incoming::RobotsLost(_) => {}
             Incoming::RoundAction {
                 robot,
                 tick,
@@ -695,6 +736,7 @@ impl WorldDriver {
             robot_pids: self.pids.clone(),
             live_frames_published: self.live.as_ref().map_or(0, |l| l.sent),
             live_frames_dropped: self.live.as_ref().map_or(0, |l| l.dropped),
+            lost_hosts: self.lost_hosts.clone(),
         }
     }
 }

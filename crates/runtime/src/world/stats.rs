@@ -28,6 +28,18 @@ pub struct RuntimeStats {
     /// Live-view frames the world published, and those it dropped (no free sample).
     pub live_frames_published: u64,
     pub live_frames_dropped: u64,
+    /// Hosts of a multi-host run that went away, and when (docs/multihost.md).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub lost_hosts: Vec<LostHostStats>,
+}
+
+/// A robot host the uplink reported gone: its robots failed at `tick`.
+#[derive(Clone, Debug, Serialize)]
+pub struct LostHostStats {
+    pub name: String,
+    pub tick: u64,
+    pub robots: Vec<u32>,
+    pub reason: String,
 }
 
 /// How late actions arrived in real-time mode, in constant memory: bins 1 % wide on a log scale
@@ -244,6 +256,7 @@ mod tests {
             robot_pids: vec![10, 11],
             live_frames_published: 0,
             live_frames_dropped: 0,
+            lost_hosts: Vec::new(),
         }
     }
 
