@@ -3,9 +3,9 @@
 //! all cores. `fig-5-14` (curves) is in `batch_curves.rs`, `fig-5-1` (abstraction) in
 //! `batch_abstraction.rs`.
 
-use crate::table;
-use std::io::Write;
-use std::path::{Path, PathBuf};
+use crate::shard::{self, Shard};
+use crate::table::{self, Layout, Record};
+use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_control::radial::MemoryRule;
@@ -49,8 +49,56 @@ pub struct BatchArgs {
     /// lines (docs/controllers.md, "The memory rule").
     #[arg(long, value_enum, default_value_t = MemoryRuleArg::Listing)]
     pub memory_rule: MemoryRuleArg,
+    /// Run only shard I of N: the runs whose index k (from 0, in the CSV's order) has
+    /// k mod N = I − 1; join the N shard directories with `swarmseg merge` (docs/cluster.md).
+    #[arg(long, value_name = "I/N", value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+impl BatchArgs {
+    /// What identifies this batch for `merge`: the table, its default directory's stem, every
+    /// flag that changes a result, its number of runs and its files.
+    pub fn shard_table(&self, stem: &str, runs: usize, layout: &Layout) -> shard::Table {
+        let opt = |v: Option<String>| v.unwrap_or_else(|| "(default)".into());
+        let args = [
+            ("--seed", self.seed.to_string()),
+            ("--steps", opt(self.steps.map(|s| s.to_string()))),
+            ("--runs", opt(self.runs.map(|s| s.to_string()))),
+            ("--series-every", self.series_every.to_string()),
+            ("--no-predict", self.no_predict.to_string()),
+            ("--initial-std", opt(self.initial_std.map(|s| format!("{s:?}")))),
+            ("--memory-rule", format!("{:?}", self.memory_rule)),
+        ];
+        shard::Table {
+            table: self.table.clone(),
+            stem: stem.into(),
+            args: args.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+            runs,
+            layout: layout.clone(),
+        }
+    }
+
+    /// Write the table's files into `dir`, or, with `--shard`, this shard's part and
+    /// `shard.json`. Returns whether the table is complete (and can be printed and drawn).
+    pub fn write(
+        &self,
+        dir: &std::path::Path,
+        stem: &str,
+        runs: usize,
+        layout: &Layout,
+        rows: &[(usize, Record)],
+        wall: f64,
+    ) -> anyhow::Result<bool> {
+        if let Some(s) = self.shard {
+            shard::write(dir, s, &self.shard_table(stem, runs, layout), rows, wall)?;
+            return Ok(false);
+        }
+        let recs: Vec<Record> = rows.iter().map(|(_, r)| r.clone()).collect();
+        table::write_table(dir, layout, &recs)?;
+        Ok(true)
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -106,46 +154,47 @@ pub fn run(a: BatchArgs) -> anyhow::Result<ExitCode> {
         MemoryRuleArg::AuthorScript => MemoryRule::AuthorScript,
     };
     let cells = cells(a.seed, steps, a.no_predict, a.initial_std, rule)?;
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-18-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
+    let total = cells.len();
+    let stem = format!("fig-5-18-seed{}", a.seed);
+    let dir = crate::common::claim_table_dir(a.out.as_deref(), &stem, "batch.csv", a.force)?;
     let t0 = Instant::now();
     let every = a.series_every;
-    let rows = table::par_map(cells, a.quiet, "simulations", |sc| {
-        simulate(sc, steps, every)
-    });
-    let wall = t0.elapsed().as_secs_f64();
-    write_csv(&dir, &rows)?;
-    // Fig. 5.18: mean error per iteration for each group count (mean over the 10 group sizes)
-    let columns: Vec<(String, u32)> = (2..=10).map(|m| (format!("m{m}"), m)).collect();
-    table::write_mean_series(
-        &dir.join("fig-5-18-series.csv"),
-        &columns,
-        &rows,
-        |r| r.groups,
-        |r| &r.series,
-        every,
-    )?;
-    // the same on the author's scale, to lay beside the thesis's figure
-    table::write_mean_series(
-        &dir.join("fig-5-18-series-thesis-scale.csv"),
-        &columns,
-        &rows,
-        |r| r.groups,
-        |r| &r.series_thesis,
-        every,
-    )?;
-    print_table(&rows, wall);
-    table::report_figure(swarmseg_viz::render_fig_5_18(&dir), "Fig. 5.18");
-    table::report_figure(
-        swarmseg_viz::render_fig_5_18_thesis_scale(&dir),
-        "Fig. 5.18 (thesis scale)",
+    let rows = table::par_map(
+        shard::select(cells, a.shard),
+        a.quiet,
+        "simulations",
+        |(k, sc)| (k, simulate(sc, steps, every)),
     );
+    let wall = t0.elapsed().as_secs_f64();
+    let records: Vec<(usize, Record)> = rows.iter().map(|(k, r)| (*k, record(r))).collect();
+    if !a.write(&dir, &stem, total, &layout(every), &records, wall)? {
+        return Ok(ExitCode::SUCCESS);
+    }
+    let rows: Vec<Row> = rows.into_iter().map(|(_, r)| r).collect();
+    print_table(&rows, wall);
+    table::draw("fig-5-18", &dir);
     println!("tables: {}", dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The files of the table: `batch.csv` and Fig. 5.18's mean error per iteration for each
+/// group count (mean over the 10 group sizes), on our scale and on the author's (to lay
+/// beside the thesis's figure).
+fn layout(every: u64) -> Layout {
+    let columns = Layout::columns((2..=10u32).map(|m| (format!("m{m}"), m)));
+    let series = |file: &str| table::SeriesFile {
+        file: file.into(),
+        columns: columns.clone(),
+        every,
+    };
+    Layout {
+        csv: "batch.csv".into(),
+        header: "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,final_error_thesis_scale,information_fraction,information_until_segregated,wall_seconds".into(),
+        series: vec![
+            series("fig-5-18-series.csv"),
+            series("fig-5-18-series-thesis-scale.csv"),
+        ],
+    }
 }
 
 /// The 90 validated scenarios: radial Scenario 2 with 2–10 groups × 1–10 robots per group.
@@ -219,17 +268,11 @@ fn simulate(sc: Scenario, steps: u64, every: u64) -> Row {
     }
 }
 
-/// Write `batch.csv`: one line per simulation.
-fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+/// The run as the table's files need it: its line of `batch.csv`, keyed by its group count.
+fn record(r: &Row) -> Record {
     let opt = table::opt;
-    let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
-    writeln!(
-        csv,
-        "groups,per_group,seed,segregated,first_segregated_tick,settled_tick,final_error,final_error_thesis_scale,information_fraction,information_until_segregated,wall_seconds"
-    )?;
-    for r in rows {
-        writeln!(
-            csv,
+    Record {
+        line: format!(
             "{},{},{},{},{},{},{},{},{},{},{:.3}",
             r.groups,
             r.per_group,
@@ -242,9 +285,10 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.info,
             r.info_until.map_or(String::new(), |v| v.to_string()),
             r.wall
-        )?;
+        ),
+        key: r.groups.to_string(),
+        series: vec![r.series.clone(), r.series_thesis.clone()],
     }
-    Ok(())
 }
 
 /// Print the console table (one line per group count), the total and the failures.

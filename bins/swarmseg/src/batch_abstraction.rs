@@ -10,9 +10,8 @@
 //! collision constraints (3.36)–(3.37) could not act before the first tick.
 
 use crate::batch::BatchArgs;
-use crate::table;
-use std::io::Write;
-use std::path::Path;
+use crate::shard;
+use crate::table::{self, Layout, Record};
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_control::abstraction::AbstractionController;
@@ -79,36 +78,41 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     let runs = a.runs.unwrap_or(DEFAULT_RUNS);
     let steps = a.steps.unwrap_or(DEFAULT_STEPS);
     let cells = cells(a.seed, runs, steps)?;
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-1-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
+    let total = cells.len();
+    let stem = format!("fig-5-1-seed{}", a.seed);
+    let dir = crate::common::claim_table_dir(a.out.as_deref(), &stem, "batch.csv", a.force)?;
     let every = a.series_every;
     let t0 = Instant::now();
-    let rows = table::par_map(cells, a.quiet, "simulations", |(size, box_side, sc)| {
-        simulate(size, box_side, sc, steps, every)
-    });
+    let rows = table::par_map(
+        shard::select(cells, a.shard),
+        a.quiet,
+        "simulations",
+        |(k, (size, box_side, sc))| (k, simulate(size, box_side, sc, steps, every)),
+    );
     let wall = t0.elapsed().as_secs_f64();
-    write_csv(&dir, &rows)?;
-    // the mean disc (2D, m²) or ball (3D, m³) intersection per kept tick, per size
-    let columns: Vec<(String, &str)> = SIZES
-        .iter()
-        .map(|&(label, ..)| (label.to_string(), label))
-        .collect();
-    table::write_mean_series(
-        &dir.join("fig-5-1-series.csv"),
-        &columns,
-        &rows,
-        |r| r.size,
-        |r| &r.series,
-        every,
-    )?;
+    let records: Vec<(usize, Record)> = rows.iter().map(|(k, r)| (*k, record(r))).collect();
+    if !a.write(&dir, &stem, total, &layout(every), &records, wall)? {
+        return Ok(ExitCode::SUCCESS);
+    }
+    let rows: Vec<Row> = rows.into_iter().map(|(_, r)| r).collect();
     print_table(&rows, steps, wall);
-    table::report_figure(swarmseg_viz::render_fig_5_1(&dir), "the overlap figure");
+    table::draw("fig-5-1", &dir);
     println!("tables: {}", dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The files of the table: `batch.csv` and the mean disc (2D, m²) or ball (3D, m³)
+/// intersection per kept tick, per size.
+fn layout(every: u64) -> Layout {
+    Layout {
+        csv: "batch.csv".into(),
+        header: "size,dims,groups,per_group,seed,box_side,initial_min_distance,segregated,first_segregated_tick,settled_tick,collisions,first_collision_tick,min_distance,qp_fallbacks_sum,qp_fallbacks_max,mean_n_neighbour_groups,final_disc_intersection,diverged_tick,wall_seconds".into(),
+        series: vec![table::SeriesFile {
+            file: "fig-5-1-series.csv".into(),
+            columns: Layout::columns(SIZES.iter().map(|&(label, ..)| (label.to_string(), label))),
+            every,
+        }],
+    }
 }
 
 /// The validated scenarios: `runs` seeds of each size, each with its size's label and box side.
@@ -221,17 +225,11 @@ fn simulate(size: &'static str, box_side: f64, sc: Scenario, steps: u64, every: 
     }
 }
 
-/// Write `batch.csv`: one line per simulation.
-fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+/// The run as the table's files need it: its line of `batch.csv`, keyed by its size.
+fn record(r: &Row) -> Record {
     let opt = table::opt;
-    let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
-    writeln!(
-        csv,
-        "size,dims,groups,per_group,seed,box_side,initial_min_distance,segregated,first_segregated_tick,settled_tick,collisions,first_collision_tick,min_distance,qp_fallbacks_sum,qp_fallbacks_max,mean_n_neighbour_groups,final_disc_intersection,diverged_tick,wall_seconds"
-    )?;
-    for r in rows {
-        writeln!(
-            csv,
+    Record {
+        line: format!(
             "{},{},{},{},{},{:.4},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
             r.size,
             r.dims,
@@ -252,9 +250,10 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.final_overlap,
             opt(r.diverged),
             r.wall
-        )?;
+        ),
+        key: r.size.to_string(),
+        series: vec![r.series.clone()],
     }
-    Ok(())
 }
 
 /// Print the console table (one line per size), the total and the unusual runs.

@@ -3,10 +3,9 @@
 //! (seeded), on all cores.
 
 use crate::batch::BatchArgs;
-use crate::table;
+use crate::shard;
+use crate::table::{self, Layout, Record};
 use rand::Rng;
-use std::io::Write;
-use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
 use swarmseg_core::cluster::cluster_overlap;
@@ -50,31 +49,40 @@ fn spread(n: usize, seed: u64) -> Vec<[f64; 2]> {
 pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     let steps = a.steps.unwrap_or(20_000);
     let cells = cells(a.seed, steps)?;
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-14-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
+    let total = cells.len();
+    let stem = format!("fig-5-14-seed{}", a.seed);
+    let dir = crate::common::claim_table_dir(a.out.as_deref(), &stem, "batch.csv", a.force)?;
     let every = a.series_every;
     let t0 = Instant::now();
-    let rows = table::par_map(cells, a.quiet, "simulations", |(curve, sc)| {
-        simulate(curve, sc, every)
-    });
-    write_csv(&dir, &rows)?;
-    let columns: Vec<(String, &str)> = CURVES.iter().map(|&c| (c.to_string(), c)).collect();
-    table::write_mean_series(
-        &dir.join("fig-5-14-series.csv"),
-        &columns,
-        &rows,
-        |r| r.curve,
-        |r| &r.series,
-        every,
-    )?;
+    let rows = table::par_map(
+        shard::select(cells, a.shard),
+        a.quiet,
+        "simulations",
+        |(k, (curve, sc))| (k, simulate(curve, sc, every)),
+    );
+    let records: Vec<(usize, Record)> = rows.iter().map(|(k, r)| (*k, record(r))).collect();
+    let wall = t0.elapsed().as_secs_f64();
+    if !a.write(&dir, &stem, total, &layout(every), &records, wall)? {
+        return Ok(ExitCode::SUCCESS);
+    }
+    let rows: Vec<Row> = rows.into_iter().map(|(_, r)| r).collect();
     print_table(&rows, t0);
-    table::report_figure(swarmseg_viz::render_fig_5_14(&dir), "Fig. 5.14");
+    table::draw("fig-5-14", &dir);
     println!("tables: {}", dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The files of the table: `batch.csv` and the mean hull overlap per curve.
+fn layout(every: u64) -> Layout {
+    Layout {
+        csv: "batch.csv".into(),
+        header: "curve,groups,per_group,seed,segregated,first_segregated_tick,settled_tick,collisions,first_collision_tick,final_hull_overlap,final_error,wall_seconds".into(),
+        series: vec![table::SeriesFile {
+            file: "fig-5-14-series.csv".into(),
+            columns: Layout::columns(CURVES.iter().map(|&c| (c.to_string(), c))),
+            every,
+        }],
+    }
 }
 
 /// The curves of the table, in column order.
@@ -162,17 +170,11 @@ fn simulate(curve: &'static str, sc: Scenario, every: u64) -> Row {
     }
 }
 
-/// Write `batch.csv`: one line per simulation.
-fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+/// The run as the table's files need it: its line of `batch.csv`, keyed by its curve.
+fn record(r: &Row) -> Record {
     let opt = table::opt;
-    let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
-    writeln!(
-        csv,
-        "curve,groups,per_group,seed,segregated,first_segregated_tick,settled_tick,collisions,first_collision_tick,final_hull_overlap,final_error,wall_seconds"
-    )?;
-    for r in rows {
-        writeln!(
-            csv,
+    Record {
+        line: format!(
             "{},{},{},{},{},{},{},{},{},{},{},{:.3}",
             r.curve,
             r.groups,
@@ -186,9 +188,10 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.final_hull,
             r.final_error,
             r.wall
-        )?;
+        ),
+        key: r.curve.to_string(),
+        series: vec![r.series.clone()],
     }
-    Ok(())
 }
 
 /// Print the console table (one line per curve), the wall time and the failures.

@@ -28,8 +28,8 @@
 //! the reduction of a seed is 1 − estimator / abstraction, in each unit.
 
 use crate::batch::BatchArgs;
-use crate::table;
-use std::io::Write;
+use crate::shard;
+use crate::table::{self, Layout, Record};
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -86,21 +86,34 @@ pub fn run(a: &BatchArgs) -> anyhow::Result<ExitCode> {
     let runs = a.runs.unwrap_or(DEFAULT_RUNS);
     let steps = a.steps.unwrap_or(DEFAULT_STEPS);
     let cells = cells(a.seed, runs, steps)?;
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("fig-5-13-seed{}", a.seed),
-        "batch.csv",
-        a.force,
-    )?;
+    let total = cells.len();
+    let stem = format!("fig-5-13-seed{}", a.seed);
+    let dir = crate::common::claim_table_dir(a.out.as_deref(), &stem, "batch.csv", a.force)?;
     let t0 = Instant::now();
-    let rows = table::par_map(cells, a.quiet, "simulations", |(size, kind, sc)| {
-        simulate(size, kind, sc)
-    });
+    let rows = table::par_map(
+        shard::select(cells, a.shard),
+        a.quiet,
+        "simulations",
+        |(k, (size, kind, sc))| (k, simulate(size, kind, sc)),
+    );
     let wall = t0.elapsed().as_secs_f64();
-    write_csv(&dir, &rows)?;
+    let records: Vec<(usize, Record)> = rows.iter().map(|(k, r)| (*k, record(r))).collect();
+    if !a.write(&dir, &stem, total, &layout(), &records, wall)? {
+        return Ok(ExitCode::SUCCESS);
+    }
+    let rows: Vec<Row> = rows.into_iter().map(|(_, r)| r).collect();
     print_table(&rows, steps, wall);
     println!("tables: {}", dir.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The files of the table: `batch.csv` only.
+fn layout() -> Layout {
+    Layout {
+        csv: "batch.csv".into(),
+        header: "size,groups,per_group,comm_radius,seed,controller,first_segregated_tick,ticks_run,mean_information,mean_neighbour_groups,mean_information_fraction,disconnected_group_ticks,collisions,diverged_tick,wall_seconds".into(),
+        series: Vec::new(),
+    }
 }
 
 /// The validated scenarios: for each size and seed, the estimator's and the abstraction's.
@@ -203,17 +216,11 @@ fn simulate(size: &'static str, kind: Kind, sc: Scenario) -> Row {
     }
 }
 
-/// Write `batch.csv`: one line per simulation.
-fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
+/// The run as the table's file needs it: its line of `batch.csv`.
+fn record(r: &Row) -> Record {
     let opt = table::opt;
-    let mut csv = std::fs::File::create(dir.join("batch.csv"))?;
-    writeln!(
-        csv,
-        "size,groups,per_group,comm_radius,seed,controller,first_segregated_tick,ticks_run,mean_information,mean_neighbour_groups,mean_information_fraction,disconnected_group_ticks,collisions,diverged_tick,wall_seconds"
-    )?;
-    for r in rows {
-        writeln!(
-            csv,
+    Record {
+        line: format!(
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",
             r.size,
             r.groups,
@@ -230,9 +237,10 @@ fn write_csv(dir: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.collisions,
             opt(r.diverged),
             r.wall
-        )?;
+        ),
+        key: r.size.to_string(),
+        series: Vec::new(),
     }
-    Ok(())
 }
 
 /// The per-seed reductions 1 − estimator/abstraction (%) of `size` in the measure `of`, over

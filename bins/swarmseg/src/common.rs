@@ -146,6 +146,7 @@ pub fn exit_code_for(e: &anyhow::Error) -> ExitCode {
             | WorldError::Invalid { .. }
             | WorldError::RunExists(_),
         ) => ExitCode::from(2),
+        _ if e.is::<crate::shard::MergeError>() => ExitCode::from(2),
         _ => match e.downcast_ref::<swarmseg_viz::VizError>() {
             Some(
                 swarmseg_viz::VizError::Missing { .. }

@@ -10,6 +10,7 @@ mod batch_info;
 mod common;
 mod live;
 mod run;
+mod shard;
 mod sim;
 mod sweep;
 mod table;
@@ -40,6 +41,9 @@ enum Command {
     Batch(batch::BatchArgs),
     /// Run one scenario over a grid of fault settings (or of any key) on all cores.
     Sweep(sweep::SweepArgs),
+    /// Join the shards of a `batch … --shard I/N` or `sweep … --shard I/N` into the files of
+    /// the unsharded run (docs/cluster.md).
+    Merge(shard::MergeArgs),
     /// Draw the pictures and report.html of run directories again (or the figure of a
     /// `batch fig-5-18`, `fig-5-14` or `fig-5-1` directory, or the heatmap of a `sweep`
     /// directory).
@@ -67,6 +71,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Batch(a) => batch::run(a),
         Command::Sweep(a) => sweep::run(a),
+        Command::Merge(a) => shard::run(a),
         Command::Report { dirs } => report(&dirs),
         Command::Clean => clean(),
         Command::Watch(a) => watch::run(a),

@@ -1,7 +1,8 @@
 //! `swarmseg sweep SCENARIO --loss … --delay … --runs N [--set key=v1,v2]`: the same scenario
 //! over a grid of fault settings (or of any scenario key), in-process on all cores.
 
-use std::io::Write;
+use crate::shard::{self, Shard};
+use crate::table::{Layout, Record};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarmseg_world::scenario::ScenarioFile;
@@ -32,6 +33,10 @@ pub struct SweepArgs {
     pub out: Option<PathBuf>,
     #[arg(long)]
     pub force: bool,
+    /// Run only shard I of N: the runs whose index k (from 0, in sweep.csv's order) has
+    /// k mod N = I − 1; join the N shard directories with `swarmseg merge` (docs/cluster.md).
+    #[arg(long, value_name = "I/N", value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
     #[arg(long, short)]
     pub quiet: bool,
 }
@@ -114,21 +119,74 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
     let axes = axes(&a)?;
     let cells = grid(&axes);
     let jobs = jobs(&base, &axes, &cells, a.runs, seed0, &path)?;
-    let dir = crate::common::claim_table_dir(
-        a.out.as_deref(),
-        &format!("sweep-{}", base_file.name),
-        "sweep.csv",
-        a.force,
-    )?;
-    let outs = crate::table::par_map(jobs, a.quiet, "runs", |(cell, run, sc)| {
-        simulate(cell, run, sc)
-    });
+    let total = jobs.len();
+    let stem = format!("sweep-{}", base_file.name);
+    let dir = crate::common::claim_table_dir(a.out.as_deref(), &stem, "sweep.csv", a.force)?;
+    let t0 = std::time::Instant::now();
+    let outs = crate::table::par_map(
+        shard::select(jobs, a.shard),
+        a.quiet,
+        "runs",
+        |(k, (cell, run, sc))| (k, simulate(cell, run, sc)),
+    );
     let keys: Vec<&str> = axes.iter().map(|a| a.key.as_str()).collect();
-    write_csv(&dir, &keys, &cells, &outs)?;
+    let layout = Layout {
+        csv: "sweep.csv".into(),
+        header: header(&keys),
+        series: Vec::new(),
+    };
+    let records: Vec<(usize, Record)> = outs
+        .iter()
+        .map(|(k, o)| (*k, record(&cells, o)))
+        .collect();
+    if let Some(s) = a.shard {
+        let table = shard::Table {
+            table: "sweep".into(),
+            stem,
+            args: shard_args(&a, &base_file.name, &base, seed0),
+            runs: total,
+            layout,
+        };
+        shard::write(&dir, s, &table, &records, t0.elapsed().as_secs_f64())?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let recs: Vec<Record> = records.into_iter().map(|(_, r)| r).collect();
+    crate::table::write_table(&dir, &layout, &recs)?;
+    let outs: Vec<Out> = outs.into_iter().map(|(_, o)| o).collect();
     print_table(&keys, &cells, &outs);
     println!("table: {}", dir.join("sweep.csv").display());
-    crate::table::report_figure(swarmseg_viz::render_sweep(&dir), "its heatmap");
+    crate::table::draw("sweep", &dir);
     Ok(ExitCode::SUCCESS)
+}
+
+/// What identifies this sweep for `merge`: the scenario (its name and a hash of its content
+/// with `--steps` applied, not its path: shards may run on machines with other paths), then
+/// every flag that changes a result.
+fn shard_args(
+    a: &SweepArgs,
+    name: &str,
+    base: &toml::Value,
+    seed0: u64,
+) -> std::collections::BTreeMap<String, String> {
+    let scenario = toml::to_string(base).unwrap_or_else(|_| format!("{base:?}"));
+    [
+        (
+            "scenario",
+            format!("{name} (content {})", shard::fingerprint(&scenario)),
+        ),
+        ("--loss", format!("{:?}", a.loss)),
+        ("--delay", format!("{:?}", a.delay)),
+        ("--set", format!("{:?}", a.set)),
+        ("--runs", a.runs.to_string()),
+        ("--seed", seed0.to_string()),
+        (
+            "--steps",
+            a.steps.map_or("(scenario's)".into(), |s| s.to_string()),
+        ),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
 }
 
 /// The scenario's text and path (the embedded default without one).
@@ -293,25 +351,21 @@ fn simulate(cell: usize, run: u64, sc: Scenario) -> Out {
     }
 }
 
-/// Write `sweep.csv`: the axes' values, then one run's outcome, per line.
-fn write_csv(
-    dir: &Path,
-    keys: &[&str],
-    cells: &[Vec<toml::Value>],
-    outs: &[Out],
-) -> std::io::Result<()> {
-    let opt = crate::table::opt;
-    let mut csv = std::fs::File::create(dir.join("sweep.csv"))?;
-    writeln!(
-        csv,
+/// The header of `sweep.csv`: the axes' keys, then one run's outcome.
+fn header(keys: &[&str]) -> String {
+    format!(
         "{}{}run,seed,segregated,first_segregated_tick,settled_tick,final_error,messages_dropped,messages_delivered,round_messages_dropped,disconnected_group_ticks,mean_mu_error",
         keys.join(","),
         if keys.is_empty() { "" } else { "," }
-    )?;
-    for o in outs {
-        let vals: Vec<String> = cells[o.cell].iter().map(|v| v.to_string()).collect();
-        writeln!(
-            csv,
+    )
+}
+
+/// One run's line of `sweep.csv`: its cell's axis values, then its outcome.
+fn record(cells: &[Vec<toml::Value>], o: &Out) -> Record {
+    let opt = crate::table::opt;
+    let vals: Vec<String> = cells[o.cell].iter().map(|v| v.to_string()).collect();
+    Record {
+        line: format!(
             "{}{}{},{},{},{},{},{},{},{},{},{},{}",
             vals.join(","),
             if vals.is_empty() { "" } else { "," },
@@ -326,9 +380,10 @@ fn write_csv(
             opt(o.round_dropped),
             opt(o.disconnected),
             o.mu_error.map_or(String::new(), |e| e.to_string())
-        )?;
+        ),
+        key: String::new(),
+        series: Vec::new(),
     }
-    Ok(())
 }
 
 /// Print the console table: one line per cell.
