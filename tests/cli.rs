@@ -287,3 +287,228 @@ fn live_on_a_taken_port_or_a_bad_port_is_refused_with_the_flag() {
     assert!(err.contains("--live takes a port number"), "{err}");
     drop(taken);
 }
+
+/// `swarmseg ARGS… --out DIR` must succeed; returns its stdout.
+fn must(args: &[&str], out: &std::path::Path) -> String {
+    let mut all: Vec<&str> = args.to_vec();
+    all.extend(["--out", out.to_str().unwrap()]);
+    let (code, stdout, err) = sim(&all);
+    assert_eq!(code, 0, "swarmseg {all:?}: {err}");
+    stdout
+}
+
+/// The files of `dir` by name, with their bytes.
+fn files(dir: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// `text` (a CSV) without its last column, which must be named `col`.
+fn without_last_column(text: &str, col: &str) -> String {
+    let header = text.lines().next().unwrap();
+    assert!(header.ends_with(&format!(",{col}")), "{header}");
+    text.lines()
+        .map(|l| l.rsplit_once(',').unwrap().0)
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+/// Runs `args` unsharded, then as shards 1/3, 2/3, 3/3 (given to merge out of order), and
+/// checks that merge writes the same files with the same bytes, but for `batch.csv`'s
+/// wall-clock column `wall_seconds` (each run's own measurement), compared without it.
+fn assert_merged_shards_equal_the_unsharded_run(tag: &str, args: &[&str], csv: &str) {
+    let dir = unique_dir(tag);
+    // the same directory name: the sweep heatmap's title is its directory's name
+    let (full, merged) = (dir.join("full/t"), dir.join("merged/t"));
+    must(args, &full);
+    let shard_dirs: Vec<std::path::PathBuf> =
+        (1..=3).map(|i| dir.join(format!("shard{i}"))).collect();
+    for (i, d) in shard_dirs.iter().enumerate() {
+        let s = format!("{}/3", i + 1);
+        let mut a = args.to_vec();
+        a.extend(["--shard", &s]);
+        let stdout = must(&a, d);
+        assert!(stdout.contains(&format!("shard {s}")), "{stdout}");
+        assert!(d.join("shard.json").is_file());
+    }
+    let order = [&shard_dirs[2], &shard_dirs[0], &shard_dirs[1]];
+    let mut m: Vec<&str> = vec!["merge"];
+    m.extend(order.iter().map(|d| d.to_str().unwrap()));
+    must(&m, &merged);
+    let (want, got) = (files(&full), files(&merged));
+    assert_eq!(
+        want.keys().collect::<Vec<_>>(),
+        got.keys().collect::<Vec<_>>(),
+        "the merged directory holds other files than the unsharded one"
+    );
+    assert!(want.keys().any(|k| k.ends_with(".png")), "{want:?}");
+    for (name, bytes) in &want {
+        if name == csv && csv == "batch.csv" {
+            let (w, g) = (
+                String::from_utf8(bytes.clone()).unwrap(),
+                String::from_utf8(got[name].clone()).unwrap(),
+            );
+            assert_eq!(
+                without_last_column(&w, "wall_seconds"),
+                without_last_column(&g, "wall_seconds"),
+                "{name} differs beyond wall_seconds"
+            );
+        } else {
+            assert!(bytes == &got[name], "{name} differs after merge");
+        }
+    }
+}
+
+#[test]
+fn batch_shards_merged_equal_the_unsharded_tables_but_for_wall_seconds() {
+    assert_merged_shards_equal_the_unsharded_run(
+        "cli-shard51",
+        &[
+            "batch",
+            "fig-5-1",
+            "-q",
+            "--runs",
+            "2",
+            "--steps",
+            "6",
+            "--series-every",
+            "2",
+        ],
+        "batch.csv",
+    );
+    // two series files and two figures
+    assert_merged_shards_equal_the_unsharded_run(
+        "cli-shard518",
+        &[
+            "batch",
+            "fig-5-18",
+            "-q",
+            "--steps",
+            "4",
+            "--series-every",
+            "1",
+        ],
+        "batch.csv",
+    );
+}
+
+#[test]
+fn sweep_shards_merged_equal_the_unsharded_sweep_byte_for_byte() {
+    assert_merged_shards_equal_the_unsharded_run(
+        "cli-shardsweep",
+        &[
+            "sweep",
+            "-q",
+            "--loss",
+            "0,0.3",
+            "--delay",
+            "0,2",
+            "--runs",
+            "2",
+            "--steps",
+            "150",
+        ],
+        "sweep.csv",
+    );
+}
+
+#[test]
+fn merge_refuses_missing_duplicate_and_mismatched_shards_and_an_existing_out() {
+    let dir = unique_dir("cli-merge");
+    let sweep = |shard: &str, seed: &str, out: &str| {
+        must(
+            &[
+                "sweep", "-q", "--loss", "0,0.5", "--runs", "2", "--steps", "60", "--seed", seed,
+                "--shard", shard,
+            ],
+            &dir.join(out),
+        )
+    };
+    sweep("1/3", "1", "a1");
+    sweep("2/3", "1", "a2");
+    sweep("3/3", "1", "a3");
+    sweep("3/3", "2", "b3");
+    let p = |s: &str| dir.join(s).to_str().unwrap().to_string();
+    let merge = |dirs: &[&str], out: &str, extra: &[&str]| {
+        let mut a: Vec<String> = vec!["merge".into()];
+        a.extend(dirs.iter().map(|d| p(d)));
+        a.extend(["--out".into(), p(out)]);
+        a.extend(extra.iter().map(|s| s.to_string()));
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        sim(&a)
+    };
+    let (code, _, err) = merge(&["a1", "a3"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("shard 2/3") && err.contains("missing"), "{err}");
+    let (code, _, err) = merge(&["a1", "a2", "b3"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("--seed is 1 vs 2") && err.contains("b3"),
+        "{err}"
+    );
+    let (code, _, err) = merge(&["a1", "a2", "a2", "a3"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("shard 2/3 is given twice"), "{err}");
+    let (code, _, err) = merge(&["a1", "a2", "a3", "a1"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("given twice"), "{err}");
+    // a batch shard never joins a sweep's
+    must(
+        &["batch", "fig-5-1", "-q", "--runs", "1", "--steps", "2", "--shard", "2/3"],
+        &dir.join("c2"),
+    );
+    let (code, _, err) = merge(&["a1", "c2", "a3"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("the table is sweep vs fig-5-1"), "{err}");
+    assert!(!dir.join("m").exists(), "a refused merge writes nothing");
+    // a directory that is no shard
+    let (code, _, err) = merge(&["a1", "a2", "nothing"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("not a shard directory"), "{err}");
+    // an existing table is kept without --force
+    let (code, _, err) = merge(&["a1", "a2", "a3"], "m", &[]);
+    assert_eq!(code, 0, "{err}");
+    std::fs::write(dir.join("m/sweep.csv"), "mine").unwrap();
+    let (code, _, err) = merge(&["a1", "a2", "a3"], "m", &[]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--force"), "{err}");
+    assert_eq!(std::fs::read_to_string(dir.join("m/sweep.csv")).unwrap(), "mine");
+    let (code, _, err) = merge(&["a1", "a2", "a3"], "m", &["--force"]);
+    assert_eq!(code, 0, "{err}");
+    assert_ne!(std::fs::read_to_string(dir.join("m/sweep.csv")).unwrap(), "mine");
+    let (code, _, err) = merge(&["a1", "a2", "a3"], "a2", &["--force"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("one of the shard directories"), "{err}");
+}
+
+#[test]
+fn a_bad_shard_names_the_flag_the_value_and_the_constraint() {
+    for (value, why) in [
+        ("0/3", "I must be in 1..=N"),
+        ("4/3", "I must be in 1..=N"),
+        ("1/0", "N must be at least 1"),
+        ("2", "I/N"),
+    ] {
+        for cmd in ["batch", "sweep"] {
+            let mut a = vec![cmd];
+            if cmd == "batch" {
+                a.push("fig-5-1");
+            }
+            a.extend(["--shard", value, "--steps", "2"]);
+            let (code, _, err) = sim(&a);
+            assert_ne!(code, 0, "{a:?}");
+            assert!(
+                err.contains("--shard") && err.contains(value) && err.contains(why),
+                "{a:?}: {err}"
+            );
+        }
+    }
+}

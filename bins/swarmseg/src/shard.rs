@@ -196,22 +196,25 @@ fn load(dir: &Path) -> anyhow::Result<ShardFile> {
     Ok(f)
 }
 
-/// The first way in which shard `b` (from `bd`) does not belong with shard `a` (from `ad`).
+/// How shard `b` (from `bd`) does not belong with shard `a` (from `ad`): every argument
+/// that differs, or else the first other difference.
 fn differs(a: &ShardFile, ad: &Path, b: &ShardFile, bd: &Path) -> Option<String> {
+    let which = format!(
+        "in {} (shard {}) and {} (shard {})",
+        ad.display(),
+        a.shard,
+        bd.display(),
+        b.shard
+    );
     let both = |what: &str, x: &dyn std::fmt::Display, y: &dyn std::fmt::Display| {
-        format!(
-            "the shards are not of the same run: {what} is {x} in {} (shard {}) but {y} in {} (shard {})",
-            ad.display(),
-            a.shard,
-            bd.display(),
-            b.shard
-        )
+        format!("{what} is {x} vs {y}")
     };
+    let mut diffs = Vec::new();
     if a.table.table != b.table.table {
-        return Some(both("the table", &a.table.table, &b.table.table));
+        diffs.push(both("the table", &a.table.table, &b.table.table));
     }
     if a.swarmseg_version != b.swarmseg_version {
-        return Some(both(
+        diffs.push(both(
             "the swarmseg version",
             &a.swarmseg_version,
             &b.swarmseg_version,
@@ -226,16 +229,21 @@ fn differs(a: &ShardFile, ad: &Path, b: &ShardFile, bd: &Path) -> Option<String>
             b.table.args.get(k).unwrap_or(&none),
         );
         if x != y {
-            return Some(both(k, x, y));
+            diffs.push(both(k, x, y));
         }
     }
     if a.shard.count != b.shard.count {
-        return Some(both("the shard count N", &a.shard.count, &b.shard.count));
+        diffs.push(both("the shard count N", &a.shard.count, &b.shard.count));
     }
-    if a.table != b.table {
-        return Some(both("the table's layout", &"one", &"another"));
+    if diffs.is_empty() && a.table != b.table {
+        diffs.push("the table's runs or files differ".into());
     }
-    None
+    (!diffs.is_empty()).then(|| {
+        format!(
+            "the shards are not of the same run: {} ({which})",
+            diffs.join("; ")
+        )
+    })
 }
 
 /// `swarmseg merge DIR… [--out DIR] [--force]`.
