@@ -405,16 +405,7 @@ fn sweep_shards_merged_equal_the_unsharded_sweep_byte_for_byte() {
     assert_merged_shards_equal_the_unsharded_run(
         "cli-shardsweep",
         &[
-            "sweep",
-            "-q",
-            "--loss",
-            "0,0.3",
-            "--delay",
-            "0,2",
-            "--runs",
-            "2",
-            "--steps",
-            "150",
+            "sweep", "-q", "--loss", "0,0.3", "--delay", "0,2", "--runs", "2", "--steps", "150",
         ],
         "sweep.csv",
     );
@@ -447,7 +438,10 @@ fn merge_refuses_missing_duplicate_and_mismatched_shards_and_an_existing_out() {
     };
     let (code, _, err) = merge(&["a1", "a3"], "m", &[]);
     assert_eq!(code, 2, "{err}");
-    assert!(err.contains("shard 2/3") && err.contains("missing"), "{err}");
+    assert!(
+        err.contains("shard 2/3") && err.contains("missing"),
+        "{err}"
+    );
     let (code, _, err) = merge(&["a1", "a2", "b3"], "m", &[]);
     assert_eq!(code, 2, "{err}");
     assert!(
@@ -462,7 +456,9 @@ fn merge_refuses_missing_duplicate_and_mismatched_shards_and_an_existing_out() {
     assert!(err.contains("given twice"), "{err}");
     // a batch shard never joins a sweep's
     must(
-        &["batch", "fig-5-1", "-q", "--runs", "1", "--steps", "2", "--shard", "2/3"],
+        &[
+            "batch", "fig-5-1", "-q", "--runs", "1", "--steps", "2", "--shard", "2/3",
+        ],
         &dir.join("c2"),
     );
     let (code, _, err) = merge(&["a1", "c2", "a3"], "m", &[]);
@@ -480,10 +476,16 @@ fn merge_refuses_missing_duplicate_and_mismatched_shards_and_an_existing_out() {
     let (code, _, err) = merge(&["a1", "a2", "a3"], "m", &[]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--force"), "{err}");
-    assert_eq!(std::fs::read_to_string(dir.join("m/sweep.csv")).unwrap(), "mine");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("m/sweep.csv")).unwrap(),
+        "mine"
+    );
     let (code, _, err) = merge(&["a1", "a2", "a3"], "m", &["--force"]);
     assert_eq!(code, 0, "{err}");
-    assert_ne!(std::fs::read_to_string(dir.join("m/sweep.csv")).unwrap(), "mine");
+    assert_ne!(
+        std::fs::read_to_string(dir.join("m/sweep.csv")).unwrap(),
+        "mine"
+    );
     let (code, _, err) = merge(&["a1", "a2", "a3"], "a2", &["--force"]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("one of the shard directories"), "{err}");

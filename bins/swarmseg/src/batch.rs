@@ -68,7 +68,10 @@ impl BatchArgs {
             ("--runs", opt(self.runs.map(|s| s.to_string()))),
             ("--series-every", self.series_every.to_string()),
             ("--no-predict", self.no_predict.to_string()),
-            ("--initial-std", opt(self.initial_std.map(|s| format!("{s:?}")))),
+            (
+                "--initial-std",
+                opt(self.initial_std.map(|s| format!("{s:?}"))),
+            ),
             ("--memory-rule", format!("{:?}", self.memory_rule)),
         ];
         shard::Table {

@@ -135,10 +135,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<ExitCode> {
         header: header(&keys),
         series: Vec::new(),
     };
-    let records: Vec<(usize, Record)> = outs
-        .iter()
-        .map(|(k, o)| (*k, record(&cells, o)))
-        .collect();
+    let records: Vec<(usize, Record)> = outs.iter().map(|(k, o)| (*k, record(&cells, o))).collect();
     if let Some(s) = a.shard {
         let table = shard::Table {
             table: "sweep".into(),

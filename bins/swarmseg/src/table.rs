@@ -1,5 +1,7 @@
-//! What the batch tables (`batch fig-5-18`, `fig-5-14`, `fig-5-1`) and `sweep` share: the
-//! parallel map behind a progress bar, the per-column mean series CSV, the figure line.
+//! What the batch tables (`batch fig-5-18`, `fig-5-14`, `fig-5-1`, `fig-5-13`) and `sweep`
+//! share: the parallel map behind a progress bar, the table's files (its CSV and per-column
+//! mean series, written from [`Record`]s by one writer for unsharded runs and `merge`), the
+//! figure lines.
 
 use rayon::prelude::*;
 use std::io::Write;
@@ -65,7 +67,9 @@ pub struct Layout {
 
 impl Layout {
     /// The columns of a series file: `(label, key)` for each `(label, key)` given.
-    pub fn columns<K: ToString>(cols: impl IntoIterator<Item = (String, K)>) -> Vec<(String, String)> {
+    pub fn columns<K: ToString>(
+        cols: impl IntoIterator<Item = (String, K)>,
+    ) -> Vec<(String, String)> {
         cols.into_iter().map(|(l, k)| (l, k.to_string())).collect()
     }
 }
