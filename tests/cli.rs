@@ -514,3 +514,28 @@ fn a_bad_shard_names_the_flag_the_value_and_the_constraint() {
         }
     }
 }
+
+#[test]
+fn a_complete_table_forced_over_a_shard_is_no_shard_any_more() {
+    let dir = unique_dir("cli-shardforce");
+    let out = dir.join("t");
+    let args = ["batch", "fig-5-1", "-q", "--runs", "1", "--steps", "2"];
+    let mut sharded = args.to_vec();
+    sharded.extend(["--shard", "1/2"]);
+    must(&sharded, &out);
+    assert!(out.join("shard.json").is_file());
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    must(&forced, &out);
+    assert!(
+        !out.join("shard.json").exists(),
+        "a stale shard.json stayed"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("batch.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        6
+    );
+}

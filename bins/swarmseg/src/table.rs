@@ -87,6 +87,11 @@ pub fn write_csv(dir: &Path, layout: &Layout, records: &[Record]) -> std::io::Re
 /// Write every file of a complete table into `dir`: the CSV and each mean series. The same
 /// code writes an unsharded run and `swarmseg merge`, so equal records give equal bytes.
 pub fn write_table(dir: &Path, layout: &Layout, records: &[Record]) -> std::io::Result<()> {
+    // a complete table written over a shard (`--force`) must not pass for one any more
+    match std::fs::remove_file(dir.join(crate::shard::SHARD_FILE)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
     write_csv(dir, layout, records)?;
     for (k, s) in layout.series.iter().enumerate() {
         write_mean_series(&dir.join(&s.file), &s.columns, records, k, s.every)?;
