@@ -4,7 +4,7 @@ use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use swarmseg_runtime::console;
-use swarmseg_world::scenario::{ScenarioFile, parse_groups};
+use swarmseg_world::scenario::{RecordFormat, ScenarioFile, parse_groups};
 use swarmseg_world::{Scenario, WorldError};
 
 #[derive(clap::Args, Debug, Clone)]
@@ -29,6 +29,11 @@ pub struct RunArgs {
     /// Write every K-th tick to trajectory.csv and metrics.csv (the last tick always).
     #[arg(long)]
     pub record_every: Option<u64>,
+    /// Format of the trajectory and metrics files: csv (trajectory.csv, metrics.csv) or
+    /// parquet (trajectory.parquet, metrics.parquet instead); default: the scenario's
+    /// [record] format, csv.
+    #[arg(long, value_enum, value_name = "FORMAT")]
+    pub format: Option<FormatArg>,
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
@@ -37,6 +42,22 @@ pub struct RunArgs {
     pub no_viz: bool,
     #[command(flatten)]
     pub live: crate::live::LiveArgs,
+}
+
+/// `--format`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FormatArg {
+    Csv,
+    Parquet,
+}
+
+impl From<FormatArg> for RecordFormat {
+    fn from(f: FormatArg) -> Self {
+        match f {
+            FormatArg::Csv => RecordFormat::Csv,
+            FormatArg::Parquet => RecordFormat::Parquet,
+        }
+    }
 }
 
 /// Draw the pictures and `report.html` of a finished run directory; a failure to draw is
@@ -79,6 +100,9 @@ pub fn load_scenario(a: &RunArgs) -> anyhow::Result<Scenario> {
             return Err(WorldError::invalid("--record-every", 0, "must be at least 1").into());
         }
         file.record.every = k;
+    }
+    if let Some(f) = a.format {
+        file.record.format = f.into();
     }
     let scenario = file.validate().map_err(|e| match &a.scenario {
         Some(p) => e.in_file(p),
@@ -150,6 +174,7 @@ pub fn exit_code_for(e: &anyhow::Error) -> ExitCode {
             Some(
                 swarmseg_viz::VizError::Missing { .. }
                 | swarmseg_viz::VizError::Csv { .. }
+                | swarmseg_viz::VizError::Parquet { .. }
                 | swarmseg_viz::VizError::Scenario { .. }
                 | swarmseg_viz::VizError::Json { .. }
                 | swarmseg_viz::VizError::Empty { .. },

@@ -367,6 +367,7 @@ fn world_lost_summary(
     mode: Mode,
     done: &Supervised,
 ) -> anyhow::Result<serde_json::Value> {
+    // a parquet metrics file has no footer yet (the world wrote it at the end): unreadable
     let last_recorded = std::fs::read_to_string(dir.join("metrics.csv"))
         .ok()
         .and_then(|t| {
@@ -387,6 +388,7 @@ fn world_lost_summary(
         "steps": scenario.steps,
         "dt": scenario.dt,
         "mode": mode.as_str(),
+        "record_format": scenario.file.record.format.name(),
         "ticks_run": done.ticks_seen,
         "alive_at_last_report": done.alive_seen,
         "last_recorded_tick": last_recorded,

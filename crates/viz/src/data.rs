@@ -1,4 +1,7 @@
-//! Reading a run directory: `scenario.toml`, `trajectory.csv`, `metrics.csv`, `summary.json`.
+//! Reading a run directory: `scenario.toml`, `trajectory.csv`, `metrics.csv`, `summary.json`;
+//! or, for a run recorded with `--format parquet`, `trajectory.parquet` and `metrics.parquet`
+//! in place of the CSVs (the same columns; read row group by row group, the frames the
+//! pictures do not use skipped a row group at a time).
 //!
 //! CSVs are parsed by header name, so extra (later) columns are tolerated. Nothing in a file
 //! is trusted: every bad line is a [`VizError::Csv`] naming the file and the 1-based line.
@@ -12,6 +15,7 @@ use std::collections::BTreeSet;
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
+use swarmseg_world::columnar::TableReader;
 use swarmseg_world::scenario::{Overlay, ScenarioFile};
 
 /// What the pictures need from `scenario.toml`, read through the world's typed schema
@@ -413,6 +417,200 @@ pub fn read_trajectory(
     })
 }
 
+fn parquet_column(r: &TableReader, name: &str) -> Result<usize, VizError> {
+    r.column(name).ok_or_else(|| VizError::Parquet {
+        path: r.path().to_path_buf(),
+        message: format!("no column `{name}` in `{}`", r.columns().join(",")),
+    })
+}
+
+fn parquet_err(path: &Path, message: impl Into<String>) -> VizError {
+    VizError::Parquet {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// The ticks of one row group of `trajectory.parquet`, checked (non-negative, in order after
+/// `last`).
+fn parquet_ticks(
+    r: &TableReader,
+    g: usize,
+    tick_col: usize,
+    last: Option<u64>,
+) -> Result<Vec<u64>, VizError> {
+    let mut prev = last;
+    r.read_i64(g, tick_col)?
+        .into_iter()
+        .map(|t| {
+            let t = u64::try_from(t)
+                .map_err(|_| parquet_err(r.path(), format!("tick {t} is negative")))?;
+            if let Some(p) = prev
+                && t < p
+            {
+                return Err(parquet_err(
+                    r.path(),
+                    format!("tick {t} after tick {p}: rows must be in tick order"),
+                ));
+            }
+            prev = Some(t);
+            Ok(t)
+        })
+        .collect()
+}
+
+/// [`index_trajectory`] of `trajectory.parquet`: reads only the `tick` column.
+pub fn index_trajectory_parquet(path: &Path) -> Result<TickIndex, VizError> {
+    let r = TableReader::open(path)?;
+    for name in ["tick", "time", "robot", "group", "x", "y"] {
+        parquet_column(&r, name)?;
+    }
+    let tick_col = parquet_column(&r, "tick")?;
+    let mut ticks: Vec<u64> = Vec::new();
+    let (mut rows, mut max_rows) = (0usize, 0usize);
+    for g in 0..r.row_groups() {
+        for tick in parquet_ticks(&r, g, tick_col, ticks.last().copied())? {
+            if ticks.last() == Some(&tick) {
+                rows += 1;
+            } else {
+                ticks.push(tick);
+                rows = 1;
+            }
+            max_rows = max_rows.max(rows);
+        }
+    }
+    if ticks.is_empty() {
+        return Err(VizError::Empty {
+            path: path.to_path_buf(),
+            what: "no trajectory rows".into(),
+        });
+    }
+    Ok(TickIndex { ticks, max_rows })
+}
+
+/// [`read_trajectory`] of `trajectory.parquet`: a row group none of whose frames is in `keep`
+/// is skipped after its `tick` column.
+pub fn read_trajectory_parquet(
+    path: &Path,
+    index: &TickIndex,
+    keep: &BTreeSet<usize>,
+) -> Result<Trajectory, VizError> {
+    let r = TableReader::open(path)?;
+    let c = |name| parquet_column(&r, name);
+    let (ct, ctime, crobot, cgroup, cx, cy) = (
+        c("tick")?,
+        c("time")?,
+        c("robot")?,
+        c("group")?,
+        c("x")?,
+        c("y")?,
+    );
+    let (cz, cr) = (r.column("z"), r.column("radius"));
+    let ce: Option<[usize; 4]> = (|| {
+        Some([
+            r.column("est_mu_x")?,
+            r.column("est_mu_y")?,
+            r.column("est_mu_z")?,
+            r.column("est_sigma")?,
+        ])
+    })();
+    let mut frames: Vec<Frame> = Vec::with_capacity(keep.len());
+    let mut frame_index: Option<usize> = None;
+    let mut last_tick: Option<u64> = None;
+    let (mut robot_count, mut group_count) = (0usize, 0usize);
+    for g in 0..r.row_groups() {
+        let ticks = parquet_ticks(&r, g, ct, last_tick)?;
+        // each row's frame index
+        let mut at = Vec::with_capacity(ticks.len());
+        for &tick in &ticks {
+            if last_tick != Some(tick) {
+                last_tick = Some(tick);
+                let i = frame_index.map_or(0, |i| i + 1);
+                frame_index = Some(i);
+                if index.ticks.get(i) != Some(&tick) {
+                    return Err(parquet_err(
+                        path,
+                        "the file changed while it was being read",
+                    ));
+                }
+            }
+            at.push(frame_index.unwrap_or(0));
+        }
+        if !at.iter().any(|i| keep.contains(i)) {
+            continue;
+        }
+        let f64s = |c: usize| r.read_f64(g, c);
+        let opt = |c: Option<usize>| c.map(f64s).transpose();
+        let (time, robot, group) = (f64s(ctime)?, r.read_i64(g, crobot)?, r.read_i64(g, cgroup)?);
+        let (x, y, z, rad) = (f64s(cx)?, f64s(cy)?, opt(cz)?, opt(cr)?);
+        let est = match ce {
+            Some(cols) => Some([
+                f64s(cols[0])?,
+                f64s(cols[1])?,
+                f64s(cols[2])?,
+                f64s(cols[3])?,
+            ]),
+            None => None,
+        };
+        for (row, &i) in at.iter().enumerate() {
+            if !keep.contains(&i) {
+                continue;
+            }
+            if frames.last().is_none_or(|f| f.index != i) {
+                frames.push(Frame {
+                    index: i,
+                    tick: ticks[row],
+                    time: time[row],
+                    robots: Vec::with_capacity(index.max_rows),
+                });
+            }
+            let id = u32::try_from(robot[row])
+                .ok()
+                .filter(|&id| id < MAX_ROBOT_ID)
+                .ok_or_else(|| {
+                    parquet_err(
+                        path,
+                        format!(
+                            "robot id {} is out of range (at most {MAX_ROBOT_ID} robots)",
+                            robot[row]
+                        ),
+                    )
+                })?;
+            let group = u16::try_from(group[row]).map_err(|_| {
+                parquet_err(path, format!("group {} is not a group number", group[row]))
+            })?;
+            let e = est.as_ref().map(|e| e.each_ref().map(|c| c[row] as f32));
+            robot_count = robot_count.max(id as usize + 1);
+            group_count = group_count.max(group as usize + 1);
+            let frame = frames.last_mut().expect("pushed above");
+            frame.robots.push(Robot {
+                id,
+                group,
+                x: x[row] as f32,
+                y: y[row] as f32,
+                z: z.as_ref().map_or(0.0, |z| z[row] as f32),
+                r: rad.as_ref().map_or(f32::NAN, |r| r[row] as f32),
+                est: e.filter(|e| e.iter().all(|v| v.is_finite())),
+            });
+        }
+    }
+    if frames.is_empty() {
+        return Err(VizError::Empty {
+            path: path.to_path_buf(),
+            what: "no trajectory rows".into(),
+        });
+    }
+    Ok(Trajectory {
+        path: path.to_path_buf(),
+        ticks: index.ticks.clone(),
+        frames,
+        robot_count,
+        group_count,
+        has_radius: cr.is_some(),
+        has_estimates: ce.is_some(),
+    })
+}
+
 /// One group's abstraction φ_j = (μ_j, σ_j) and its disc C_φj (thesis Sec. 3.2, eqs.
 /// 3.3–3.5 and 3.7): μ_j the centroid of the group's robots, σ_j their mean squared distance
 /// to it, and the disc (a ball in 3D) of centre μ_j and radius √(N_j σ_j). The pictures draw
@@ -573,6 +771,50 @@ impl Table {
         })
     }
 
+    /// [`Table::read`] of a parquet file: the same checks on the same column names (a
+    /// non-numeric column named in `numeric` is an error, others read as NaN).
+    pub fn read_parquet(
+        path: &Path,
+        required: &[&str],
+        numeric: Option<&[&str]>,
+    ) -> Result<Self, VizError> {
+        let r = TableReader::open(path)?;
+        let columns: Vec<String> = r.columns().to_vec();
+        for c in required {
+            parquet_column(&r, c)?;
+        }
+        let rows = r.rows() as usize;
+        let mut data = vec![Vec::with_capacity(rows); columns.len()];
+        for (i, name) in columns.iter().enumerate() {
+            let strict =
+                required.contains(&&name[..]) || numeric.is_none_or(|n| n.contains(&&name[..]));
+            if !r.is_numeric(i) {
+                if strict {
+                    return Err(VizError::Parquet {
+                        path: path.to_path_buf(),
+                        message: format!("column `{name}` is not numeric"),
+                    });
+                }
+                data[i] = vec![f64::NAN; rows];
+                continue;
+            }
+            for g in 0..r.row_groups() {
+                data[i].extend(r.read_f64(g, i)?);
+            }
+        }
+        if rows == 0 {
+            return Err(VizError::Empty {
+                path: path.to_path_buf(),
+                what: "a schema but no rows".into(),
+            });
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            columns,
+            data,
+        })
+    }
+
     pub fn col(&self, name: &str) -> Option<&[f64]> {
         self.columns
             .iter()
@@ -718,18 +960,35 @@ fn required(dir: &Path, name: &str) -> Result<PathBuf, VizError> {
     }
 }
 
+/// Whether `dir` holds a parquet run (`trajectory.parquet`) rather than a CSV one.
+pub fn is_parquet_run(dir: &Path) -> bool {
+    dir.join("trajectory.parquet").is_file() && !dir.join("trajectory.csv").is_file()
+}
+
 impl Run {
     pub fn load(dir: &Path) -> Result<Self, VizError> {
         let sp = required(dir, "scenario.toml")?;
-        let tp = required(dir, "trajectory.csv")?;
-        let mp = required(dir, "metrics.csv")?;
+        let parquet = is_parquet_run(dir);
         let scenario_text = std::fs::read_to_string(&sp).map_err(VizError::io(&sp))?;
         let scenario = ScenarioInfo::parse(&scenario_text, &sp)?;
-        let index = index_trajectory(&tp)?;
-        let plan = FramePlan::new(&index);
-        let mut trajectory = read_trajectory(&tp, &index, &plan.all())?;
+        let (mut trajectory, metrics, plan) = if parquet {
+            let tp = required(dir, "trajectory.parquet")?;
+            let mp = required(dir, "metrics.parquet")?;
+            let index = index_trajectory_parquet(&tp)?;
+            let plan = FramePlan::new(&index);
+            let trajectory = read_trajectory_parquet(&tp, &index, &plan.all())?;
+            let metrics = Table::read_parquet(&mp, &["tick"], Some(&METRICS_COLUMNS))?;
+            (trajectory, metrics, plan)
+        } else {
+            let tp = required(dir, "trajectory.csv")?;
+            let mp = required(dir, "metrics.csv")?;
+            let index = index_trajectory(&tp)?;
+            let plan = FramePlan::new(&index);
+            let trajectory = read_trajectory(&tp, &index, &plan.all())?;
+            let metrics = Table::read(&mp, &["tick"], Some(&METRICS_COLUMNS))?;
+            (trajectory, metrics, plan)
+        };
         trajectory.group_count = trajectory.group_count.max(scenario.group_sizes.len());
-        let metrics = Table::read(&mp, &["tick"], Some(&METRICS_COLUMNS))?;
         let summ = dir.join("summary.json");
         let summary = if summ.is_file() {
             let text = std::fs::read_to_string(&summ).map_err(VizError::io(&summ))?;

@@ -24,6 +24,9 @@ pub enum VizError {
     },
     #[error("{}: {message}", path.display())]
     Scenario { path: PathBuf, message: String },
+    /// A `trajectory.parquet` / `metrics.parquet` that cannot be read or lacks a column.
+    #[error("{}: {message}", path.display())]
+    Parquet { path: PathBuf, message: String },
     #[error("{}: {message}", path.display())]
     Json { path: PathBuf, message: String },
     #[error("{}: no data ({what})", path.display())]
@@ -44,6 +47,15 @@ fn written_by(path: &std::path::Path) -> &'static str {
             "a batch directory written by `swarmseg batch fig-5-18`"
         }
         _ => "a run directory written by `swarmseg sim` / `swarmseg run`",
+    }
+}
+
+impl From<swarmseg_world::columnar::ReadError> for VizError {
+    fn from(e: swarmseg_world::columnar::ReadError) -> Self {
+        VizError::Parquet {
+            path: e.path,
+            message: e.message,
+        }
     }
 }
 

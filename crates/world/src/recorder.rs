@@ -1,5 +1,7 @@
 //! The run directory (ARCHITECTURE.md, "A run directory"): `scenario.toml`, `trajectory.csv`,
-//! `metrics.csv` and `summary.json`.
+//! `metrics.csv` and `summary.json`; with `[record] format = "parquet"` (`--format parquet`)
+//! `trajectory.parquet` and `metrics.parquet` instead of the CSVs, the same columns
+//! ([`crate::columnar`]).
 //!
 //! The directory is claimed before anything runs: an existing run is never overwritten unless
 //! the caller passes `force`. `scenario.toml` is written first and the CSVs are flushed as the
@@ -8,8 +10,10 @@
 //! formatting, so equal files mean equal bits.
 
 use crate::WorldError;
+use crate::columnar::{Kind, TableWriter};
 use crate::engine::{Engine, TickMetrics};
 use crate::medium::Traffic;
+use crate::scenario::RecordFormat;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::fs::File;
@@ -30,82 +34,164 @@ fn write_err(path: &Path) -> impl FnOnce(std::io::Error) -> WorldError + '_ {
     }
 }
 
+/// The types of `trajectory.parquet`'s fixed columns, in [`TRAJECTORY_HEADER`] order (the
+/// controller's columns that follow are DOUBLE).
+pub const TRAJECTORY_KINDS: [Kind; 10] = [
+    Kind::Int64,
+    Kind::Double,
+    Kind::Int32,
+    Kind::Int32,
+    Kind::Double,
+    Kind::Double,
+    Kind::Double,
+    Kind::Double,
+    Kind::Double,
+    Kind::Double,
+];
+
+/// The types of `metrics.parquet`'s columns, in [`METRICS_HEADER`] order (the controller's
+/// `mean_<column>` columns that follow are DOUBLE).
+pub const METRICS_KINDS: [Kind; 20] = {
+    use Kind::{Double as F, Int64 as I};
+    [I, F, F, I, I, F, F, F, I, I, I, I, I, I, I, I, I, I, F, F]
+};
+
 /// Claim `dir` for a new run: create it, or refuse if it already holds a run.
 pub fn claim_run_dir(dir: &Path, force: bool) -> Result<(), WorldError> {
-    let holds_run = ["summary.json", "scenario.toml", "trajectory.csv"]
-        .iter()
-        .any(|f| dir.join(f).exists());
+    let holds_run = [
+        "summary.json",
+        "scenario.toml",
+        "trajectory.csv",
+        "trajectory.parquet",
+    ]
+    .iter()
+    .any(|f| dir.join(f).exists());
     if holds_run && !force {
         return Err(WorldError::RunExists(dir.to_path_buf()));
     }
     std::fs::create_dir_all(dir).map_err(write_err(dir))?;
     if force {
-        for f in ["summary.json", "trajectory.csv", "metrics.csv"] {
+        for f in [
+            "summary.json",
+            "trajectory.csv",
+            "metrics.csv",
+            "trajectory.parquet",
+            "metrics.parquet",
+        ] {
             let _ = std::fs::remove_file(dir.join(f));
         }
     }
     Ok(())
 }
 
+/// Where the rows go.
+enum Tables {
+    Csv {
+        trajectory: BufWriter<File>,
+        metrics: BufWriter<File>,
+        line: String,
+    },
+    Parquet {
+        trajectory: TableWriter,
+        metrics: TableWriter,
+    },
+}
+
 pub struct Recorder {
     dir: PathBuf,
-    /// `trajectory.csv` and `metrics.csv`, for the errors.
+    /// The trajectory and metrics files, for the errors.
     trajectory_path: PathBuf,
     metrics_path: PathBuf,
-    trajectory: BufWriter<File>,
-    metrics: BufWriter<File>,
+    tables: Tables,
     columns: usize,
     /// `mean_<column>` metrics the controller kind asks for (after the fixed columns).
     extra: usize,
-    line: String,
 }
 
 impl Recorder {
     /// Open the recorder for `scenario` in a claimed run directory: its resolved
-    /// `scenario.toml`, its controller's trajectory columns and its extra metric columns.
+    /// `scenario.toml`, its controller's trajectory columns and its extra metric columns, in
+    /// the format of its `[record]` table.
     pub fn for_scenario(dir: &Path, scenario: &crate::Scenario) -> Result<Self, WorldError> {
         let info = scenario.controller.info();
-        let mut rec = Self::create(dir, &scenario.file.to_toml(), info.columns)?;
-        if !info.metric_columns.is_empty() {
-            // rewrite the metrics header with the extra columns (nothing else is written yet)
-            let mp = dir.join("metrics.csv");
-            let mut header = METRICS_HEADER.to_string();
-            for c in info.metric_columns {
-                let _ = write!(header, ",mean_{c}");
-            }
-            rec.metrics = BufWriter::new(File::create(&mp).map_err(write_err(&mp))?);
-            writeln!(rec.metrics, "{header}").map_err(write_err(&mp))?;
-            rec.extra = info.metric_columns.len();
-        }
-        Ok(rec)
+        Self::open(
+            dir,
+            &scenario.file.to_toml(),
+            info.columns,
+            info.metric_columns,
+            scenario.file.record.format,
+        )
     }
 
-    /// Open the recorder in a claimed run directory and write `scenario.toml` (no extra metric
-    /// columns: [`Recorder::for_scenario`] adds the controller kind's).
+    /// Open the recorder in a claimed run directory and write `scenario.toml`: CSVs without
+    /// extra metric columns ([`Recorder::for_scenario`] adds the controller kind's).
     pub fn create(dir: &Path, scenario_toml: &str, columns: &[&str]) -> Result<Self, WorldError> {
+        Self::open(dir, scenario_toml, columns, &[], RecordFormat::Csv)
+    }
+
+    /// Open the recorder: `scenario.toml`, then the trajectory file with the fixed columns
+    /// and `columns`, the metrics file with the fixed columns and `mean_<metric_columns>`.
+    pub fn open(
+        dir: &Path,
+        scenario_toml: &str,
+        columns: &[&str],
+        metric_columns: &[&str],
+        format: RecordFormat,
+    ) -> Result<Self, WorldError> {
         let sc = dir.join("scenario.toml");
         std::fs::write(&sc, scenario_toml).map_err(write_err(&sc))?;
-        let tp = dir.join("trajectory.csv");
-        let mut trajectory =
-            BufWriter::with_capacity(1 << 16, File::create(&tp).map_err(write_err(&tp))?);
-        let mut header = TRAJECTORY_HEADER.to_string();
-        for c in columns {
-            header.push(',');
-            header.push_str(c);
-        }
-        writeln!(trajectory, "{header}").map_err(write_err(&tp))?;
-        let mp = dir.join("metrics.csv");
-        let mut metrics = BufWriter::new(File::create(&mp).map_err(write_err(&mp))?);
-        writeln!(metrics, "{METRICS_HEADER}").map_err(write_err(&mp))?;
+        let [tname, mname] = format.files();
+        let tp = dir.join(tname);
+        let mp = dir.join(mname);
+        let mean: Vec<String> = metric_columns.iter().map(|c| format!("mean_{c}")).collect();
+        let tables = match format {
+            RecordFormat::Csv => {
+                let mut trajectory =
+                    BufWriter::with_capacity(1 << 16, File::create(&tp).map_err(write_err(&tp))?);
+                let mut header = TRAJECTORY_HEADER.to_string();
+                for c in columns {
+                    header.push(',');
+                    header.push_str(c);
+                }
+                writeln!(trajectory, "{header}").map_err(write_err(&tp))?;
+                let mut metrics = BufWriter::new(File::create(&mp).map_err(write_err(&mp))?);
+                let mut header = METRICS_HEADER.to_string();
+                for c in &mean {
+                    let _ = write!(header, ",{c}");
+                }
+                writeln!(metrics, "{header}").map_err(write_err(&mp))?;
+                Tables::Csv {
+                    trajectory,
+                    metrics,
+                    line: String::new(),
+                }
+            }
+            RecordFormat::Parquet => {
+                let schema = |header: &str, kinds: &[Kind], extra: &[&str]| {
+                    let mut s: Vec<(String, Kind)> = header
+                        .split(',')
+                        .map(str::to_string)
+                        .zip(kinds.iter().copied())
+                        .collect();
+                    s.extend(extra.iter().map(|c| (c.to_string(), Kind::Double)));
+                    s
+                };
+                let ts = schema(TRAJECTORY_HEADER, &TRAJECTORY_KINDS, columns);
+                let mean: Vec<&str> = mean.iter().map(String::as_str).collect();
+                let ms = schema(METRICS_HEADER, &METRICS_KINDS, &mean);
+                Tables::Parquet {
+                    trajectory: TableWriter::create(&tp, "trajectory", &ts)?,
+                    metrics: TableWriter::create(&mp, "metrics", &ms)?,
+                }
+            }
+        };
         Ok(Self {
             dir: dir.to_path_buf(),
             trajectory_path: tp,
             metrics_path: mp,
-            trajectory,
-            metrics,
+            tables,
             columns: columns.len(),
-            extra: 0,
-            line: String::new(),
+            extra: metric_columns.len(),
         })
     }
 
@@ -122,25 +208,51 @@ impl Recorder {
         visible: &[bool],
         actions: &[Action<M>],
     ) -> Result<(), WorldError> {
-        for (i, s) in states.iter().enumerate() {
-            if !visible[i] {
-                continue;
+        let path = &self.trajectory_path;
+        match &mut self.tables {
+            Tables::Csv {
+                trajectory, line, ..
+            } => {
+                for (i, s) in states.iter().enumerate() {
+                    if !visible[i] {
+                        continue;
+                    }
+                    let l = &mut *line;
+                    l.clear();
+                    let (p, v) = (s.position, s.velocity);
+                    let _ = write!(
+                        l,
+                        "{tick},{time},{i},{},{},{},{},{},{},{}",
+                        groups[i], p.x, p.y, p.z, v.x, v.y, v.z
+                    );
+                    for c in &actions[i].columns[..self.columns] {
+                        let _ = write!(l, ",{c}");
+                    }
+                    l.push('\n');
+                    trajectory
+                        .write_all(l.as_bytes())
+                        .map_err(write_err(path))?;
+                }
             }
-            let l = &mut self.line;
-            l.clear();
-            let (p, v) = (s.position, s.velocity);
-            let _ = write!(
-                l,
-                "{tick},{time},{i},{},{},{},{},{},{},{}",
-                groups[i], p.x, p.y, p.z, v.x, v.y, v.z
-            );
-            for c in &actions[i].columns[..self.columns] {
-                let _ = write!(l, ",{c}");
+            Tables::Parquet { trajectory: t, .. } => {
+                for (i, s) in states.iter().enumerate() {
+                    if !visible[i] {
+                        continue;
+                    }
+                    let (p, v) = (s.position, s.velocity);
+                    t.put_i64(0, tick as i64);
+                    t.put_f64(1, time);
+                    t.put_i32(2, i as i32);
+                    t.put_i32(3, i32::from(groups[i]));
+                    for (k, x) in [p.x, p.y, p.z, v.x, v.y, v.z].into_iter().enumerate() {
+                        t.put_f64(4 + k, x);
+                    }
+                    for (k, &c) in actions[i].columns[..self.columns].iter().enumerate() {
+                        t.put_f64(TRAJECTORY_KINDS.len() + k, c);
+                    }
+                    t.end_row()?;
+                }
             }
-            l.push('\n');
-            self.trajectory
-                .write_all(l.as_bytes())
-                .map_err(write_err(&self.trajectory_path))?;
         }
         Ok(())
     }
@@ -156,52 +268,106 @@ impl Recorder {
             (o.hull.unwrap_or(f64::NAN), o.discs)
         });
         let t = &m.traffic;
-        write!(
-            self.metrics,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            m.tick,
-            m.time,
-            m.segregation.value(),
-            m.segregation.wrong_pairs,
-            m.segregation.cross_pairs,
-            uniformity,
-            min_distance,
-            m.information_fraction,
-            t.sent,
-            t.delivered,
-            m.alive,
-            t.dropped_range,
-            t.dropped_loss,
-            t.dropped_partition,
-            t.dropped_overflow,
-            t.delayed,
-            t.duplicated,
-            m.collisions,
-            hull,
-            discs
-        )
-        .map_err(write_err(&self.metrics_path))?;
-        let l = &mut self.line;
-        l.clear();
-        for v in &m.extra[..self.extra] {
-            let _ = write!(l, ",{v}");
+        let path = &self.metrics_path;
+        match &mut self.tables {
+            Tables::Csv { metrics, line, .. } => {
+                write!(
+                    metrics,
+                    "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                    m.tick,
+                    m.time,
+                    m.segregation.value(),
+                    m.segregation.wrong_pairs,
+                    m.segregation.cross_pairs,
+                    uniformity,
+                    min_distance,
+                    m.information_fraction,
+                    t.sent,
+                    t.delivered,
+                    m.alive,
+                    t.dropped_range,
+                    t.dropped_loss,
+                    t.dropped_partition,
+                    t.dropped_overflow,
+                    t.delayed,
+                    t.duplicated,
+                    m.collisions,
+                    hull,
+                    discs
+                )
+                .map_err(write_err(path))?;
+                let l = &mut *line;
+                l.clear();
+                for v in &m.extra[..self.extra] {
+                    let _ = write!(l, ",{v}");
+                }
+                l.push('\n');
+                metrics.write_all(l.as_bytes()).map_err(write_err(path))
+            }
+            Tables::Parquet { metrics: w, .. } => {
+                // METRICS_KINDS order: I F F I I F F F I×10 F F
+                w.put_i64(0, m.tick as i64);
+                w.put_f64(1, m.time);
+                w.put_f64(2, m.segregation.value());
+                w.put_i64(3, m.segregation.wrong_pairs as i64);
+                w.put_i64(4, m.segregation.cross_pairs as i64);
+                w.put_f64(5, uniformity);
+                w.put_f64(6, min_distance);
+                w.put_f64(7, m.information_fraction);
+                let counts = [
+                    t.sent,
+                    t.delivered,
+                    u64::from(m.alive),
+                    t.dropped_range,
+                    t.dropped_loss,
+                    t.dropped_partition,
+                    t.dropped_overflow,
+                    t.delayed,
+                    t.duplicated,
+                    u64::from(m.collisions),
+                ];
+                for (k, c) in counts.into_iter().enumerate() {
+                    w.put_i64(8 + k, c as i64);
+                }
+                w.put_f64(18, hull);
+                w.put_f64(19, discs);
+                for (k, &v) in m.extra[..self.extra].iter().enumerate() {
+                    w.put_f64(METRICS_KINDS.len() + k, v);
+                }
+                w.end_row()
+            }
         }
-        l.push('\n');
-        self.metrics
-            .write_all(l.as_bytes())
-            .map_err(write_err(&self.metrics_path))
     }
 
+    /// Flush the CSVs (a parquet file's row groups are written as they fill; its footer only
+    /// by [`Recorder::finish`]).
     pub fn flush(&mut self) -> Result<(), WorldError> {
-        self.trajectory
-            .flush()
-            .map_err(write_err(&self.trajectory_path))?;
-        self.metrics.flush().map_err(write_err(&self.metrics_path))
+        match &mut self.tables {
+            Tables::Csv {
+                trajectory,
+                metrics,
+                ..
+            } => {
+                trajectory
+                    .flush()
+                    .map_err(write_err(&self.trajectory_path))?;
+                metrics.flush().map_err(write_err(&self.metrics_path))
+            }
+            Tables::Parquet { .. } => Ok(()),
+        }
     }
 
-    /// Flush the CSVs and write `summary.json`.
+    /// Flush the CSVs (or close the parquet files) and write `summary.json`.
     pub fn finish(mut self, summary: &Summary) -> Result<(), WorldError> {
         self.flush()?;
+        if let Tables::Parquet {
+            trajectory,
+            metrics,
+        } = self.tables
+        {
+            trajectory.finish()?;
+            metrics.finish()?;
+        }
         write_summary(&self.dir, summary)
     }
 }
@@ -235,6 +401,9 @@ pub struct Summary {
     /// `cross_pairs_within_range`).
     pub segregation_metric: String,
     pub mode: String,
+    /// The format of the trajectory and metrics files: `csv` (`trajectory.csv`,
+    /// `metrics.csv`) or `parquet` (`trajectory.parquet`, `metrics.parquet`).
+    pub record_format: String,
     pub interrupted: bool,
     /// Segregated (segregation error 0) at the last tick run.
     pub segregated: bool,
@@ -318,6 +487,7 @@ impl Summary {
             controller: sc.controller.name().into(),
             segregation_metric: sc.controller.measure().name().into(),
             mode: mode.into(),
+            record_format: sc.file.record.format.name().into(),
             interrupted,
             segregated: p.last.is_some_and(|(e, _)| e.segregated()),
             first_segregated_tick: p.first_segregated_tick,

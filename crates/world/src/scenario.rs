@@ -343,6 +343,57 @@ pub struct RecordFile {
     /// 0 = choose so that about 2,000 ticks are written.
     #[serde(default)]
     pub every: u64,
+    /// The files' format: `csv` (the default) or `parquet` (`trajectory.parquet` and
+    /// `metrics.parquet` instead of the CSVs; `--format`). Left out of the resolved
+    /// `scenario.toml` when it is csv, so that files written before it stay the same.
+    #[serde(default, skip_serializing_if = "RecordFormat::is_csv")]
+    pub format: RecordFormat,
+}
+
+/// The format of a run directory's trajectory and metrics tables.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RecordFormat {
+    /// `trajectory.csv`, `metrics.csv`.
+    #[default]
+    Csv,
+    /// `trajectory.parquet`, `metrics.parquet` (`swarmseg_world::columnar`).
+    Parquet,
+}
+
+impl RecordFormat {
+    /// The names the command line and the scenario file accept.
+    pub const NAMES: [&'static str; 2] = ["csv", "parquet"];
+
+    pub fn is_csv(&self) -> bool {
+        *self == RecordFormat::Csv
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RecordFormat::Csv => "csv",
+            RecordFormat::Parquet => "parquet",
+        }
+    }
+
+    /// The trajectory and metrics file names.
+    pub fn files(self) -> [&'static str; 2] {
+        match self {
+            RecordFormat::Csv => ["trajectory.csv", "metrics.csv"],
+            RecordFormat::Parquet => ["trajectory.parquet", "metrics.parquet"],
+        }
+    }
+}
+
+impl std::str::FromStr for RecordFormat {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "csv" => Ok(RecordFormat::Csv),
+            "parquet" => Ok(RecordFormat::Parquet),
+            _ => Err(format!("must be one of {}", Self::NAMES.join(", "))),
+        }
+    }
 }
 
 /// A validated scenario.
