@@ -33,7 +33,14 @@ __all__ = [
     "sim",
 ]
 
-RUN_FILES = ("scenario.toml", "trajectory.csv", "metrics.csv", "summary.json")
+RUN_FILES = (
+    "scenario.toml",
+    "trajectory.csv",
+    "metrics.csv",
+    "trajectory.parquet",
+    "metrics.parquet",
+    "summary.json",
+)
 
 
 class Run:
@@ -44,6 +51,9 @@ class Run:
     recorded ticks; columns: the controller's extra trajectory columns, [ticks, robots] each;
     metrics: dict of metrics.csv columns; summary: the summary.json dict (None for a run that
     never finished writing it); scenario: the run's resolved Scenario.
+
+    A run recorded with `--format parquet` (trajectory.parquet, metrics.parquet) gives the
+    same arrays, read by the native module (no pyarrow needed); `format` says which it was.
     """
 
     def __init__(self, source: str | os.PathLike, _owned_tmp: str | None = None):
@@ -60,6 +70,7 @@ class Run:
             json.loads(d["summary_json"]) if d["summary_json"] is not None else None
         )
         self._scenario_toml: str | None = d["scenario_toml"]
+        self.format: str = d["format"]
         if _owned_tmp is not None:
             # a run of swarmseg.sim() without out=: its directory lives as long as the Run
             self._finalizer = weakref.finalize(self, shutil.rmtree, _owned_tmp, True)
@@ -78,7 +89,7 @@ class Run:
         return self._source
 
     def metrics_frame(self):
-        """metrics.csv as a pandas DataFrame (needs pandas)."""
+        """metrics.csv (or metrics.parquet) as a pandas DataFrame (needs pandas)."""
         try:
             import pandas as pd
         except ImportError as e:  # pragma: no cover - depends on the environment
@@ -86,15 +97,19 @@ class Run:
         return pd.DataFrame(self.metrics)
 
     def save(self, dir: str | os.PathLike, force: bool = False) -> Path:
-        """Write a normal run directory (scenario.toml, trajectory.csv, metrics.csv,
-        summary.json) that `swarmseg report DIR` draws; refuses a directory holding a run
-        unless force."""
+        """Write a normal run directory (scenario.toml, trajectory.csv, metrics.csv — or their
+        .parquet twins —, summary.json) that `swarmseg report DIR` draws; refuses a directory
+        holding a run unless force."""
         dst = Path(dir)
         if dst.resolve() == self._source.resolve():
             return dst
-        if any((dst / f).exists() for f in ("summary.json", "scenario.toml", "trajectory.csv")) and not force:
+        held = ("summary.json", "scenario.toml", "trajectory.csv", "trajectory.parquet")
+        if any((dst / f).exists() for f in held) and not force:
             raise FileExistsError(f"run directory {dst} already holds a run (pass force=True to overwrite it)")
         dst.mkdir(parents=True, exist_ok=True)
+        for f in RUN_FILES:
+            if force and (dst / f).exists() and not (self._source / f).exists():
+                (dst / f).unlink()  # a run of the other format was there
         for f in RUN_FILES:
             src = self._source / f
             if src.exists():
@@ -120,15 +135,20 @@ def sim(
     record_every: int | None = None,
     out: str | os.PathLike | None = None,
     force: bool = False,
+    format: str | None = None,
 ) -> Run:
     """Run a scenario to its end, bit for bit as `swarmseg sim` (same engine, same files), with
-    the GIL released. `steps` and `record_every` override the scenario's as the command line's
-    --steps and --record-every do. Without `out` the run directory is a temporary one that
-    lives as long as the returned Run (Run.save copies it)."""
+    the GIL released. `steps`, `record_every` and `format` ("csv" or "parquet") override the
+    scenario's as the command line's --steps, --record-every and --format do. Without `out`
+    the run directory is a temporary one that lives as long as the returned Run (Run.save
+    copies it)."""
     if scenario is None:
         scenario = Scenario()
     elif not isinstance(scenario, Scenario):
         scenario = Scenario(str(scenario))
+    if format is not None:
+        scenario = scenario.copy()
+        scenario.set("record.format", format)
     if out is not None:
         _native.sim_to_dir(scenario, str(out), steps, record_every, force)
         return Run(out)

@@ -476,34 +476,64 @@ fn read_csv(path: &Path) -> PyResult<(Vec<String>, Vec<Vec<f64>>)> {
     Ok((header, cols))
 }
 
+/// A parquet table of numbers (`trajectory.parquet`, `metrics.parquet`): header and columns,
+/// every value as f64, as [`read_csv`] gives them.
+fn read_parquet(path: &Path) -> PyResult<(Vec<String>, Vec<Vec<f64>>)> {
+    let err = |e: swarmseg_world::columnar::ReadError| PyValueError::new_err(e.to_string());
+    let r = swarmseg_world::columnar::TableReader::open(path).map_err(err)?;
+    let header = r.columns().to_vec();
+    let mut cols = Vec::with_capacity(header.len());
+    for c in 0..header.len() {
+        let mut v = Vec::with_capacity(r.rows() as usize);
+        for g in 0..r.row_groups() {
+            v.extend(r.read_f64(g, c).map_err(err)?);
+        }
+        cols.push(v);
+    }
+    Ok((header, cols))
+}
+
 /// Everything of a run directory as numpy arrays and texts (the `Run` class of
-/// python/swarmseg builds on it).
+/// python/swarmseg builds on it). The tables are `trajectory.csv` and `metrics.csv`, or
+/// `trajectory.parquet` and `metrics.parquet` of a run recorded with `--format parquet`.
 #[pyfunction]
 fn read_run<'py>(py: Python<'py>, dir: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let tp = dir.join("trajectory.csv");
+    let csv = dir.join("trajectory.csv");
+    let parquet = !csv.exists() && dir.join("trajectory.parquet").exists();
+    let (tp, mp) = if parquet {
+        (dir.join("trajectory.parquet"), dir.join("metrics.parquet"))
+    } else {
+        (csv, dir.join("metrics.csv"))
+    };
     if !tp.exists() {
         return Err(pyo3::exceptions::PyFileNotFoundError::new_err(format!(
-            "{} is not a run directory: it has no trajectory.csv",
+            "{} is not a run directory: it has no trajectory.csv (nor trajectory.parquet)",
             dir.display()
         )));
     }
     let summary = std::fs::read_to_string(dir.join("summary.json")).ok();
     let scenario = std::fs::read_to_string(dir.join("scenario.toml")).ok();
+    let read = if parquet { read_parquet } else { read_csv };
     let (header, cols, mheader, mcols) = py.detach(|| -> PyResult<_> {
-        let (h, c) = read_csv(&tp)?;
-        let mp = dir.join("metrics.csv");
+        let (h, c) = read(&tp)?;
         let (mh, mc) = if mp.exists() {
-            read_csv(&mp)?
+            read(&mp)?
         } else {
             (Vec::new(), Vec::new())
         };
         Ok((h, c, mh, mc))
     })?;
+    // a CSV's errors name the line (the header is line 1), a parquet file's the row
+    let row_err = |row: Option<usize>, what: String| match (parquet, row) {
+        (false, row) => csv_err(&tp, row.map_or(1, |r| r + 2), what),
+        (true, None) => PyValueError::new_err(format!("{}: {what}", tp.display())),
+        (true, Some(r)) => PyValueError::new_err(format!("{}: row {r}: {what}", tp.display())),
+    };
     let col = |name: &str| -> PyResult<usize> {
         header
             .iter()
             .position(|h| h == name)
-            .ok_or_else(|| csv_err(&tp, 1, format!("no column `{name}`")))
+            .ok_or_else(|| row_err(None, format!("no column `{name}`")))
     };
     let (ct, ctime, cr, cg) = (col("tick")?, col("time")?, col("robot")?, col("group")?);
     let pos_cols = [col("x")?, col("y")?, col("z")?];
@@ -522,9 +552,8 @@ fn read_run<'py>(py: Python<'py>, dir: PathBuf) -> PyResult<Bound<'py, PyDict>> 
         let t = cols[ct][r] as i64;
         if ticks.last() != Some(&t) {
             if ticks.last().is_some_and(|&l| t < l) {
-                return Err(csv_err(
-                    &tp,
-                    r + 2,
+                return Err(row_err(
+                    Some(r),
                     format!("tick {t} after a later tick: rows must be in tick order"),
                 ));
             }
@@ -548,7 +577,7 @@ fn read_run<'py>(py: Python<'py>, dir: PathBuf) -> PyResult<Bound<'py, PyDict>> 
     for r in 0..rows {
         let robot = cols[cr][r];
         if !(robot >= 0.0 && robot.fract() == 0.0) {
-            return Err(csv_err(&tp, r + 2, format!("robot `{robot}` is not an id")));
+            return Err(row_err(Some(r), format!("robot `{robot}` is not an id")));
         }
         let at = frame[r] * n + robot as usize;
         for d in 0..3 {
@@ -595,6 +624,7 @@ fn read_run<'py>(py: Python<'py>, dir: PathBuf) -> PyResult<Bound<'py, PyDict>> 
     d.set_item("metrics", metrics)?;
     d.set_item("summary_json", summary)?;
     d.set_item("scenario_toml", scenario)?;
+    d.set_item("format", if parquet { "parquet" } else { "csv" })?;
     Ok(d)
 }
 
