@@ -12,8 +12,9 @@
 //! open.
 //!
 //! [`TableReader`] reads any flat table of numeric columns back (required or optional — a
-//! null reads as NaN —, INT32, INT64, FLOAT or DOUBLE), row group by row group, so that the
-//! same readers accept a file that pandas or polars rewrote.
+//! null reads as NaN —, INT32, INT64, FLOAT or DOUBLE; Snappy or uncompressed), row group by
+//! row group, so that the same readers accept a file that pandas rewrote (polars writes zstd
+//! unless told `compression="snappy"`; that codec is not compiled in: docs/benchmarks.md).
 
 use crate::WorldError;
 use parquet::basic::{Compression, Encoding, Repetition, Type as PhysicalType};
@@ -338,7 +339,7 @@ impl TableReader {
 
     /// Column `col` of row group `rg` as f64 (integers converted, nulls NaN).
     pub fn read_f64(&self, rg: usize, col: usize) -> Result<Vec<f64>, ReadError> {
-        let (g, n) = self.group(rg)?;
+        let (g, n) = self.group(rg, col)?;
         let r = g
             .get_column_reader(col)
             .map_err(|e| self.err(e.to_string()))?;
@@ -374,7 +375,7 @@ impl TableReader {
     /// Column `col` of row group `rg` as integers: an INT32 or INT64 column without nulls
     /// (ticks, robot ids, groups).
     pub fn read_i64(&self, rg: usize, col: usize) -> Result<Vec<i64>, ReadError> {
-        let (g, n) = self.group(rg)?;
+        let (g, n) = self.group(rg, col)?;
         let r = g
             .get_column_reader(col)
             .map_err(|e| self.err(e.to_string()))?;
@@ -407,11 +408,26 @@ impl TableReader {
             .collect()
     }
 
-    fn group(&self, rg: usize) -> Result<(Box<dyn RowGroupReader + '_>, usize), ReadError> {
+    /// Row group `rg` and its rows, once column `col` is known to be in a codec this build
+    /// reads.
+    fn group(
+        &self,
+        rg: usize,
+        col: usize,
+    ) -> Result<(Box<dyn RowGroupReader + '_>, usize), ReadError> {
         let g = self
             .reader
             .get_row_group(rg)
             .map_err(|e| self.err(e.to_string()))?;
+        let codec = g.metadata().column(col).compression();
+        if !matches!(codec, Compression::UNCOMPRESSED | Compression::SNAPPY) {
+            return Err(self.err(format!(
+                "column `{}` is compressed with {codec}; swarmseg reads Snappy (what it \
+                 writes, and pandas' default) or uncompressed parquet files: write it with \
+                 compression=\"snappy\"",
+                self.columns[col]
+            )));
+        }
         let n = g.metadata().num_rows().max(0) as usize;
         Ok((g, n))
     }
