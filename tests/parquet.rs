@@ -102,7 +102,7 @@ fn sim_format_parquet_holds_the_values_of_the_csvs() {
         ("abstraction", vec![&abstraction, "--steps", "150"], 1),
         ("faults", vec![&faults, "--steps", "3000"], 1),
     ];
-    assert!(15 * 4400 > ROW_GROUP_ROWS);
+    const { assert!(15 * 4400 > ROW_GROUP_ROWS) };
     for (name, args, row_groups) in cases {
         let csv = unique_dir(&format!("pq-csv-{name}"));
         let pq = unique_dir(&format!("pq-pq-{name}"));

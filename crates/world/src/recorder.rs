@@ -91,9 +91,10 @@ enum Tables {
         metrics: BufWriter<File>,
         line: String,
     },
+    /// Boxed: a writer is large, and there is one recorder per run.
     Parquet {
-        trajectory: TableWriter,
-        metrics: TableWriter,
+        trajectory: Box<TableWriter>,
+        metrics: Box<TableWriter>,
     },
 }
 
@@ -180,8 +181,8 @@ impl Recorder {
                 let mean: Vec<&str> = mean.iter().map(String::as_str).collect();
                 let ms = schema(METRICS_HEADER, &METRICS_KINDS, &mean);
                 Tables::Parquet {
-                    trajectory: TableWriter::create(&tp, "trajectory", &ts)?,
-                    metrics: TableWriter::create(&mp, "metrics", &ms)?,
+                    trajectory: Box::new(TableWriter::create(&tp, "trajectory", &ts)?),
+                    metrics: Box::new(TableWriter::create(&mp, "metrics", &ms)?),
                 }
             }
         };
