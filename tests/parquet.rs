@@ -273,3 +273,54 @@ fn force_replaces_a_run_of_the_other_format() {
     assert!(d.join("trajectory.csv").is_file() && d.join("metrics.csv").is_file());
     assert!(!d.join("trajectory.parquet").exists() && !d.join("metrics.parquet").exists());
 }
+
+/// Ctrl-C to a `run --format parquet`: the world closes both files (their footers written),
+/// the directory reads back and draws.
+#[test]
+fn sigint_to_a_parquet_run_leaves_readable_files() {
+    let rt = unique_dir("pq-int-rt");
+    let out = unique_dir("pq-int");
+    let mut child = cmd(
+        &rt,
+        &[
+            "run",
+            "-q",
+            "--no-viz",
+            "--out",
+            out.to_str().unwrap(),
+            "--steps",
+            "1000000",
+            "--record-every",
+            "20",
+            "--format",
+            "parquet",
+        ],
+    )
+    .stdout(std::process::Stdio::null())
+    .stderr(std::process::Stdio::null())
+    .spawn()
+    .unwrap();
+    // the world opens the recorder once every robot is connected: then let it tick a while
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !out.join("metrics.parquet").exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the run never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    kill(child.id(), libc::SIGINT);
+    let st = wait_with_watchdog(&mut child, 30);
+    assert_eq!(st.code(), Some(130));
+    let s = summary(&out);
+    assert_eq!(
+        (&s["interrupted"], &s["record_format"]),
+        (&true.into(), &"parquet".into())
+    );
+    let t = TableReader::open(&out.join("trajectory.parquet")).unwrap();
+    let m = TableReader::open(&out.join("metrics.parquet")).unwrap();
+    assert!(m.rows() > 1, "{} metrics rows", m.rows());
+    assert_eq!(t.rows(), 15 * m.rows());
+    report(&rt, &out);
+}

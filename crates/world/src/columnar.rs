@@ -177,9 +177,25 @@ impl TableWriter {
         Ok(())
     }
 
+    /// Write the buffered rows as a row group. After a failed write the file is given up (left
+    /// without its footer): nothing more is written to it, on drop neither.
     fn write_row_group(&mut self) -> Result<(), WorldError> {
-        let (Some(w), true) = (self.writer.as_mut(), self.rows > 0) else {
+        let r = self.try_write_row_group();
+        if r.is_err() {
+            self.writer = None;
+        }
+        r
+    }
+
+    fn try_write_row_group(&mut self) -> Result<(), WorldError> {
+        if self.rows == 0 {
             return Ok(());
+        }
+        let Some(w) = self.writer.as_mut() else {
+            return Err(WorldError::Write {
+                path: self.path.clone(),
+                error: std::io::Error::other("an earlier write to this file failed"),
+            });
         };
         let path = &self.path;
         let mut rg = w.next_row_group().map_err(write_err(path))?;
