@@ -175,23 +175,35 @@ fn report(rt: &Path, dir: &Path) {
 }
 
 /// `swarmseg report` of a parquet run draws what it draws of the CSV run of the same
-/// scenario: the same pictures, byte for byte.
+/// scenario: the same pictures, byte for byte. The default scenario (the `radius` column: the
+/// circles) and the Sec. 3.3 estimator (the `est_*` columns: the estimated discs).
 #[test]
 fn report_of_a_parquet_run_draws_the_pictures_of_the_csv_run() {
     let rt = unique_dir("pq-report-rt");
-    let csv = unique_dir("pq-report-csv");
-    let pq = unique_dir("pq-report-pq");
-    let args = ["--steps", "600"];
-    sim(&rt, &csv, &args);
-    sim(&rt, &pq, &[&args[..], &["--format", "parquet"]].concat());
-    report(&rt, &csv);
-    report(&rt, &pq);
-    for f in ["snapshot.svg", "snapshot.png", "strip.png", "metrics.png"] {
-        let a = std::fs::read(csv.join(f)).unwrap();
-        let b = std::fs::read(pq.join(f)).unwrap();
-        assert!(a == b, "{f} of the csv and the parquet run differ");
+    let estimator = example("estimator-fig-5-11.toml");
+    for (name, args) in [
+        ("default", vec!["--steps", "600"]),
+        ("estimator", vec![&estimator[..], "--steps", "300"]),
+    ] {
+        let csv = unique_dir(&format!("pq-report-csv-{name}"));
+        let pq = unique_dir(&format!("pq-report-pq-{name}"));
+        sim(&rt, &csv, &args);
+        sim(&rt, &pq, &[&args[..], &["--format", "parquet"]].concat());
+        report(&rt, &csv);
+        report(&rt, &pq);
+        for f in [
+            "snapshot.svg",
+            "snapshot.png",
+            "strip.png",
+            "metrics.png",
+            "animation.gif",
+        ] {
+            let a = std::fs::read(csv.join(f)).unwrap();
+            let b = std::fs::read(pq.join(f)).unwrap();
+            assert!(a == b, "{name}: {f} of the csv and the parquet run differ");
+        }
+        assert!(pq.join("report.html").is_file());
     }
-    assert!(pq.join("report.html").is_file() && pq.join("animation.gif").is_file());
 }
 
 /// A parquet file cut short (a world killed before its end leaves no footer) is a clear
