@@ -6,11 +6,23 @@
 # machine's drift hits them alike.
 #
 #   scripts/bench-multihost.sh [ROBOTS=100] [TICKS=2000] [REPS=3]
+#   scripts/bench-multihost.sh drop [ROBOTS=10] [RATE=50]
+#       real time over two daemons, the world's link to h1 dropped (iptables DROP) from 2 s
+#       to 4 s of a 10 s run: late actions and round trips per host, from summary.json
 set -euo pipefail
 cd "$(dirname "$0")/.."
+DROP=0
+if [ "${1:-}" = drop ]; then
+  DROP=1
+  shift
+fi
 N=${1:-100}
 TICKS=${2:-2000}
 REPS=${3:-3}
+if [ $DROP = 1 ]; then
+  N=${1:-10}
+  RATE=${2:-50}
+fi
 cargo build --release -q -p swarmseg -p swarmseg-host
 B=$PWD/target/release
 TAG=bm$$
@@ -51,6 +63,32 @@ run() { # name, extra flags...
     --groups "$GROUPS_ARG" --steps "$TICKS" --record-every 100 --out "$out" "$@" >/dev/null
   python3 -c "import json,sys; s=json.load(open('$out/summary.json')); print(f\"{s['ticks_per_second']:.0f}\")"
 }
+if [ $DROP = 1 ]; then
+  out=$WORK/drop
+  TICKS=$(python3 -c "print(int(10 * $RATE))")
+  ip netns exec "$W" env SWARMSEG_RUNTIME_DIR="$WORK/world" "$B/swarmseg" run -q --no-viz \
+    --groups "$GROUPS_ARG" --steps "$TICKS" --out "$out" --mode realtime --rate "$RATE" \
+    --hosts h1:$((N / 2)),h2:$((N - N / 2)) --zenoh-connect "$CONNECT" >/dev/null &
+  RUN=$!
+  sleep 2.5 # ~0.5 s of start-up, then 2 s of ticks
+  ip netns exec "$W" iptables -A OUTPUT -o v1 -j DROP
+  sleep 2
+  ip netns exec "$W" iptables -D OUTPUT -o v1 -j DROP
+  wait $RUN
+  python3 - "$out/summary.json" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1])); rt = s["runtime"]
+print(f"{s['ticks_run']} ticks at {rt['rate_hz']} Hz; late fraction {rt['late_fraction']:.3f}; "
+      f"lateness p50 {rt['lateness_ms_p50']:.2f} ms, p99 {rt['lateness_ms_p99']:.1f} ms; "
+      f"lost hosts {rt.get('lost_hosts', [])}")
+for h in rt["hosts"]:
+    n = len(h["robots"])
+    print(f"  {h['name']}: {n} robots, late {h['late_actions']} "
+          f"({h['late_actions'] / (n * s['ticks_run']):.3f}), round trip p50 "
+          f"{h['round_trip_ms_p50']:.2f} ms p99 {h['round_trip_ms_p99']:.1f} ms")
+PY
+  exit 0
+fi
 printf "robots %s, %s lockstep ticks, %s reps; ticks/s\n" "$N" "$TICKS" "$REPS"
 printf "%-28s %s\n" configuration "ticks/s per rep"
 declare -A R
