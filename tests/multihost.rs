@@ -304,10 +304,9 @@ fn assert_clean(id: &str, daemons: &[&Daemon], pids: &[u32], within: Duration) {
             .collect();
         let mut files = swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_"));
         for d in daemons {
-            files.extend(swarmseg_ipc::services::files_with_prefix(&format!(
-                "sh_{}_{id}_",
-                d.name
-            )));
+            files.extend(swarmseg_ipc::services::files_with_prefix(
+                &swarmseg_ipc::registry::RunInfo::host_prefix(&d.name, id),
+            ));
         }
         if alive.is_empty() && files.is_empty() {
             return;
@@ -337,6 +336,8 @@ fn thirty_robots_over_three_hosts_in_lockstep_equal_sim_bit_for_bit() {
         "--record-every",
         "1",
     ];
+    // a loaded box must not make an action late (lockstep waits for it, then holds it)
+    let timeout = ["--robot-timeout", "30"];
     let connect = net.connect_all();
     let mut args = vec![
         "-q",
@@ -351,6 +352,7 @@ fn thirty_robots_over_three_hosts_in_lockstep_equal_sim_bit_for_bit() {
         &connect,
     ];
     args.extend_from_slice(&common);
+    args.extend_from_slice(&timeout);
     let (st, err) = run_to_end(launcher(&net, &base, &args), 300);
     assert!(st.success(), "multi-host run failed: {err}");
     let sim_out = base.join("sim");
@@ -436,8 +438,14 @@ fn a_host_killed_mid_run_fails_its_robots_at_one_tick_and_leaves_nothing() {
     let victim_robots: Vec<u32> = (0..15).filter(|r| r % 3 == 1).collect();
     let h2_dir = daemons[1].dir.clone();
     let h2_pid = daemons[1].pid();
+    // one of h2's robots is stopped: it cannot leave by itself, the janitor must kill it
+    let stuck = pids_of_run(&id, "--robot 4");
+    assert_eq!(stuck.len(), 1, "{stuck:?}");
+    // SAFETY: a robot process of this test's run.
+    unsafe { libc::kill(stuck[0] as i32, libc::SIGSTOP) };
+    let janitor = pids_of_cmd(&format!("janitor --daemon-pid {h2_pid}"));
+    assert_eq!(janitor.len(), 1, "h2's janitor: {janitor:?}");
     daemons[1].kill9();
-    assert!(!swarmseg_ipc::pid_alive(h2_pid));
     let st = wait_with_watchdog(&mut child, 300);
     assert!(st.success(), "{st}");
     let s = json(&out.join("summary.json"));
@@ -460,12 +468,19 @@ fn a_host_killed_mid_run_fails_its_robots_at_one_tick_and_leaves_nothing() {
     let refs: Vec<&Daemon> = daemons.iter().collect();
     assert_clean(&id, &refs, &remote_pids(&hosts), Duration::from_secs(10));
     assert!(
-        std::fs::read_dir(h2_dir.join("runs"))
-            .map(|d| d.count())
-            .unwrap_or(0)
-            <= 1,
-        "h2's scratch"
+        !swarmseg_ipc::pid_alive(stuck[0]),
+        "the stopped robot of h2 was not killed"
     );
+    let t = Instant::now();
+    while swarmseg_ipc::pid_alive(janitor[0]) {
+        assert!(
+            t.elapsed() < Duration::from_secs(10),
+            "h2's janitor did not exit"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let left = std::fs::read_dir(h2_dir.join("runs")).map_or(0, |d| d.count());
+    assert_eq!(left, 0, "h2's scratch of the run is left");
 }
 
 #[test]
@@ -570,5 +585,208 @@ fn a_missing_host_stops_the_run_before_tick_0_with_its_name() {
     assert!(!st.success());
     assert!(err.contains("[\"nowhere\"]"), "{err}");
     assert!(err.contains("--hosts-timeout"), "{err}");
+    assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
+}
+
+/// Pids of processes whose command line contains `text`.
+fn pids_of_cmd(text: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmdline
+            .split(|b| *b == 0)
+            .map(|s| String::from_utf8_lossy(s).into_owned())
+            .collect();
+        if args.join(" ").contains(text) && swarmseg_ipc::pid_alive(pid) {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+/// Pids of processes whose command line has `--run ID` and `extra` (processes of this test's
+/// run only: ids are unique).
+fn pids_of_run(run_id: &str, extra: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmdline
+            .split(|b| *b == 0)
+            .map(|s| String::from_utf8_lossy(s).into_owned())
+            .collect();
+        let has_run = args.windows(2).any(|w| w[0] == "--run" && w[1] == run_id);
+        if has_run && args.join(" ").contains(extra) && swarmseg_ipc::pid_alive(pid) {
+            out.push(pid);
+        }
+    }
+    out
+}
+
+#[test]
+fn communication_rounds_cross_hosts_bit_for_bit() {
+    // the Sec. 3.3 estimators: 137 consensus rounds per tick, each a batch each way
+    let Some(net) = Net::new(2) else { return };
+    let base = tmp_dir("mh-rounds");
+    let _daemons: Vec<Daemon> = (1..=2).map(|k| Daemon::start(&net, k, &base)).collect();
+    let scenario =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/estimator-fig-5-11.toml");
+    let out = base.join("run");
+    let id = unique("rounds");
+    let connect = net.connect_all();
+    let sc = scenario.to_str().unwrap();
+    let args = [
+        sc,
+        "-q",
+        "--no-viz",
+        "--out",
+        out.to_str().unwrap(),
+        "--run-id",
+        &id,
+        "--hosts",
+        "h1,h2",
+        "--zenoh-connect",
+        &connect,
+        "--steps",
+        "12",
+        "--record-every",
+        "1",
+    ];
+    let (st, err) = run_to_end(launcher(&net, &base, &args), 300);
+    assert!(st.success(), "{err}");
+    let sim_out = base.join("sim");
+    let sim_st = Command::new(sibling("swarmseg"))
+        .args([
+            "sim",
+            sc,
+            "-q",
+            "--no-viz",
+            "--steps",
+            "12",
+            "--record-every",
+            "1",
+        ])
+        .arg("--out")
+        .arg(&sim_out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(sim_st.success());
+    let a = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let b = std::fs::read_to_string(sim_out.join("trajectory.csv")).unwrap();
+    assert!(a.lines().count() > 12);
+    assert!(
+        a == b,
+        "the estimator's rounds across hosts differ from sim"
+    );
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["rounds_per_tick"], 137);
+    assert_eq!(s["runtime"]["late_actions"], 0);
+}
+
+#[test]
+fn a_remote_robot_process_that_dies_fails_like_a_local_one() {
+    let Some(net) = Net::new(1) else { return };
+    let base = tmp_dir("mh-robot");
+    let d = Daemon::start(&net, 1, &base);
+    let out = base.join("run");
+    let id = unique("rdie");
+    let connect = net.connect_all();
+    let args = [
+        "-q",
+        "--no-viz",
+        "--out",
+        out.to_str().unwrap(),
+        "--run-id",
+        &id,
+        "--hosts",
+        "h1:5",
+        "--zenoh-connect",
+        &connect,
+        "--steps",
+        "3000",
+        "--record-every",
+        "20",
+    ];
+    let mut c = launcher(&net, &base, &args);
+    c.stderr(Stdio::null());
+    let mut child = c.spawn().unwrap();
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 2000 {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // robot 3 runs on h1 (robots 0–4 there): the daemon spawned it
+    let victims = pids_of_run(&id, "--robot 3");
+    assert_eq!(victims.len(), 1, "{victims:?}");
+    // SAFETY: a robot process of this test's run (its daemon is this test's child).
+    unsafe { libc::kill(victims[0] as i32, libc::SIGKILL) };
+    let st = wait_with_watchdog(&mut child, 300);
+    assert!(st.success(), "{st}");
+    let s = json(&out.join("summary.json"));
+    let failed = s["failed_robots"].as_array().unwrap();
+    assert_eq!(failed.len(), 1, "{s}");
+    assert_eq!(failed[0]["robot"], 3);
+    assert_eq!(s["ticks_run"], 3000);
+    // one robot, not its host: no lost host is named
+    assert!(s["runtime"]["lost_hosts"].is_null(), "{s}");
+    let hosts = json(&out.join("hosts.json"));
+    assert!(
+        hosts["hosts"][0]["lost"].is_null(),
+        "the host itself was not lost"
+    );
+    assert_clean(&id, &[&d], &remote_pids(&hosts), Duration::from_secs(10));
+}
+
+#[test]
+fn a_host_of_another_protocol_is_refused_naming_both_versions() {
+    // no namespaces needed: a zenoh session of this test plays a host of protocol 5
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let old = swarmseg_net::open(&swarmseg_net::Endpoints::peer(vec![], vec![ep.clone()])).unwrap();
+    use swarmseg_net::zenoh::Wait;
+    let _token = old
+        .liveliness()
+        .declare_token(swarmseg_net::keys::host_token("old", 5, 2))
+        .wait()
+        .unwrap();
+    let base = tmp_dir("mh-proto");
+    let id = unique("proto");
+    let out = base.join("run");
+    let mut c = Command::new(sibling("swarmseg"));
+    c.args(["run", "-q", "--no-viz", "--run-id", &id, "--hosts", "old"])
+        .args(["--zenoh-connect", &ep, "--hosts-timeout", "5", "--out"])
+        .arg(&out)
+        .env("SWARMSEG_RUNTIME_DIR", base.join("world"))
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    let (st, err) = run_to_end(c, 120);
+    assert!(!st.success());
+    assert!(
+        err.contains("host old speaks swarmseg protocol 5")
+            && err.contains(&format!(
+                "this run {}",
+                swarmseg_ipc::wire::PROTOCOL_VERSION
+            )),
+        "{err}"
+    );
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
 }

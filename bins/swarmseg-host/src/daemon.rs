@@ -20,7 +20,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_ipc::remote::{GatewayDown, GatewayUp};
-use swarmseg_ipc::wire::{self, Batch, Frame, Header, Hello, Kind, RobotsLost};
+use swarmseg_ipc::wire::{self, Batch, Frame, Header, Kind, RobotsLost};
 use swarmseg_net::keys;
 use swarmseg_net::zenoh::Wait;
 use swarmseg_net::zenoh::sample::SampleKind;
@@ -89,7 +89,7 @@ pub fn run(a: DaemonArgs) -> anyhow::Result<()> {
     }
     let interrupt = Interrupt::install().context("installing the signal handler")?;
     let mut janitor = Command::new(std::env::current_exe()?)
-        .arg("janitor")
+        .args(["janitor", "--daemon-pid", &std::process::id().to_string()])
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .process_group(0)
@@ -98,7 +98,7 @@ pub fn run(a: DaemonArgs) -> anyhow::Result<()> {
     let pipe = JanitorPipe(Arc::new(Mutex::new(
         janitor.stdin.take().context("janitor stdin")?,
     )));
-    let endpoints = a.zenoh.endpoints();
+    let endpoints = a.zenoh.endpoints()?;
     let session = swarmseg_net::open(&endpoints)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let _token = session
@@ -129,12 +129,28 @@ pub fn run(a: DaemonArgs) -> anyhow::Result<()> {
             Ok(None) => continue,
             Err(e) => bail!("the spawn queryable closed: {e}"),
         };
-        let req: Result<SpawnRequest, String> = q
-            .payload()
+        // the version first: a request of another version may not parse as this one's
+        let bytes = q.payload().map(|p| p.to_bytes().into_owned());
+        let protocol = bytes
+            .as_deref()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(b).ok())
+            .and_then(|v| v.get("protocol").and_then(|p| p.as_u64()));
+        if let Some(p) = protocol
+            && p != u64::from(wire::PROTOCOL_VERSION)
+        {
+            let msg = format!(
+                "host {} speaks swarmseg protocol {}, the run {p}: run the same swarmseg on \
+                 every machine",
+                a.name,
+                wire::PROTOCOL_VERSION
+            );
+            console::error(None, &msg);
+            let _ = q.reply_err(msg).wait();
+            continue;
+        }
+        let req: Result<SpawnRequest, String> = bytes
             .ok_or_else(|| "a spawn request without a payload".to_string())
-            .and_then(|p| {
-                serde_json::from_slice(&p.to_bytes()).map_err(|e| format!("spawn request: {e}"))
-            });
+            .and_then(|b| serde_json::from_slice(&b).map_err(|e| format!("spawn request: {e}")));
         let req = match req {
             Ok(r) => r,
             Err(e) => {
@@ -208,7 +224,7 @@ struct RunCtx {
 
 /// What the down thread forwarded: the robots whose answers the up side now waits for.
 enum Sent {
-    Tick(BTreeSet<u32>),
+    Tick { key: Key, robots: BTreeSet<u32> },
     Stop,
 }
 
@@ -216,15 +232,7 @@ fn stop_batch(tag: u64, robots: &[u32]) -> Batch {
     robots
         .iter()
         .map(|&r| Frame {
-            header: Header {
-                run: tag,
-                tick: u64::MAX,
-                seq: 0,
-                robot: r,
-                kind: Kind::Stop as u32,
-                body_len: 0,
-                round: 0,
-            },
+            header: own_header(tag, r, Kind::Stop, 0),
             body: Vec::new(),
         })
         .collect()
@@ -236,7 +244,7 @@ fn serve_run(
     req: SpawnRequest,
     query: swarmseg_net::zenoh::query::Query,
 ) -> anyhow::Result<()> {
-    let prefix = format!("sh_{}_{}_", ctx.host, req.run_id);
+    let prefix = RunInfo::host_prefix(&ctx.host, &req.run_id);
     let run_dir = ctx.rt_dir.join("runs").join(&req.run_id);
     let setup = || -> anyhow::Result<RunInfo> {
         std::fs::create_dir_all(&run_dir)?;
@@ -281,7 +289,7 @@ fn serve_with(
     // the world's batches, from zenoh's thread to the down thread
     let (down_tx, down_rx) = mpsc::channel::<Vec<u8>>();
     let tx = down_tx.clone();
-    let _down_sub = ctx
+    let down_sub = ctx
         .session
         .declare_subscriber(keys::down(&req.run_id, &ctx.host))
         .callback(move |s| {
@@ -292,18 +300,18 @@ fn serve_with(
     let up_pub = ctx
         .session
         .declare_publisher(keys::up(&req.run_id, &ctx.host))
+        .congestion_control(swarmseg_net::congestion(lockstep))
         .wait()
         .map_err(|e| anyhow!("declaring the host's publisher: {e}"))?;
-    // the uplink's token: when it goes, the run is over for this host
-    let (gone_tx, gone_rx) = mpsc::channel::<()>();
+    // the uplink's token: when it goes (or never shows), the run is over for this host
+    let (uplink_tx, uplink_rx) = mpsc::channel::<bool>();
     let _uplink_watch = ctx
         .session
         .liveliness()
         .declare_subscriber(keys::uplink(&req.run_id))
+        .history(true)
         .callback(move |s| {
-            if s.kind() == SampleKind::Delete {
-                let _ = gone_tx.send(());
-            }
+            let _ = uplink_tx.send(s.kind() == SampleKind::Put);
         })
         .wait()
         .map_err(|e| anyhow!("watching the uplink: {e}"))?;
@@ -321,81 +329,163 @@ fn serve_with(
     };
     if let Err(e) = ready {
         let _ = query.reply_err(format!("host {}: {e}", ctx.host)).wait();
+        drop(down_sub);
+        drop(down_tx);
         let _ = down.join();
         bail!("{e}");
     }
-    let mut up = GatewayUp::create(info)?;
-    let mut children: Vec<(u32, Child)> = Vec::new();
-    for &r in &req.robots {
-        let child = Command::new(&ctx.robot_bin)
-            .args(["--run", &req.run_id, "--robot", &r.to_string()])
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .process_group(0)
-            .spawn();
-        match child {
-            Ok(c) => {
-                ctx.janitor.add(c.id());
-                children.push((r, c));
-            }
-            Err(e) => {
-                let msg = format!(
-                    "host {}: spawning {}: {e}",
-                    ctx.host,
-                    ctx.robot_bin.display()
-                );
-                let _ = query.reply_err(msg.clone()).wait();
-                let _ = down_tx.send(encode_batch(&stop_batch(tag, &req.robots)));
-                reap(ctx, &mut children);
-                let _ = down.join();
-                bail!(msg);
+    let mut robots = Robots {
+        ctx,
+        children: Vec::new(),
+    };
+    let mut query = Some(query);
+    let result = (|| -> anyhow::Result<()> {
+        let mut up = GatewayUp::create(info)?;
+        for &r in &req.robots {
+            let child = Command::new(&ctx.robot_bin)
+                .args(["--run", &req.run_id, "--robot", &r.to_string()])
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .process_group(0)
+                .spawn()
+                .with_context(|| format!("spawning {}", ctx.robot_bin.display()))?;
+            ctx.janitor.add(child.id());
+            robots.children.push((r, child));
+        }
+        let reply = SpawnReply {
+            pids: robots.children.iter().map(|(r, c)| (*r, c.id())).collect(),
+            cores: ctx.cores,
+        };
+        let q = query.take().expect("answered once");
+        q.reply(q.key_expr().clone(), serde_json::to_vec(&reply)?)
+            .wait()
+            .map_err(|e| anyhow!("answering the spawn request: {e}"))?;
+        // the final reply goes when the query does: the uplink's request ends here
+        drop(q);
+        console::note(format_args!(
+            "host {}: run {} — robots {:?} spawned",
+            ctx.host, req.run_id, req.robots
+        ));
+        relay(
+            ctx,
+            req,
+            &mut up,
+            &mut robots,
+            &up_pub,
+            &sent_rx,
+            &uplink_rx,
+            &down_tx,
+        )
+    })();
+    if let Err(e) = &result {
+        // not answered yet: say why
+        if let Some(q) = query.take() {
+            let _ = q.reply_err(format!("host {}: {e:#}", ctx.host)).wait();
+        }
+        let _ = down_tx.send(encode_batch(&stop_batch(tag, &req.robots)));
+    }
+    robots.reap();
+    drop(down_sub);
+    drop(down_tx);
+    let _ = down.join();
+    console::note(format_args!(
+        "host {}: run {} over, robots reaped",
+        ctx.host, req.run_id
+    ));
+    result
+}
+
+/// This run's robot processes: reaped on every path out (a guard, so an error cannot leave
+/// one running: their "world", the daemon, would still be alive).
+struct Robots<'a> {
+    ctx: &'a RunCtx,
+    children: Vec<(u32, Child)>,
+}
+
+impl Robots<'_> {
+    /// Kill what still runs, reap everything, tell the janitor.
+    fn reap(&mut self) {
+        for (_, c) in self.children.iter_mut() {
+            if matches!(c.try_wait(), Ok(None)) {
+                cli::signal(c.id(), libc::SIGKILL);
             }
         }
+        for (_, mut c) in self.children.drain(..) {
+            let _ = c.wait();
+            self.ctx.janitor.remove(c.id());
+        }
     }
-    let reply = SpawnReply {
-        pids: children.iter().map(|(r, c)| (*r, c.id())).collect(),
-        cores: ctx.cores,
-    };
-    query
-        .reply(query.key_expr().clone(), serde_json::to_vec(&reply)?)
-        .wait()
-        .map_err(|e| anyhow!("answering the spawn request: {e}"))?;
-    // the final reply goes when the query does
-    drop(query);
-    console::note(format_args!(
-        "host {}: run {} — robots {:?} spawned",
-        ctx.host, req.run_id, req.robots
-    ));
+}
 
+impl Drop for Robots<'_> {
+    fn drop(&mut self) {
+        self.reap();
+    }
+}
+
+/// What one answer answers: (tick, round, is a communication round).
+type Key = (u64, u32, bool);
+
+fn key_of(h: &Header) -> Option<Key> {
+    match Kind::from_u32(h.kind)? {
+        Kind::Observation | Kind::Action => Some((h.tick, 0, false)),
+        Kind::RoundObservation | Kind::RoundAction => Some((h.tick, h.round, true)),
+        _ => None,
+    }
+}
+
+/// The up side of a run: the robots' answers gathered into one batch per tick (or round),
+/// sent when every robot that got an observation of it has answered (or, in lockstep, after
+/// the robot timeout; in real time after a short window, so one slow robot does not hold the
+/// others' answers past the world's deadline).
+#[allow(clippy::too_many_arguments)]
+fn relay(
+    ctx: &RunCtx,
+    req: &SpawnRequest,
+    up: &mut GatewayUp,
+    robots: &mut Robots<'_>,
+    up_pub: &swarmseg_net::zenoh::pubsub::Publisher<'_>,
+    sent_rx: &Receiver<Sent>,
+    uplink_rx: &Receiver<bool>,
+    down_tx: &Sender<Vec<u8>>,
+) -> anyhow::Result<()> {
+    let tag = wire::run_tag(&req.run_id);
     let put = |b: &Batch| -> anyhow::Result<()> {
         up_pub
             .put(encode_batch(b))
             .wait()
             .map_err(|e| anyhow!("sending a batch to the world: {e}"))
     };
-    let flush_wait = if lockstep {
+    let flush_wait = if req.mode == "lockstep" {
         Duration::from_secs_f64(req.robot_timeout)
     } else {
-        Duration::from_secs_f64(1.0 / req.rate)
+        Duration::from_secs_f64(1.0 / req.rate / 4.0).min(Duration::from_millis(5))
     };
+    let started = Instant::now();
+    let mut uplink_seen = false;
     let mut hellos: Batch = Vec::new();
     let mut said_hello: BTreeSet<u32> = BTreeSet::new();
     let mut hellos_sent = false;
+    let mut frames: Batch = Vec::new();
     let mut out: Batch = Vec::new();
+    let mut current: Option<Key> = None;
     let mut pending: BTreeSet<u32> = BTreeSet::new();
     let mut flush_at = Instant::now() + flush_wait;
     let mut stopping: Option<Instant> = None;
     let mut reported_dead: BTreeSet<u32> = BTreeSet::new();
     let mut last_child_check = Instant::now();
     loop {
-        // what went down before this drain is known before the answers to it are read
+        // the answers first, then what went down: every observation's record was sent before
+        // the observation, so the records of everything answered here are in by now
+        up.receive(|f| frames.push(f))?;
         while let Ok(s) = sent_rx.try_recv() {
             match s {
-                Sent::Tick(robots) => {
+                Sent::Tick { key, robots } => {
                     if !out.is_empty() {
                         put(&out)?;
                         out.clear();
                     }
+                    current = Some(key);
                     pending = robots;
                     flush_at = Instant::now() + flush_wait;
                 }
@@ -404,24 +494,29 @@ fn serve_with(
                 }
             }
         }
-        if stopping.is_none() && (gone_rx.try_recv().is_ok() || ctx.interrupt.is_set()) {
-            // the world side is gone (or this daemon is told to stop): stop the robots
-            let _ = down_tx.send(encode_batch(&stop_batch(tag, &req.robots)));
-            stopping = Some(Instant::now());
-        }
-        up.receive(|f| {
+        for f in frames.drain(..) {
             if f.header.kind == Kind::Hello as u32 {
-                if let Ok(h) = wire::decode::<Hello>(&f.body) {
-                    tracing::debug!("robot {} said hello (pid {})", f.header.robot, h.pid);
-                }
                 if said_hello.insert(f.header.robot) {
                     hellos.push(f);
                 }
-                return;
+                continue;
             }
-            pending.remove(&f.header.robot);
+            if key_of(&f.header).is_some() && key_of(&f.header) == current {
+                pending.remove(&f.header.robot);
+            }
             out.push(f);
-        })?;
+        }
+        let mut gone = ctx.interrupt.is_set();
+        while let Ok(up_now) = uplink_rx.try_recv() {
+            uplink_seen |= up_now;
+            gone |= !up_now;
+        }
+        // an uplink that never showed (it died before this host watched) ends the run too
+        gone |= !uplink_seen && started.elapsed() > Duration::from_secs(10);
+        if stopping.is_none() && gone {
+            let _ = down_tx.send(encode_batch(&stop_batch(tag, &req.robots)));
+            stopping = Some(Instant::now());
+        }
         if !hellos_sent && said_hello.len() == req.robots.len() {
             put(&hellos)?;
             hellos_sent = true;
@@ -433,7 +528,7 @@ fn serve_with(
         if last_child_check.elapsed() > Duration::from_millis(50) {
             last_child_check = Instant::now();
             let mut dead = Vec::new();
-            for (r, c) in children.iter_mut() {
+            for (r, c) in robots.children.iter_mut() {
                 if let Ok(Some(st)) = c.try_wait()
                     && stopping.is_none()
                     && reported_dead.insert(*r)
@@ -446,26 +541,19 @@ fn serve_with(
                 let lost = RobotsLost {
                     host: ctx.host.clone(),
                     robots: vec![r],
+                    whole_host: false,
                     reason: format!("robot process exited ({st})"),
                 };
                 let mut body = Vec::new();
                 wire::encode(&lost, &mut body);
                 put(&vec![Frame {
-                    header: Header {
-                        run: tag,
-                        tick: u64::MAX,
-                        seq: 0,
-                        robot: r,
-                        kind: Kind::RobotsLost as u32,
-                        body_len: body.len() as u32,
-                        round: 0,
-                    },
+                    header: own_header(tag, r, Kind::RobotsLost, body.len()),
                     body,
                 }])?;
             }
             if let Some(t) = stopping {
                 let mut running = 0;
-                for (_, c) in children.iter_mut() {
+                for (_, c) in robots.children.iter_mut() {
                     if matches!(c.try_wait(), Ok(None)) {
                         running += 1;
                     }
@@ -487,34 +575,26 @@ fn serve_with(
     if !out.is_empty() {
         let _ = put(&out);
     }
-    drop(up);
-    drop(down_tx);
-    reap(ctx, &mut children);
-    let _ = down.join();
-    console::note(format_args!(
-        "host {}: run {} over, robots reaped",
-        ctx.host, req.run_id
-    ));
     Ok(())
+}
+
+/// The header of a sample this host makes itself (a Stop for its robots, a lost robot).
+fn own_header(tag: u64, robot: u32, kind: Kind, body_len: usize) -> Header {
+    Header {
+        run: tag,
+        tick: u64::MAX,
+        seq: 0,
+        robot,
+        kind: kind as u32,
+        body_len: body_len as u32,
+        round: 0,
+    }
 }
 
 fn encode_batch(b: &Batch) -> Vec<u8> {
     let mut buf = Vec::new();
     wire::encode(b, &mut buf);
     buf
-}
-
-/// Kill what is still running (after the grace), reap everything, tell the janitor.
-fn reap(ctx: &RunCtx, children: &mut Vec<(u32, Child)>) {
-    for (_, c) in children.iter_mut() {
-        if matches!(c.try_wait(), Ok(None)) {
-            cli::signal(c.id(), libc::SIGKILL);
-        }
-    }
-    for (_, mut c) in children.drain(..) {
-        let _ = c.wait();
-        ctx.janitor.remove(c.id());
-    }
 }
 
 /// The down thread: the world's batches to the robots, each robot's observation on its own
@@ -548,15 +628,17 @@ fn down_thread(
             }
         };
         let stop = batch.iter().any(|f| f.header.kind == Kind::Stop as u32);
+        let key = batch.iter().find_map(|f| key_of(&f.header));
         let owed: BTreeSet<u32> = batch
             .iter()
-            .filter(|f| {
-                f.header.kind == Kind::Observation as u32
-                    || f.header.kind == Kind::RoundObservation as u32
-            })
+            .filter(|f| key_of(&f.header).is_some())
             .map(|f| f.header.robot)
             .collect();
-        let _ = sent.send(if stop { Sent::Stop } else { Sent::Tick(owed) });
+        let _ = match (stop, key) {
+            (true, _) => sent.send(Sent::Stop),
+            (false, Some(key)) => sent.send(Sent::Tick { key, robots: owed }),
+            (false, None) => Ok(()),
+        };
         if let Err(e) = link.update_connections().and_then(|_| link.forward(&batch)) {
             tracing::warn!("forwarding to the robots: {e}");
         }

@@ -10,7 +10,11 @@ use std::io::BufRead;
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args, Debug)]
-pub struct JanitorArgs {}
+pub struct JanitorArgs {
+    /// The daemon it serves (for logs and `ps`).
+    #[arg(long)]
+    pub daemon_pid: u32,
+}
 
 const GRACE: Duration = Duration::from_secs(3);
 
@@ -26,7 +30,7 @@ fn same_process_alive(pid: u32, start: u64) -> bool {
     swarmseg_ipc::pid_alive(pid) && start_time(pid) == Some(start)
 }
 
-pub fn run(_: JanitorArgs) -> anyhow::Result<()> {
+pub fn run(a: JanitorArgs) -> anyhow::Result<()> {
     // the terminal's Ctrl-C is the daemon's business: the janitor ends with the pipe
     // SAFETY: setting a signal disposition to SIG_IGN has no preconditions.
     unsafe {
@@ -62,10 +66,28 @@ pub fn run(_: JanitorArgs) -> anyhow::Result<()> {
     while pids.iter().any(|(&p, &s)| same_process_alive(p, s)) && t.elapsed() < GRACE {
         std::thread::sleep(Duration::from_millis(20));
     }
+    // the scratch of every dead run of this host (its scenario), then its shared memory
+    let dir = swarmseg_ipc::registry::runtime_dir();
+    let runs = dir.join("runs");
+    if let Ok(rd) = std::fs::read_dir(&dir) {
+        for e in rd.flatten() {
+            let p = e.path();
+            let Ok(text) = std::fs::read_to_string(&p) else {
+                continue;
+            };
+            if let Ok(info) = serde_json::from_str::<swarmseg_ipc::registry::RunInfo>(&text)
+                && !info.is_live()
+                && info.run_dir.starts_with(&runs)
+            {
+                let _ = std::fs::remove_dir_all(&info.run_dir);
+            }
+        }
+    }
     let report = swarmseg_ipc::registry::clean()?;
     if !report.dead_runs.is_empty() {
         tracing::info!(
-            "janitor: removed runs {:?} ({} files)",
+            "janitor of daemon {}: removed runs {:?} ({} files)",
+            a.daemon_pid,
             report.dead_runs,
             report.files_removed
         );

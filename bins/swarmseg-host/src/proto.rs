@@ -48,12 +48,21 @@ pub struct ZenohArgs {
 }
 
 impl ZenohArgs {
-    pub fn endpoints(&self) -> Endpoints {
-        Endpoints {
+    pub fn endpoints(&self) -> anyhow::Result<Endpoints> {
+        if self.lease_ms == 0 {
+            anyhow::bail!("--lease-ms = 0: must be > 0 ms");
+        }
+        if !matches!(self.zenoh_mode.as_str(), "peer" | "client") {
+            anyhow::bail!(
+                "--zenoh-mode {:?}: must be \"peer\" or \"client\"",
+                self.zenoh_mode
+            );
+        }
+        Ok(Endpoints {
             mode: self.zenoh_mode.clone(),
             connect: self.connect.clone(),
             listen: self.listen.clone(),
             lease_ms: Some(self.lease_ms),
-        }
+        })
     }
 }

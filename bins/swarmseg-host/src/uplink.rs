@@ -65,6 +65,9 @@ struct HostRecord {
     lost: Option<String>,
     /// The host's token came back after it was lost: refused for this run.
     refused_rejoin: bool,
+    /// Its robots' hellos went to the world.
+    #[serde(skip)]
+    ready: bool,
 }
 
 fn parse_assign(items: &[String]) -> anyhow::Result<Vec<(String, Vec<u32>)>> {
@@ -108,7 +111,7 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
             robot_host.insert(r, h);
         }
     }
-    let session = swarmseg_net::open(&a.zenoh.endpoints())?;
+    let session = swarmseg_net::open(&a.zenoh.endpoints()?)?;
     let _token = session
         .liveliness()
         .declare_token(keys::uplink(&a.run))
@@ -185,6 +188,7 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
         publishers.push(
             session
                 .declare_publisher(keys::down(&a.run, n))
+                .congestion_control(swarmseg_net::congestion(a.mode == "lockstep"))
                 .wait()
                 .map_err(|e| anyhow!("declaring the publisher to host {n}: {e}"))?,
         );
@@ -282,21 +286,39 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
             mode: a.mode.clone(),
             rate: a.rate,
         };
+        let asked = Instant::now();
         let replies = session
             .get(keys::spawn(n))
             .payload(serde_json::to_vec(&req)?)
             .timeout(Duration::from_secs(20))
             .wait()
             .map_err(|e| anyhow!("asking host {n} for robots: {e}"))?;
-        let reply = replies
-            .recv()
-            .map_err(|_| anyhow!("host {n} did not answer the spawn request within 20 s"))?;
-        let sample = reply.into_result().map_err(|e| {
-            anyhow!(
-                "host {n} refused the run: {}",
-                String::from_utf8_lossy(&e.payload().to_bytes())
-            )
-        })?;
+        // every answer, until the query ends: two daemons of one name would both answer
+        let (mut taken, mut refused) = (Vec::new(), Vec::new());
+        while let Ok(reply) = replies.recv() {
+            match reply.into_result() {
+                Ok(s) => taken.push(s),
+                Err(e) => {
+                    refused.push(String::from_utf8_lossy(&e.payload().to_bytes()).into_owned())
+                }
+            }
+        }
+        if taken.len() > 1 {
+            bail!(
+                "{} daemons answer to the host name {n}: give each machine its own --name",
+                taken.len()
+            );
+        }
+        let Some(sample) = taken.pop() else {
+            match refused.first() {
+                Some(why) => bail!("host {n} refused the run: {why}"),
+                None if asked.elapsed() < Duration::from_secs(19) => bail!(
+                    "host {n} has a token but no spawn queryable answered (is it a swarmseg \
+                     host daemon of this version?)"
+                ),
+                None => bail!("host {n} did not answer the spawn request within 20 s"),
+            }
+        };
         let r: SpawnReply = serde_json::from_slice(&sample.payload().to_bytes())
             .with_context(|| format!("host {n}'s spawn reply"))?;
         console::note(format_args!(
@@ -315,6 +337,7 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
             round_trips: 0,
             lost: None,
             refused_rejoin: false,
+            ready: false,
         });
     }
     for n in early_down {
@@ -353,23 +376,33 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
                     continue;
                 }
                 records[h].batches_up += 1;
-                let batch = match wire::decode::<Batch>(&bytes) {
+                let mut batch = match wire::decode::<Batch>(&bytes) {
                     Ok(b) => b,
                     Err(e) => {
                         tracing::warn!("an undecodable batch from host {}: {e}", records[h].name);
                         continue;
                     }
                 };
-                if let Some(f) = batch.iter().find(|f| {
-                    f.header.kind == Kind::Action as u32
-                        || f.header.kind == Kind::RoundAction as u32
-                }) && let Some(t) = sent_at
-                    .lock()
-                    .ok()
-                    .and_then(|mut m| m.remove(&(h, f.header.tick, f.header.round)))
-                {
-                    rtt[h].push(t.elapsed().as_secs_f64() * 1e3);
-                    records[h].round_trips += 1;
+                // a host speaks only for its own robots
+                batch.retain(|f| robot_host.get(&f.header.robot) == Some(&h));
+                records[h].ready |= batch.iter().any(|f| f.header.kind == Kind::Hello as u32);
+                // one round trip per (tick, round) answered in this batch
+                let mut keys: Vec<(u64, u32)> = batch
+                    .iter()
+                    .filter(|f| {
+                        f.header.kind == Kind::Action as u32
+                            || f.header.kind == Kind::RoundAction as u32
+                    })
+                    .map(|f| (f.header.tick, f.header.round))
+                    .collect();
+                keys.dedup();
+                if let Ok(mut m) = sent_at.lock() {
+                    for (tick, round) in keys {
+                        if let Some(t) = m.remove(&(h, tick, round)) {
+                            rtt[h].push(t.elapsed().as_secs_f64() * 1e3);
+                            records[h].round_trips += 1;
+                        }
+                    }
                 }
                 up.forward(&batch)?;
             }
@@ -379,6 +412,10 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
                 };
                 if records[h].lost.is_some() || stop_seen.load(Ordering::Relaxed) {
                     continue;
+                }
+                if !records[h].ready {
+                    // the world has no hello of its robots to fail: the run cannot start
+                    bail!("host {n} went before its robots were ready; the run cannot start");
                 }
                 let reason =
                     "its liveliness token went (the daemon exited, or its link's lease ran out)";
@@ -390,6 +427,7 @@ pub fn run(a: UplinkArgs) -> anyhow::Result<()> {
                 up.robots_lost(&RobotsLost {
                     host: n.clone(),
                     robots: records[h].robots.clone(),
+                    whole_host: true,
                     reason: reason.to_string(),
                 })?;
             }

@@ -76,6 +76,12 @@ pub struct RunCmd {
     /// Seconds to wait for every host of --hosts to announce itself.
     #[arg(long, default_value_t = 15.0, requires = "hosts")]
     pub hosts_timeout: f64,
+    /// peer (default) or client (through a zenohd router at --zenoh-connect).
+    #[arg(long, default_value = "peer", requires = "hosts")]
+    pub zenoh_mode: String,
+    /// Milliseconds of silence after which a host's link is declared gone (its robots fail).
+    #[arg(long, default_value_t = 5000, requires = "hosts")]
+    pub lease_ms: u64,
 }
 
 /// `--hosts NAME[:N],…` against the scenario's `n` robots: (host, its robot ids), in order.
@@ -95,17 +101,8 @@ pub fn assign_hosts(hosts: &[String], n: usize) -> Result<Vec<(String, Vec<u32>)
                 }
             },
         };
-        let well_formed = !name.is_empty()
-            && name.len() <= 64
-            && name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-        if !well_formed {
-            return Err(WorldError::invalid(
-                "--hosts",
-                h,
-                "host names are 1–64 letters, digits, '-' or '_'",
-            ));
+        if let Err(why) = swarmseg_ipc::registry::check_host_name(name) {
+            return Err(WorldError::invalid("--hosts", h, why));
         }
         if named.iter().any(|(m, _)| m == name) {
             return Err(WorldError::invalid("--hosts", h, "names a host twice"));
@@ -123,6 +120,16 @@ pub fn assign_hosts(hosts: &[String], n: usize) -> Result<Vec<(String, Vec<u32>)
     let mut out: Vec<(String, Vec<u32>)> =
         named.iter().map(|(n, _)| (n.clone(), Vec::new())).collect();
     if counted == 0 {
+        if named.len() > n {
+            return Err(WorldError::invalid(
+                "--hosts",
+                hosts.join(","),
+                format!(
+                    "names {} hosts for {n} robots: each host needs at least one",
+                    named.len()
+                ),
+            ));
+        }
         for r in 0..n {
             out[r % named.len()].1.push(r as u32);
         }
@@ -397,7 +404,62 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
                 WorldError::invalid("--hosts-timeout", a.hosts_timeout, "must be > 0 s").into(),
             );
         }
+        if a.zenoh_connect.is_empty() && a.zenoh_listen.is_empty() {
+            return Err(WorldError::invalid(
+                "--hosts",
+                a.hosts.join(","),
+                "needs --zenoh-connect (the hosts' --listen endpoints) or --zenoh-listen (for \
+                 hosts that --connect here): peers are not discovered by multicast",
+            )
+            .into());
+        }
+        if a.lease_ms == 0 {
+            return Err(WorldError::invalid("--lease-ms", 0, "must be > 0 ms").into());
+        }
+        if !matches!(a.zenoh_mode.as_str(), "peer" | "client") {
+            return Err(WorldError::invalid(
+                "--zenoh-mode",
+                &a.zenoh_mode,
+                "must be peer or client",
+            )
+            .into());
+        }
         let plan = assign_hosts(&a.hosts, scenario.groups.len())?;
+        let is_remote = |k: u32| plan.iter().any(|(_, ids)| ids.contains(&k));
+        // what this machine would spawn cannot run on another: say so rather than ignore it
+        if let Some(k) = a.malformed_from.filter(|&k| is_remote(k)) {
+            return Err(WorldError::invalid(
+                "--malformed-from",
+                k,
+                "must be a robot of this machine, not one of --hosts",
+            )
+            .into());
+        }
+        if a.robot_cmd.is_some() {
+            let runs = |k: u32| a.robot_cmd_robots.as_ref().is_none_or(|r| r.contains(&k));
+            if let Some(k) = (0..scenario.groups.len() as u32).find(|&k| runs(k) && is_remote(k)) {
+                return Err(WorldError::invalid(
+                    "--robot-cmd",
+                    a.robot_cmd.as_deref().unwrap_or(""),
+                    format!(
+                        "would run robot {k}, which --hosts puts on another machine (a host \
+                         runs swarmseg-robot or its own --robot-bin; use --robot-cmd-robots)"
+                    ),
+                )
+                .into());
+            }
+        }
+        if let Some(p) = &a.robot_bin
+            && (0..scenario.groups.len() as u32).all(is_remote)
+        {
+            return Err(WorldError::invalid(
+                "--robot-bin",
+                p.display(),
+                "applies to this machine's robots, and --hosts puts every robot elsewhere \
+                 (give it to the hosts: swarmseg host --robot-bin)",
+            )
+            .into());
+        }
         let mut args = vec![
             "--mode".to_string(),
             a.mode.as_str().to_string(),
@@ -419,6 +481,8 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
         for e in &a.zenoh_listen {
             args.push(format!("--listen={e}"));
         }
+        args.push(format!("--zenoh-mode={}", a.zenoh_mode));
+        args.push(format!("--lease-ms={}", a.lease_ms));
         remote.sort_unstable();
         Some(UplinkSpawn {
             bin: sibling_built("swarmseg-host", "swarmseg-host")?,

@@ -38,9 +38,31 @@ pub fn entry_path(run_id: &str) -> PathBuf {
     runtime_dir().join(format!("{run_id}.json"))
 }
 
+/// Is `name` usable as a host name of a multi-host run (letters, digits, `-`, `_`; one
+/// Zenoh key chunk, part of a file prefix)?
+pub fn check_host_name(name: &str) -> Result<(), String> {
+    if name.is_empty()
+        || name.len() > 64
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+    {
+        return Err(format!(
+            "host name {name:?}: must be 1–64 letters, digits, '-' or '_'"
+        ));
+    }
+    Ok(())
+}
+
 impl RunInfo {
     pub fn prefix_for(run_id: &str) -> String {
         format!("ss_{run_id}_")
+    }
+
+    /// The iceoryx2 prefix of run `run_id`'s robots on host `host` (docs/multihost.md): the
+    /// host name's length first, so two (host, run) pairs never give one prefix.
+    pub fn host_prefix(host: &str, run_id: &str) -> String {
+        format!("sh{}_{host}_{run_id}_", host.len())
     }
 
     pub fn write(&self) -> Result<(), IpcError> {

@@ -15,7 +15,7 @@ use crate::registry::RunInfo;
 use crate::services::{self, EVENT_ACTION, EVENT_STOP, EVENT_TICK, Event, PubSub};
 use crate::wire::{self, Batch, Frame, Header, Hello, Kind, RobotsLost};
 use crate::{IpcError, ice};
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -24,24 +24,8 @@ use iceoryx2::prelude::*;
 use std::collections::HashMap;
 use std::time::Duration;
 
-/// The longest single wait (callers loop to their own deadline and check their flags).
-const MAX_WAIT: Duration = Duration::from_millis(100);
-
 fn timed_wait(l: &Listener<ipc::Service>, timeout: Duration) -> Result<bool, IpcError> {
-    let mut any = false;
-    // see WorldLink::wait: a timeval under 1 µs would mean "forever"
-    let r = if timeout < Duration::from_millis(1) {
-        l.try_wait(|_| any = true)
-    } else {
-        l.timed_wait(|_| any = true, timeout.min(MAX_WAIT))
-    };
-    match r {
-        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(any),
-        Err(e) => Err(IpcError::Iceoryx {
-            what: "wait",
-            detail: format!("{e:?}"),
-        }),
-    }
+    services::timed_wait(l, timeout, "wait")
 }
 
 fn publish(

@@ -15,6 +15,38 @@ pub const EVENT_STOP: usize = 2;
 pub const EVENT_HELLO: usize = 1;
 pub const EVENT_ACTION: usize = 2;
 
+/// The longest single wait on a listener: callers loop to their own deadline, so an interrupt
+/// flag raised during a restarted system call is still seen.
+const MAX_WAIT: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// Wait on `l` for at most `timeout` (and at most [`MAX_WAIT`]); true if an event came.
+///
+/// iceoryx2 0.10 turns the timeout into a socket timeval truncated to whole microseconds, and
+/// a zero timeval means "wait forever": a deadline less than 1 µs away blocked the world for
+/// good once every robot had answered (the soak of issue 14 caught it). Under a millisecond
+/// this only looks.
+pub(crate) fn timed_wait(
+    l: &iceoryx2::port::listener::Listener<ipc::Service>,
+    timeout: std::time::Duration,
+    what: &'static str,
+) -> Result<bool, IpcError> {
+    use iceoryx2::port::listener::ListenerWaitError;
+    let mut any = false;
+    let result = if timeout < std::time::Duration::from_millis(1) {
+        l.try_wait(|_| any = true)
+    } else {
+        l.timed_wait(|_| any = true, timeout.min(MAX_WAIT))
+    };
+    match result {
+        // a signal (Ctrl-C) cut the wait short: the caller checks its flag
+        Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(any),
+        Err(e) => Err(IpcError::Iceoryx {
+            what,
+            detail: format!("{e:?}"),
+        }),
+    }
+}
+
 /// The iceoryx2 config of a run: its own prefix, so that its files and services are disjoint
 /// from every other run's, and the automatic dead-node scans off (they cost O(N²) at start-up
 /// and shutdown with hundreds of robot nodes; the world and `swarmseg clean` clean up

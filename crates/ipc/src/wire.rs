@@ -199,6 +199,8 @@ pub struct RobotsLost {
     /// The host's name (`swarmseg host --name`).
     pub host: String,
     pub robots: Vec<u32>,
+    /// The whole host is gone (its token went), not one robot process on it.
+    pub whole_host: bool,
     /// Why, for the log and `summary.json` (e.g. "liveliness token gone").
     pub reason: String,
 }

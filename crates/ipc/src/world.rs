@@ -9,7 +9,7 @@ use crate::wire::{
 };
 use crate::{IpcError, ice};
 use iceoryx2::identifiers::UniquePublisherId;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -245,9 +245,6 @@ impl Gate {
         Ok(())
     }
 }
-
-/// The longest single wait of the world for its robots (it loops to its deadline).
-const MAX_WAIT: Duration = Duration::from_millis(100);
 
 pub struct WorldLink {
     obs_pubs: Vec<Publisher<ipc::Service, [u8], Header>>,
@@ -532,28 +529,9 @@ impl WorldLink {
         Ok(())
     }
 
-    /// Block until a robot notifies (or `timeout`); true if something arrived.
+    /// Block until a robot notifies (or `timeout`, at most 100 ms); true if something arrived.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        let mut any = false;
-        // iceoryx2 0.10 turns the timeout into a socket timeval truncated to whole
-        // microseconds, and a zero timeval means "wait forever": a deadline less than 1 µs
-        // away blocked the world for good once every robot had answered (the soak of issue
-        // 14 caught it). Under a millisecond the world only looks; and no wait is longer than
-        // `MAX_WAIT`, so an interrupt flag raised during a restarted system call is still seen.
-        let result = if timeout < Duration::from_millis(1) {
-            self.done_listener.try_wait(|_| any = true)
-        } else {
-            self.done_listener
-                .timed_wait(|_| any = true, timeout.min(MAX_WAIT))
-        };
-        match result {
-            // a signal (Ctrl-C) cut the wait short: the caller checks its flag
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(any),
-            Err(e) => Err(IpcError::Iceoryx {
-                what: "wait for robots",
-                detail: format!("{e:?}"),
-            }),
-        }
+        services::timed_wait(&self.done_listener, timeout, "wait for robots")
     }
 
     /// Drain the action service: valid samples go to `f`, invalid ones are counted.
@@ -593,6 +571,8 @@ impl WorldLink {
     ) -> Result<Vec<u32>, IpcError> {
         let n = self.gate.robots as usize;
         let mut pids = vec![0u32; n];
+        // a bitmap, not pids[i] == 0: robots on other hosts say hello with pid 0
+        let mut said = vec![false; n];
         let mut ready = 0;
         let t0 = Instant::now();
         while ready < n {
@@ -608,7 +588,8 @@ impl WorldLink {
             self.wait(Duration::from_millis(50))?;
             let mut claims = Vec::new();
             self.receive(|inc| match inc {
-                Incoming::Hello { robot, pid } if pids[robot as usize] == 0 => {
+                Incoming::Hello { robot, pid } if !said[robot as usize] => {
+                    said[robot as usize] = true;
                     pids[robot as usize] = pid;
                     ready += 1;
                 }

@@ -72,6 +72,17 @@ pub fn config(e: &Endpoints) -> anyhow::Result<zenoh::Config> {
     Ok(c)
 }
 
+/// How a run's batches treat a full send queue: lockstep blocks (a lost batch would stall the
+/// tick and change the bits); real time drops (a late action is late either way, and a blocked
+/// put would hold every other host's batch too).
+pub fn congestion(lockstep: bool) -> zenoh::qos::CongestionControl {
+    if lockstep {
+        zenoh::qos::CongestionControl::Block
+    } else {
+        zenoh::qos::CongestionControl::Drop
+    }
+}
+
 /// Open a session on `e`.
 pub fn open(e: &Endpoints) -> anyhow::Result<zenoh::Session> {
     zenoh::open(config(e)?).wait().map_err(|err| {
@@ -126,20 +137,7 @@ pub mod keys {
     }
 }
 
-/// Is `name` usable as a host name (one key-expression chunk: letters, digits, `-`, `_`)?
-pub fn check_host_name(name: &str) -> Result<(), String> {
-    if name.is_empty()
-        || name.len() > 64
-        || !name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-    {
-        return Err(format!(
-            "host name {name:?}: must be 1–64 letters, digits, '-' or '_'"
-        ));
-    }
-    Ok(())
-}
+pub use swarmseg_ipc::registry::check_host_name;
 
 #[cfg(test)]
 mod tests {

@@ -351,22 +351,41 @@ impl WorldDriver {
                 .copied()
                 .filter(|&r| self.engine.alive()[r as usize])
                 .collect();
+            for &r in &robots {
+                self.engine.fail(r as usize, self.opts.failed_body);
+                self.got[r as usize] = true;
+            }
+            if !l.whole_host {
+                tracing::warn!(
+                    "robot {:?} on host {:?} died at tick {k} ({})",
+                    l.robots,
+                    l.host,
+                    l.reason
+                );
+                continue;
+            }
             tracing::warn!(
                 "host {:?} is gone at tick {k} ({}): robots {:?} fail",
                 l.host,
                 l.reason,
                 robots
             );
-            for &r in &robots {
-                self.engine.fail(r as usize, self.opts.failed_body);
-                self.got[r as usize] = true;
-            }
             self.lost_hosts.push(LostHostStats {
                 name: l.host,
                 tick: k,
                 robots,
                 reason: l.reason,
             });
+        }
+    }
+
+    /// A lost host's robots answer nothing: stop waiting for them (they fail at the next
+    /// [`WorldDriver::fail_lost_hosts`]).
+    fn mark_lost_answered(&mut self) {
+        for l in &self.link.lost {
+            for &r in &l.robots {
+                self.got[r as usize] = true;
+            }
         }
     }
 
@@ -415,6 +434,7 @@ impl WorldDriver {
         for r in 0..rounds {
             self.publish_observations(k, Some(r))?;
             loop {
+                self.mark_lost_answered();
                 let pending = self.got.iter().any(|g| !g);
                 let now = Instant::now();
                 if !pending || now >= deadline {
@@ -484,11 +504,7 @@ impl WorldDriver {
     /// the deadline passes.
     fn collect_actions(&mut self, k: u64, deadline: Instant) -> Result<(), RuntimeError> {
         loop {
-            for l in &self.link.lost {
-                for &r in &l.robots {
-                    self.got[r as usize] = true;
-                }
-            }
+            self.mark_lost_answered();
             let pending = self.got.iter().any(|g| !g);
             if self.opts.mode == Mode::Lockstep && !pending {
                 return Ok(());
