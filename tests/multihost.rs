@@ -174,6 +174,10 @@ struct Daemon {
 
 impl Daemon {
     fn start(net: &Net, k: usize, base: &Path) -> Self {
+        Self::start_with(net, k, base, &[])
+    }
+
+    fn start_with(net: &Net, k: usize, base: &Path, extra: &[&str]) -> Self {
         let name = format!("h{k}");
         let dir = base.join(&name);
         let mut child = net
@@ -183,6 +187,7 @@ impl Daemon {
             .arg(&dir)
             .arg("--robot-bin")
             .arg(sibling("swarmseg-robot"))
+            .args(extra)
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -789,4 +794,74 @@ fn a_host_of_another_protocol_is_refused_naming_both_versions() {
         "{err}"
     );
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
+}
+
+#[test]
+fn a_partition_longer_than_the_lease_loses_the_host_and_its_return_is_refused() {
+    let Some(net) = Net::new(2) else { return };
+    let base = tmp_dir("mh-part");
+    let daemons: Vec<Daemon> = (1..=2)
+        .map(|k| Daemon::start_with(&net, k, &base, &["--lease-ms", "1500"]))
+        .collect();
+    let out = base.join("run");
+    let id = unique("part");
+    let connect = net.connect_all();
+    let args = [
+        "-q",
+        "--no-viz",
+        "--out",
+        out.to_str().unwrap(),
+        "--run-id",
+        &id,
+        "--hosts",
+        "h1:5,h2:5",
+        "--zenoh-connect",
+        &connect,
+        "--lease-ms",
+        "1500",
+        "--mode",
+        "realtime",
+        "--rate",
+        "50",
+        "--steps",
+        "600",
+    ];
+    let mut c = launcher(&net, &base, &args);
+    c.stderr(Stdio::null());
+    let mut child = c.spawn().unwrap();
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 500 {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // h1 unreachable for 4 s, well past the 1.5 s lease, then reachable again
+    let ipt = |op: &str| {
+        sh(&[
+            "ip", "netns", "exec", &net.world, "iptables", op, "OUTPUT", "-o", "v1", "-j", "DROP",
+        ])
+    };
+    ipt("-A").expect("iptables in the world's namespace");
+    std::thread::sleep(Duration::from_secs(4));
+    ipt("-D").unwrap();
+    let st = wait_with_watchdog(&mut child, 120);
+    assert!(st.success(), "{st}");
+    let s = json(&out.join("summary.json"));
+    assert_eq!(s["ticks_run"], 600, "the run goes on: {s}");
+    let lost = &s["runtime"]["lost_hosts"];
+    assert_eq!(lost.as_array().map(Vec::len), Some(1), "{s}");
+    assert_eq!(lost[0]["name"], "h1");
+    let failed = s["failed_robots"].as_array().unwrap();
+    assert_eq!(failed.len(), 5, "{s}");
+    assert!(failed.iter().all(|f| f["robot"].as_u64().unwrap() < 5));
+    let hosts = json(&out.join("hosts.json"));
+    assert!(hosts["hosts"][0]["lost"].is_string());
+    assert!(hosts["hosts"][1]["lost"].is_null());
+    // the partitioned host stopped its robots when it lost the world side, and came back
+    // (its token returned): refused for this run
+    assert_eq!(hosts["hosts"][0]["refused_rejoin"], true, "{hosts}");
+    let refs: Vec<&Daemon> = daemons.iter().collect();
+    assert_clean(&id, &refs, &remote_pids(&hosts), Duration::from_secs(10));
 }
