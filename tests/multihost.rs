@@ -6,6 +6,10 @@
 //! `SWARMSEG_REQUIRE_NETNS=1` (as `.ci/run` sets), when it fails. Every child has a watchdog,
 //! every test its own namespaces, run ids and directories, so the tests run in parallel.
 
+#[path = "support/watchdog.rs"]
+mod watchdog;
+use watchdog::wait_with_watchdog;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -242,20 +246,14 @@ impl Drop for Daemon {
     }
 }
 
-fn wait_with_watchdog(child: &mut Child, secs: u64) -> ExitStatus {
-    let deadline = Instant::now() + Duration::from_secs(secs);
-    loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            return st;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!(
-                "watchdog: child {} still running after {secs} s",
-                child.id()
-            );
-        }
+/// The run in `out` is under way: its metrics file holds `bytes` (within 60 s).
+fn wait_started(out: &Path, bytes: u64) {
+    let t = Instant::now();
+    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < bytes {
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -432,14 +430,7 @@ fn a_host_killed_mid_run_fails_its_robots_at_one_tick_and_leaves_nothing() {
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
     // under way: metrics rows on disk
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 2000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "the run did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_started(&out, 2000);
     let victim_robots: Vec<u32> = (0..15).filter(|r| r % 3 == 1).collect();
     let h2_dir = daemons[1].dir.clone();
     let h2_pid = daemons[1].pid();
@@ -726,14 +717,7 @@ fn a_remote_robot_process_that_dies_fails_like_a_local_one() {
     let mut c = launcher(&net, &base, &args);
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 2000 {
-        assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "the run did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_started(&out, 2000);
     // robot 3 runs on h1 (robots 0–4 there): the daemon spawned it
     let victims = pids_of_run(&id, "--robot 3");
     assert_eq!(victims.len(), 1, "{victims:?}");
@@ -829,14 +813,7 @@ fn a_partition_longer_than_the_lease_loses_the_host_and_its_return_is_refused() 
     let mut c = launcher(&net, &base, &args);
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
-    let t = Instant::now();
-    while std::fs::metadata(out.join("metrics.csv")).map_or(0, |m| m.len()) < 500 {
-        assert!(
-            t.elapsed() < Duration::from_secs(60),
-            "the run did not start"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_started(&out, 500);
     // h1 unreachable for 4 s, well past the 1.5 s lease, then reachable again
     let ipt = |op: &str| {
         sh(&[

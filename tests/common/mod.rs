@@ -30,24 +30,9 @@ pub fn cmd(runtime: &Path, args: &[&str]) -> Command {
     c
 }
 
-/// Wait for `child` at most `secs`; on timeout kill it (by its pid) and panic.
-pub fn wait_with_watchdog(child: &mut Child, secs: u64) -> ExitStatus {
-    let deadline = Instant::now() + Duration::from_secs(secs);
-    loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            return st;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            panic!(
-                "watchdog: child {} still running after {secs} s",
-                child.id()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
+#[path = "../support/watchdog.rs"]
+mod watchdog;
+pub use watchdog::wait_with_watchdog;
 
 /// Run to completion under a watchdog; returns (status, stdout, stderr).
 pub fn run_ok(mut c: Command, secs: u64) -> (ExitStatus, String, String) {

@@ -203,17 +203,7 @@ impl GatewayDown {
         let (mut obs_pubs, mut wake) = (HashMap::new(), HashMap::new());
         for &r in robots {
             let s = services::observation_service(&node, r as usize)?;
-            obs_pubs.insert(
-                r,
-                ice!(
-                    s.publisher_builder()
-                        .initial_max_slice_len(4096)
-                        .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                        .max_loaned_samples(2)
-                        .create(),
-                    "observation publisher"
-                )?,
-            );
+            obs_pubs.insert(r, services::observation_publisher(&s)?);
             obs_s.push(s);
             let w = services::wake_service(&node, r as usize)?;
             wake.insert(r, ice!(w.notifier_builder().create(), "wake notifier")?);
@@ -280,13 +270,7 @@ impl GatewayUp {
         let n = info.robots as usize;
         let node = services::node(&info.prefix, "swarmseg-gateway-up")?;
         let actions = services::action_service(&node, n)?;
-        let act_sub = ice!(
-            actions
-                .subscriber_builder()
-                .buffer_size(4 * n + 16)
-                .create(),
-            "action subscriber"
-        )?;
+        let act_sub = services::action_subscriber(&actions, n)?;
         let done_s = services::done_service(&node, n)?;
         let done = ice!(done_s.listener_builder().create(), "done listener")?;
         services::restrict_to_owner(&info.prefix);

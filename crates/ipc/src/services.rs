@@ -122,6 +122,35 @@ pub fn observation_service(node: &Node<ipc::Service>, i: usize) -> Result<PubSub
     )
 }
 
+/// The world's (or a host gateway's) publisher on robot i's observation service.
+pub fn observation_publisher(
+    obs: &PubSub,
+) -> Result<iceoryx2::port::publisher::Publisher<ipc::Service, [u8], Header>, IpcError> {
+    ice!(
+        obs.publisher_builder()
+            .initial_max_slice_len(4096)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(2)
+            .create(),
+        "observation publisher"
+    )
+}
+
+/// The one subscriber of the action service (the world's, or a host gateway's), sized for `n`
+/// robots.
+pub fn action_subscriber(
+    actions: &PubSub,
+    n: usize,
+) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], Header>, IpcError> {
+    ice!(
+        actions
+            .subscriber_builder()
+            .buffer_size(4 * n + 16)
+            .create(),
+        "action subscriber"
+    )
+}
+
 /// The action service, sized for `n` robots (plus spare publishers for tools and bridges).
 pub fn action_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, IpcError> {
     ice!(

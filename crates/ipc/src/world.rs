@@ -286,24 +286,11 @@ impl WorldLink {
         let mut obs_pubs = Vec::with_capacity(n);
         for i in 0..n {
             let s = services::observation_service(&node, i)?;
-            obs_pubs.push(ice!(
-                s.publisher_builder()
-                    .initial_max_slice_len(4096)
-                    .allocation_strategy(AllocationStrategy::PowerOfTwo)
-                    .max_loaned_samples(2)
-                    .create(),
-                "observation publisher"
-            )?);
+            obs_pubs.push(services::observation_publisher(&s)?);
             obs_services.push(s);
         }
         let actions = services::action_service(&node, n)?;
-        let act_sub = ice!(
-            actions
-                .subscriber_builder()
-                .buffer_size(4 * n + 16)
-                .create(),
-            "action subscriber"
-        )?;
+        let act_sub = services::action_subscriber(&actions, n)?;
         let mut wake_services = Vec::with_capacity(n);
         let mut wake_notifiers = Vec::with_capacity(n);
         for i in 0..n {
