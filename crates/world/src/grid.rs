@@ -27,6 +27,8 @@ pub struct Grid {
     /// Positions in bucket order, next to `ids` (contiguous scans in `within`).
     pts: Vec<Vec3>,
     cursor: Vec<u32>,
+    /// Each robot's cell (the cell coordinates of `rebuild`, zeros for a robot left out).
+    cells: Vec<[i64; 3]>,
     /// Dense mode: origin cell and extent of the box, in cells.
     dense: Option<Dense>,
 }
@@ -54,9 +56,18 @@ impl Dense {
 /// and never separates two points closer than a cell, so no neighbour is lost. NaN maps to 0.
 const CELL_LIMIT: f64 = (1u64 << 60) as f64;
 
+/// ⌊x / cell⌋, clamped. Bit for bit `(x / cell).floor().clamp(..) as i64`, without the libm
+/// call in the usual case: below 2^52 in magnitude a truncating cast is exact, and stepping
+/// down one where it rounded up gives the floor (NaN and huge values take the `floor` path).
 #[inline]
 pub(crate) fn cell_coord(x: f64, cell: f64) -> i64 {
-    (x / cell).floor().clamp(-CELL_LIMIT, CELL_LIMIT) as i64
+    let v = x / cell;
+    if v.abs() < 4_503_599_627_370_496.0 {
+        let t = v as i64;
+        t - i64::from((t as f64) > v)
+    } else {
+        v.floor().clamp(-CELL_LIMIT, CELL_LIMIT) as i64
+    }
 }
 
 #[inline]
@@ -76,13 +87,19 @@ impl Grid {
         self.three_d = three_d;
         // the occupied box, in cells
         let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+        self.cells.clear();
         for (i, p) in positions.iter().enumerate() {
-            if include[i] {
-                let c = [
+            let c = if include[i] {
+                [
                     cell_coord(p.x, cell),
                     cell_coord(p.y, cell),
                     if three_d { cell_coord(p.z, cell) } else { 0 },
-                ];
+                ]
+            } else {
+                [0; 3]
+            };
+            self.cells.push(c);
+            if include[i] {
                 for k in 0..3 {
                     lo[k] = lo[k].min(c[k]);
                     hi[k] = hi[k].max(c[k]);
@@ -121,10 +138,9 @@ impl Grid {
         self.bucket_of.clear();
         self.start.clear();
         self.start.resize(buckets + 1, 0);
-        for (i, p) in positions.iter().enumerate() {
+        for i in 0..n {
             let b = if include[i] {
-                let cz = if three_d { cell_coord(p.z, cell) } else { 0 };
-                let (cx, cy) = (cell_coord(p.x, cell), cell_coord(p.y, cell));
+                let [cx, cy, cz] = self.cells[i];
                 match &self.dense {
                     Some(g) => g.bucket(cx, cy, cz),
                     None => hash_cell(cx, cy, cz, self.mask),
@@ -220,6 +236,126 @@ impl Grid {
     }
 }
 
+/// Every robot's range neighbours at once ([`Grid::neighbour_lists`]): robot i's list is what
+/// [`Grid::within`] gives for i (ascending ids). The buffers keep their capacity.
+#[derive(Debug, Default, Clone)]
+pub struct NeighbourLists {
+    /// start[i]..start[i + 1] is robot i's slice of `ids`.
+    start: Vec<u32>,
+    ids: Vec<u32>,
+    /// Scratch: the pairs found, each once, and the lists before the transpose that sorts them.
+    pairs: Vec<(u32, u32)>,
+    unsorted: Vec<u32>,
+    cursor: Vec<u32>,
+}
+
+impl NeighbourLists {
+    /// Robot i's neighbours, ascending ids.
+    #[inline]
+    pub fn of(&self, i: usize) -> &[u32] {
+        &self.ids[self.start[i] as usize..self.start[i + 1] as usize]
+    }
+}
+
+impl Grid {
+    /// Every indexed robot's neighbours within `radius` (≤ the cell) on the positions of the
+    /// last [`Grid::rebuild`], into `out`: robot i's list equals [`Grid::within`]'s for i; a
+    /// robot left out of the index gets an empty list. In a dense 2D grid each pair is found
+    /// once (a half stencil: the rest of the robot's own cell and the next cell of its row, one
+    /// contiguous scan, then the three cells of the next row, another) and the distance test
+    /// is symmetric bit for bit ((a − b)² = (b − a)²); the lists are then put in ascending order
+    /// by two counting passes (scatter by robot, then transpose), with no comparison sort.
+    /// Other grids ask [`Grid::within`] robot by robot.
+    pub fn neighbour_lists(&self, positions: &[Vec3], radius: f64, out: &mut NeighbourLists) {
+        let n = self.bucket_of.len();
+        out.start.clear();
+        out.start.resize(n + 1, 0);
+        out.ids.clear();
+        let g = match self.dense {
+            Some(g) if !self.three_d => g,
+            _ => {
+                let mut tmp = std::mem::take(&mut out.unsorted);
+                for i in 0..n {
+                    if self.bucket_of[i] != u32::MAX {
+                        self.within(positions, i, radius, &mut tmp);
+                        out.ids.extend_from_slice(&tmp);
+                    }
+                    out.start[i + 1] = out.ids.len() as u32;
+                }
+                out.unsorted = tmp;
+                return;
+            }
+        };
+        let r2 = radius * radius;
+        let (w, h) = (g.w as usize, g.h as usize);
+        out.pairs.clear();
+        for y in 0..h {
+            for x in 0..w {
+                let b = x + w * y;
+                let (s, e) = (self.start[b] as usize, self.start[b + 1] as usize);
+                // own cell after a, then the next cell of the row: one contiguous run
+                let end1 = if x + 1 < w {
+                    self.start[b + 2] as usize
+                } else {
+                    e
+                };
+                // the next row, cells x − 1 … x + 1 (clipped)
+                let (s2, e2) = if y + 1 < h {
+                    let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
+                    (
+                        self.start[xa + w * (y + 1)] as usize,
+                        self.start[xb + w * (y + 1) + 1] as usize,
+                    )
+                } else {
+                    (0, 0)
+                };
+                for a in s..e {
+                    let p = self.pts[a];
+                    let i = self.ids[a];
+                    for c in (a + 1..end1).chain(s2..e2) {
+                        let q = self.pts[c];
+                        let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                        if dx * dx + dy * dy + dz * dz <= r2 {
+                            out.pairs.push((i, self.ids[c]));
+                        }
+                    }
+                }
+            }
+        }
+        // counts per robot, then each pair into both lists (unsorted), then the transpose:
+        // walking senders s in ascending order and appending s to each of its neighbours'
+        // lists leaves every list ascending
+        for &(a, b) in &out.pairs {
+            out.start[a as usize + 1] += 1;
+            out.start[b as usize + 1] += 1;
+        }
+        for i in 0..n {
+            out.start[i + 1] += out.start[i];
+        }
+        let total = out.start[n] as usize;
+        out.unsorted.clear();
+        out.unsorted.resize(total, 0);
+        out.cursor.clear();
+        out.cursor.extend_from_slice(&out.start[..n]);
+        for &(a, b) in &out.pairs {
+            out.unsorted[out.cursor[a as usize] as usize] = b;
+            out.cursor[a as usize] += 1;
+            out.unsorted[out.cursor[b as usize] as usize] = a;
+            out.cursor[b as usize] += 1;
+        }
+        out.ids.resize(total, 0);
+        out.cursor.clear();
+        out.cursor.extend_from_slice(&out.start[..n]);
+        for s in 0..n {
+            for k in out.start[s] as usize..out.start[s + 1] as usize {
+                let r = out.unsorted[k] as usize;
+                out.ids[out.cursor[r] as usize] = s as u32;
+                out.cursor[r] += 1;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,10 +386,46 @@ mod tests {
     }
 
     #[test]
+    fn cell_coord_is_floor_bit_for_bit() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.5,
+            -0.5,
+            -1e-300,
+            4_503_599_627_370_495.5,
+            -4_503_599_627_370_495.5,
+            4_503_599_627_370_496.0,
+            -4_503_599_627_370_497.0,
+            1e19,
+            -1e19,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for _ in 0..10_000 {
+            xs.push(rng.random_range(-1e3..1e3));
+            xs.push(f64::from_bits(rng.random()));
+        }
+        for &x in &xs {
+            for cell in [1.0, 2.4, 5.0, 1e-308, 0.3] {
+                let want = (x / cell).floor().clamp(-CELL_LIMIT, CELL_LIMIT) as i64;
+                assert_eq!(cell_coord(x, cell), want, "x {x}, cell {cell}");
+            }
+        }
+    }
+
+    #[test]
     fn grid_matches_brute_force() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut grid = Grid::default();
         let mut out = Vec::new();
+        let mut lists = NeighbourLists::default();
         for three_d in [false, true] {
             for _ in 0..60 {
                 let n = rng.random_range(1..200);
@@ -280,7 +452,14 @@ mod tests {
                 let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
+                grid.neighbour_lists(&pos, r, &mut lists);
                 for i in 0..n {
+                    if include[i] {
+                        grid.within(&pos, i, r, &mut out);
+                        assert_eq!(lists.of(i), &out[..], "robot {i}");
+                    } else {
+                        assert!(lists.of(i).is_empty());
+                    }
                     grid.within(&pos, i, r, &mut out);
                     let brute: Vec<u32> = (0..n)
                         .filter(|&j| j != i && include[j] && (pos[j] - pos[i]).norm() <= r)

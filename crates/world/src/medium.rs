@@ -17,7 +17,7 @@
 //! does not depend on who evaluates it or in which order.
 
 use crate::faults::{Faults, draw};
-use crate::grid::Grid;
+use crate::grid::{Grid, NeighbourLists};
 use std::collections::{BTreeMap, HashMap};
 use swarmseg_control::{Action, Channel, Delivery, Inbox};
 use swarmseg_core::graph::Graph;
@@ -85,7 +85,8 @@ pub struct Medium<M> {
     heard: Vec<u32>,
     stamp: Vec<u64>,
     generation: u64,
-    scratch: Vec<u32>,
+    /// Range neighbour lists of the serial path ([`Grid::neighbour_lists`]).
+    lists: NeighbourLists,
     faults: Faults,
     seed: u64,
     pending: BTreeMap<u64, Vec<Pending<M>>>,
@@ -125,7 +126,7 @@ impl<M: Clone> Medium<M> {
             heard: vec![0; n],
             stamp: vec![0; n],
             generation: 0,
-            scratch: Vec::new(),
+            lists: NeighbourLists::default(),
             faults,
             seed,
             pending: BTreeMap::new(),
@@ -214,8 +215,13 @@ impl<M: Clone> Medium<M> {
         // lists are what the loop below would compute, in the same order)
         let ahead = used[Channel::Range.index()] && self.parallel.applies(n);
         let mut neighbours = std::mem::take(&mut self.neighbours);
+        let mut lists = std::mem::take(&mut self.lists);
         if ahead {
             neighbours.compute(&self.grid, positions, alive, self.comm_radius);
+        } else if used[Channel::Range.index()] {
+            // every receiver's list at once, each pair tested once (the same lists)
+            self.grid
+                .neighbour_lists(positions, self.comm_radius, &mut lists);
         }
         self.offsets[0] = 0;
         for i in 0..n {
@@ -230,13 +236,7 @@ impl<M: Clone> Medium<M> {
                     }
                     match ch {
                         Channel::Range => {
-                            let mut cand = std::mem::take(&mut self.scratch);
-                            let list: &[u32] = if ahead {
-                                neighbours.of(i)
-                            } else {
-                                self.grid.within(positions, i, self.comm_radius, &mut cand);
-                                &cand
-                            };
+                            let list: &[u32] = if ahead { neighbours.of(i) } else { lists.of(i) };
                             let mut reached = 0;
                             for &j in list {
                                 if self.slot[j as usize][c] != NO_MSG {
@@ -246,7 +246,6 @@ impl<M: Clone> Medium<M> {
                             }
                             let own = u64::from(self.slot[i][c] != NO_MSG);
                             t.dropped_range += range_senders - own - reached;
-                            self.scratch = cand;
                         }
                         Channel::Topology => {
                             if let Some(g) = self.topology.take() {
@@ -313,6 +312,7 @@ impl<M: Clone> Medium<M> {
             self.offsets[i + 1] = self.deliveries.len() as u32;
         }
         self.neighbours = neighbours;
+        self.lists = lists;
         t.delivered = self.deliveries.len() as u64;
         self.last = t;
         self.total += t;
