@@ -253,29 +253,57 @@ impl Radial {
 
     /// θ̄_i and its rate from the same-group neighbours in range (eq. 4.39). Returns (0, 0)
     /// without such a neighbour.
+    #[cfg(test)]
     fn neighbour_angle_error<'a>(
         &self,
         same_group: impl Iterator<Item = &'a RadialMsg>,
     ) -> (f64, f64) {
-        // θ̃_j = θ_j − θ_i wrapped into [0, 2π); Left = min θ̃, Right = max θ̃
-        let mut left: Option<(f64, f64)> = None;
-        let mut right: Option<(f64, f64)> = None;
+        let mut sides = Sides::default();
         for m in same_group {
-            let rel = (m.theta - self.theta).rem_euclid(TAU);
-            if rel == 0.0 {
-                continue; // coincident angle: neither left nor right
-            }
-            if left.is_none_or(|(a, _)| rel < a) {
-                left = Some((rel, m.theta_dot));
-            }
-            if right.is_none_or(|(a, _)| rel > a) {
-                right = Some((rel, m.theta_dot));
-            }
+            sides.add(self.theta, m);
         }
-        match (left, right) {
+        sides.error(self.theta_dot)
+    }
+}
+
+/// `x.rem_euclid(TAU)` bit for bit, without the `fmod` call when |x| < 2π (the usual case: an
+/// angle in [0, 2π] plus one tick's turn, or the difference of two such angles), where
+/// `x % TAU` is x exactly.
+#[inline]
+fn wrap_tau(x: f64) -> f64 {
+    let r = if x.abs() < TAU { x } else { x % TAU };
+    if r < 0.0 { r + TAU } else { r }
+}
+
+/// The nearest same-group neighbours on either side (eq. 4.39), gathered one message at a time:
+/// θ̃_j = θ_j − θ_i wrapped into [0, 2π); Left = min θ̃, Right = max θ̃.
+#[derive(Default)]
+struct Sides {
+    left: Option<(f64, f64)>,
+    right: Option<(f64, f64)>,
+}
+
+impl Sides {
+    #[inline]
+    fn add(&mut self, theta: f64, m: &RadialMsg) {
+        let rel = wrap_tau(m.theta - theta);
+        if rel == 0.0 {
+            return; // coincident angle: neither left nor right
+        }
+        if self.left.is_none_or(|(a, _)| rel < a) {
+            self.left = Some((rel, m.theta_dot));
+        }
+        if self.right.is_none_or(|(a, _)| rel > a) {
+            self.right = Some((rel, m.theta_dot));
+        }
+    }
+
+    /// θ̄_i and its rate; (0, 0) without a neighbour on both sides.
+    fn error(self, theta_dot: f64) -> (f64, f64) {
+        match (self.left, self.right) {
             (Some((l, l_dot)), Some((r, r_dot))) => {
                 let bar = (l + r - TAU) / 2.0; // (4.39)
-                let bar_dot = (l_dot + r_dot) / 2.0 - self.theta_dot;
+                let bar_dot = (l_dot + r_dot) / 2.0 - theta_dot;
                 (bar, bar_dot)
             }
             _ => (0.0, 0.0),
@@ -294,19 +322,20 @@ impl Controller for Radial {
         out: &mut Action<RadialMsg>,
     ) {
         let p = self.params;
-        // Alg. 4.2 lines 4–27: radius heuristics over the robots in range.
+        // Alg. 4.2 lines 4–27: radius heuristics over the robots in range, and in the same
+        // pass the same-group neighbours' angles of (4.39) (the heuristic changes neither the
+        // group nor θ_i, so one pass sees what two would).
+        let mut sides = Sides::default();
         for (_, m) in obs.inbox.on(Channel::Range) {
             self.heuristic_step(m);
+            if m.group == self.group {
+                sides.add(self.theta, m);
+            }
         }
         let r = self.radius();
 
         // Angle control (4.37)–(4.39).
-        let (bar, bar_dot) = self.neighbour_angle_error(
-            obs.inbox
-                .on(Channel::Range)
-                .map(|(_, m)| m)
-                .filter(|m| m.group == self.group),
-        );
+        let (bar, bar_dot) = sides.error(self.theta_dot);
         let omega_d = p.komega / r; // (4.38)
         let u_theta = p.kp * bar + p.kd * bar_dot + p.kbeta * (omega_d - self.theta_dot); // (4.37)
 
@@ -367,7 +396,7 @@ impl Controller for Radial {
 
         // θ̈_i = ũ_i, integrated like the body (semi-implicit Euler over the tick).
         self.theta_dot += u_theta * ctx.dt;
-        self.theta = (self.theta + self.theta_dot * ctx.dt).rem_euclid(TAU);
+        self.theta = wrap_tau(self.theta + self.theta_dot * ctx.dt);
     }
 
     /// A robot that changes group starts over as a new member would (Alg. 4.2 line 1):
@@ -596,6 +625,30 @@ mod tests {
             m.insert(100 + g, 1);
         }
         assert_eq!(m.entries().len(), MEMORY_CAPACITY);
+    }
+
+    #[test]
+    fn wrap_tau_is_rem_euclid_bit_for_bit() {
+        use rand::Rng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            TAU,
+            -TAU,
+            TAU - 1e-16,
+            -1e-300,
+            f64::NAN,
+            f64::INFINITY,
+            1e300,
+        ];
+        for _ in 0..20_000 {
+            xs.push(rng.random_range(-20.0..20.0));
+            xs.push(f64::from_bits(rng.random()));
+        }
+        for &x in &xs {
+            assert_eq!(wrap_tau(x).to_bits(), x.rem_euclid(TAU).to_bits(), "x {x}");
+        }
     }
 
     #[test]
