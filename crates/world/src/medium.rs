@@ -238,10 +238,33 @@ impl<M: Clone> Medium<M> {
                         Channel::Range => {
                             let list: &[u32] = if ahead { neighbours.of(i) } else { lists.of(i) };
                             let mut reached = 0;
-                            for &j in list {
-                                if self.slot[j as usize][c] != NO_MSG {
-                                    reached += 1;
-                                    self.offer(tick, i, j as usize, ch, positions, faulty, &mut t);
+                            if faulty {
+                                for &j in list {
+                                    if self.slot[j as usize][c] != NO_MSG {
+                                        reached += 1;
+                                        self.offer(
+                                            tick, i, j as usize, ch, positions, faulty, &mut t,
+                                        );
+                                    }
+                                }
+                            } else {
+                                // no link faults: straight into the inbox (Range is the first
+                                // channel, so the later channels' segment follows it, as the
+                                // sorted-segment path would order them; nothing is due)
+                                for &j in list {
+                                    let idx = self.slot[j as usize][c];
+                                    if idx != NO_MSG {
+                                        reached += 1;
+                                        self.deliveries.push(Delivery {
+                                            from: RobotId(j),
+                                            channel: ch,
+                                            index: idx,
+                                        });
+                                        if self.stamp[j as usize] != self.generation {
+                                            self.stamp[j as usize] = self.generation;
+                                            heard += 1;
+                                        }
+                                    }
                                 }
                             }
                             let own = u64::from(self.slot[i][c] != NO_MSG);
