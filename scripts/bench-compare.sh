@@ -56,8 +56,15 @@ for line in sys.stdin:
 OLD_DIR=$(checkout "$OLD"); NEW_DIR=$(checkout "$NEW")
 remember "$OLD_DIR"; remember "$NEW_DIR"
 echo "building $OLD ($OLD_DIR) and $NEW ($NEW_DIR) in $CARGO_TARGET_DIR" >&2
-OLD_BIN=$(build "$OLD_DIR"); NEW_BIN=$(build "$NEW_DIR")
-[ -x "$OLD_BIN" ] && [ -x "$NEW_BIN" ] || { echo "build failed" >&2; exit 1; }
+# the two builds share one target dir and their bench executables one file name (cargo's hash
+# does not depend on the worktree's path): copy each out before the next build overwrites it
+OLD_BIN=$(build "$OLD_DIR")
+[ -x "$OLD_BIN" ] || { echo "build of $OLD failed" >&2; exit 1; }
+cp "$OLD_BIN" "$WORK/bench-old"; OLD_BIN="$WORK/bench-old"
+NEW_BIN=$(build "$NEW_DIR")
+[ -x "$NEW_BIN" ] || { echo "build of $NEW failed" >&2; exit 1; }
+cp "$NEW_BIN" "$WORK/bench-new"; NEW_BIN="$WORK/bench-new"
+cmp -s "$OLD_BIN" "$NEW_BIN" && echo "note: OLD and NEW built to identical executables" >&2
 LOG="$WORK/log-$(date +%s)"
 mkdir -p "$LOG"
 for r in $(seq 1 "$ROUNDS"); do
