@@ -188,6 +188,10 @@ impl<M: Clone> Medium<M> {
             let slots = &mut self.slot[i];
             for c in 0..Channel::COUNT {
                 slots[c] = NO_MSG;
+                // `is_some` first: taking an empty outbox still moves the whole (large) slot
+                if actions[i].outbox[c].is_none() {
+                    continue;
+                }
                 if let Some(m) = actions[i].outbox[c].take()
                     && alive[i]
                 {
