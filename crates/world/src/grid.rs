@@ -288,69 +288,79 @@ impl Grid {
         };
         let r2 = radius * radius;
         let (w, h) = (g.w as usize, g.h as usize);
-        out.pairs.clear();
+        let (start, ids, pts) = (&self.start[..], &self.ids[..], &self.pts[..]);
+        let pairs = &mut out.pairs;
+        pairs.clear();
+        // one contiguous run of candidates for the robot at p
+        #[inline(always)]
+        fn scan(p: Vec3, i: u32, r2: f64, ids: &[u32], pts: &[Vec3], pairs: &mut Vec<(u32, u32)>) {
+            for (&j, q) in ids.iter().zip(pts) {
+                let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                if dx * dx + dy * dy + dz * dz <= r2 {
+                    pairs.push((i, j));
+                }
+            }
+        }
         for y in 0..h {
             for x in 0..w {
                 let b = x + w * y;
-                let (s, e) = (self.start[b] as usize, self.start[b + 1] as usize);
+                let (s, e) = (start[b] as usize, start[b + 1] as usize);
+                if s == e {
+                    continue;
+                }
                 // own cell after a, then the next cell of the row: one contiguous run
-                let end1 = if x + 1 < w {
-                    self.start[b + 2] as usize
-                } else {
-                    e
-                };
+                let end1 = if x + 1 < w { start[b + 2] as usize } else { e };
                 // the next row, cells x − 1 … x + 1 (clipped)
                 let (s2, e2) = if y + 1 < h {
                     let (xa, xb) = (x.saturating_sub(1), (x + 1).min(w - 1));
                     (
-                        self.start[xa + w * (y + 1)] as usize,
-                        self.start[xb + w * (y + 1) + 1] as usize,
+                        start[xa + w * (y + 1)] as usize,
+                        start[xb + w * (y + 1) + 1] as usize,
                     )
                 } else {
                     (0, 0)
                 };
+                let (row_ids, row_pts) = (&ids[s2..e2], &pts[s2..e2]);
                 for a in s..e {
-                    let p = self.pts[a];
-                    let i = self.ids[a];
-                    for c in (a + 1..end1).chain(s2..e2) {
-                        let q = self.pts[c];
-                        let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
-                        if dx * dx + dy * dy + dz * dz <= r2 {
-                            out.pairs.push((i, self.ids[c]));
-                        }
-                    }
+                    let (p, i) = (pts[a], ids[a]);
+                    scan(p, i, r2, &ids[a + 1..end1], &pts[a + 1..end1], pairs);
+                    scan(p, i, r2, row_ids, row_pts, pairs);
                 }
             }
         }
         // counts per robot, then each pair into both lists (unsorted), then the transpose:
         // walking senders s in ascending order and appending s to each of its neighbours'
         // lists leaves every list ascending
-        for &(a, b) in &out.pairs {
-            out.start[a as usize + 1] += 1;
-            out.start[b as usize + 1] += 1;
+        let start = &mut out.start[..];
+        for &(a, b) in pairs.iter() {
+            start[a as usize + 1] += 1;
+            start[b as usize + 1] += 1;
         }
         for i in 0..n {
-            out.start[i + 1] += out.start[i];
+            start[i + 1] += start[i];
         }
-        let total = out.start[n] as usize;
+        let total = start[n] as usize;
         out.unsorted.clear();
         out.unsorted.resize(total, 0);
         out.cursor.clear();
-        out.cursor.extend_from_slice(&out.start[..n]);
-        for &(a, b) in &out.pairs {
-            out.unsorted[out.cursor[a as usize] as usize] = b;
-            out.cursor[a as usize] += 1;
-            out.unsorted[out.cursor[b as usize] as usize] = a;
-            out.cursor[b as usize] += 1;
+        out.cursor.extend_from_slice(&start[..n]);
+        let (unsorted, cursor) = (&mut out.unsorted[..], &mut out.cursor[..]);
+        for &(a, b) in pairs.iter() {
+            let ca = &mut cursor[a as usize];
+            unsorted[*ca as usize] = b;
+            *ca += 1;
+            let cb = &mut cursor[b as usize];
+            unsorted[*cb as usize] = a;
+            *cb += 1;
         }
         out.ids.resize(total, 0);
-        out.cursor.clear();
-        out.cursor.extend_from_slice(&out.start[..n]);
+        cursor.copy_from_slice(&start[..n]);
+        let list = &mut out.ids[..];
         for s in 0..n {
-            for k in out.start[s] as usize..out.start[s + 1] as usize {
-                let r = out.unsorted[k] as usize;
-                out.ids[out.cursor[r] as usize] = s as u32;
-                out.cursor[r] += 1;
+            for &r in &unsorted[start[s] as usize..start[s + 1] as usize] {
+                let c = &mut cursor[r as usize];
+                list[*c as usize] = s as u32;
+                *c += 1;
             }
         }
     }
