@@ -220,6 +220,7 @@ impl Radial {
     }
 
     /// Alg. 4.2 lines 4–27 for one neighbour j in range, in the listing's order.
+    #[inline]
     pub fn heuristic_step(&mut self, j: &RadialMsg) {
         let hi = self.group;
         // lines 6–11: j is of a lower group and not inside me → move one circle outside j
