@@ -63,11 +63,6 @@ impl RadialError {
 #[derive(Default, Debug, Clone)]
 pub struct Scratch {
     order: Vec<(f64, u16)>,
-    /// The alive robots in the distance order of the last [`radial_error`]: robots move
-    /// little in a tick, so this tick's order is nearly that one and an insertion sort from it
-    /// costs O(N + moves).
-    perm: Vec<u32>,
-    keyed: Vec<(f64, u16, u32)>,
     fenwick: Vec<u64>,
     angles: Vec<f64>,
 }
@@ -84,59 +79,11 @@ pub fn radial_error(
     let order = &mut scratch.order;
     order.clear();
     let mut max_g = 0u16;
-    let mut n_alive = 0usize;
     for i in 0..positions.len() {
         if alive[i] {
-            n_alive += 1;
+            order.push(((positions[i] - centre).norm(), groups[i]));
             max_g = max_g.max(groups[i]);
         }
-    }
-    // last tick's order, if it still holds exactly the alive robots (it holds distinct ids)
-    let perm = &mut scratch.perm;
-    let reuse = perm.len() == n_alive
-        && perm
-            .iter()
-            .all(|&i| (i as usize) < positions.len() && alive[i as usize]);
-    if !reuse {
-        perm.clear();
-        perm.extend((0..positions.len() as u32).filter(|&i| alive[i as usize]));
-    }
-    let keyed = &mut scratch.keyed;
-    keyed.clear();
-    for &i in perm.iter() {
-        let i = i as usize;
-        keyed.push(((positions[i] - centre).norm(), groups[i], i as u32));
-    }
-    // The counts below depend only on the sequence of distances (and groups by block of equal
-    // distance), so any correct sort under `total_cmp` gives the same answer: an insertion sort
-    // from last tick's order when it was there (with a budget of moves, past which the
-    // general sort finishes the job), else the general sort.
-    let mut sorted = false;
-    if reuse {
-        let mut budget = 8 * keyed.len() + 64;
-        sorted = true;
-        'ins: for k in 1..keyed.len() {
-            let x = keyed[k];
-            let mut j = k;
-            while j > 0 && x.0.total_cmp(&keyed[j - 1].0).is_lt() {
-                if budget == 0 {
-                    keyed[j] = x; // nothing lost: the general sort takes over
-                    sorted = false;
-                    break 'ins;
-                }
-                budget -= 1;
-                keyed[j] = keyed[j - 1];
-                j -= 1;
-            }
-            keyed[j] = x;
-        }
-    }
-    if !sorted {
-        keyed.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-    }
-    for (k, e) in keyed.iter().enumerate() {
-        perm[k] = e.2;
-        order.push((e.0, e.1));
     }
     let m = max_g as usize + 1;
     let fw = &mut scratch.fenwick;
@@ -158,6 +105,7 @@ pub fn radial_error(
     let sq: u64 = counts.iter().map(|c| c * c).sum();
     let cross = (n * n - sq) / 2;
 
+    order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     // good pairs: lower group strictly nearer. Walk outward; for each block of equal distance,
     // count earlier (strictly nearer) robots of a lower group, then insert the block.
     let mut good = 0u64;
@@ -393,48 +341,6 @@ mod tests {
             let moved: Vec<Vec3> = p.iter().map(|x| x + t).collect();
             let e2 = radial_error(&moved, &g, &alive, &(c + t), &mut s);
             assert_eq!(e.wrong_pairs, e2.wrong_pairs);
-        }
-    }
-
-    /// The scratch carries last call's order: calls on a drifting swarm (small steps, big
-    /// jumps, ties, robots dying and joining) give what a fresh scratch gives.
-    #[test]
-    fn radial_error_with_a_carried_order_is_the_fresh_answer() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let mut carried = Scratch::default();
-        let n = 60;
-        let mut p: Vec<Vec3> = (0..n)
-            .map(|_| {
-                Vec3::new(
-                    rng.random_range(-5.0..5.0),
-                    rng.random_range(-5.0..5.0),
-                    0.0,
-                )
-            })
-            .collect();
-        let g: Vec<u16> = (0..n).map(|_| rng.random_range(0..4)).collect();
-        let mut alive = vec![true; n];
-        for tick in 0..400 {
-            let step = if tick % 50 == 0 { 5.0 } else { 0.05 };
-            for x in &mut p {
-                x.x += rng.random_range(-step..step);
-                x.y += rng.random_range(-step..step);
-            }
-            if tick % 37 == 0 {
-                p[3] = p[4]; // a tie
-            }
-            if tick % 23 == 0 {
-                let k = rng.random_range(0..n);
-                alive[k] = !alive[k];
-            }
-            let c = Vec3::zeros();
-            let want = radial_error(&p, &g, &alive, &c, &mut Scratch::default());
-            assert_eq!(
-                radial_error(&p, &g, &alive, &c, &mut carried),
-                want,
-                "tick {tick}"
-            );
         }
     }
 
