@@ -9,6 +9,9 @@
 #[path = "support/watchdog.rs"]
 mod watchdog;
 use watchdog::wait_with_watchdog;
+#[path = "support/procs.rs"]
+mod procs;
+use procs::{pids_of_cmd, pids_of_run};
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -258,6 +261,34 @@ fn wait_started(out: &Path, bytes: u64) {
     }
 }
 
+/// `swarmseg run … --hosts HOSTS` into `out` under run id `id`, quiet and without pictures,
+/// connecting to every host of `net`; `extra` after (a scenario file may come first in it).
+fn over_hosts(
+    net: &Net,
+    base: &Path,
+    out: &Path,
+    id: &str,
+    hosts: &str,
+    extra: &[&str],
+) -> Command {
+    let connect = net.connect_all();
+    let out = out.to_str().unwrap();
+    let mut args = extra.to_vec();
+    args.extend_from_slice(&[
+        "-q",
+        "--no-viz",
+        "--out",
+        out,
+        "--run-id",
+        id,
+        "--hosts",
+        hosts,
+        "--zenoh-connect",
+        &connect,
+    ]);
+    launcher(net, base, &args)
+}
+
 /// `swarmseg run` in the world's namespace with its own registry.
 fn launcher(net: &Net, base: &Path, args: &[&str]) -> Command {
     let mut c = net.exec(&net.world, &sibling("swarmseg"));
@@ -341,22 +372,9 @@ fn thirty_robots_over_three_hosts_in_lockstep_equal_sim_bit_for_bit() {
     ];
     // a loaded box must not make an action late (lockstep waits for it, then holds it)
     let timeout = ["--robot-timeout", "30"];
-    let connect = net.connect_all();
-    let mut args = vec![
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1:10,h2:10,h3:10",
-        "--zenoh-connect",
-        &connect,
-    ];
-    args.extend_from_slice(&common);
-    args.extend_from_slice(&timeout);
-    let (st, err) = run_to_end(launcher(&net, &base, &args), 300);
+    let hosts = "h1:10,h2:10,h3:10";
+    let args = [&common[..], &timeout[..]].concat();
+    let (st, err) = run_to_end(over_hosts(&net, &base, &out, &id, hosts, &args), 300);
     assert!(st.success(), "multi-host run failed: {err}");
     let sim_out = base.join("sim");
     let mut sim = Command::new(sibling("swarmseg"));
@@ -405,18 +423,7 @@ fn a_host_killed_mid_run_fails_its_robots_at_one_tick_and_leaves_nothing() {
     let mut daemons: Vec<Daemon> = (1..=3).map(|k| Daemon::start(&net, k, &base)).collect();
     let out = base.join("run");
     let id = unique("kill");
-    let connect = net.connect_all();
     let args = [
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1,h2,h3",
-        "--zenoh-connect",
-        &connect,
         "--groups",
         "5,5,5",
         "--steps",
@@ -426,7 +433,8 @@ fn a_host_killed_mid_run_fails_its_robots_at_one_tick_and_leaves_nothing() {
         "--record-every",
         "20",
     ];
-    let mut c = launcher(&net, &base, &args);
+    let hosts = "h1,h2,h3";
+    let mut c = over_hosts(&net, &base, &out, &id, hosts, &args);
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
     // under way: metrics rows on disk
@@ -435,7 +443,7 @@ fn a_host_killed_mid_run_fails_its_robots_at_one_tick_and_leaves_nothing() {
     let h2_dir = daemons[1].dir.clone();
     let h2_pid = daemons[1].pid();
     // one of h2's robots is stopped: it cannot leave by itself, the janitor must kill it
-    let stuck = pids_of_run(&id, "--robot 4");
+    let stuck = pids_of_run(&id, Some("--robot 4"));
     assert_eq!(stuck.len(), 1, "{stuck:?}");
     // SAFETY: a robot process of this test's run.
     unsafe { libc::kill(stuck[0] as i32, libc::SIGSTOP) };
@@ -486,26 +494,9 @@ fn real_time_over_two_hosts_reports_latency_and_a_two_second_drop_shows_as_late_
     let daemons: Vec<Daemon> = (1..=2).map(|k| Daemon::start(&net, k, &base)).collect();
     let out = base.join("run");
     let id = unique("rt");
-    let connect = net.connect_all();
-    let args = [
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1:5,h2:5",
-        "--zenoh-connect",
-        &connect,
-        "--mode",
-        "realtime",
-        "--rate",
-        "50",
-        "--steps",
-        "400",
-    ];
-    let mut c = launcher(&net, &base, &args);
+    let args = ["--mode", "realtime", "--rate", "50", "--steps", "400"];
+    let hosts = "h1:5,h2:5";
+    let mut c = over_hosts(&net, &base, &out, &id, hosts, &args);
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
     let t = Instant::now();
@@ -562,70 +553,13 @@ fn a_missing_host_stops_the_run_before_tick_0_with_its_name() {
     let _d = Daemon::start(&net, 1, &base);
     let out = base.join("run");
     let id = unique("miss");
-    let connect = net.connect_all();
-    let args = [
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1,nowhere",
-        "--zenoh-connect",
-        &connect,
-        "--hosts-timeout",
-        "2",
-    ];
-    let (st, err) = run_to_end(launcher(&net, &base, &args), 120);
+    let args = ["--hosts-timeout", "2"];
+    let hosts = "h1,nowhere";
+    let (st, err) = run_to_end(over_hosts(&net, &base, &out, &id, hosts, &args), 120);
     assert!(!st.success());
     assert!(err.contains("[\"nowhere\"]"), "{err}");
     assert!(err.contains("--hosts-timeout"), "{err}");
     assert!(swarmseg_ipc::services::files_with_prefix(&format!("ss_{id}_")).is_empty());
-}
-
-/// Pids of processes whose command line contains `text`.
-fn pids_of_cmd(text: &str) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = cmdline
-            .split(|b| *b == 0)
-            .map(|s| String::from_utf8_lossy(s).into_owned())
-            .collect();
-        if args.join(" ").contains(text) && swarmseg_ipc::pid_alive(pid) {
-            out.push(pid);
-        }
-    }
-    out
-}
-
-/// Pids of processes whose command line has `--run ID` and `extra` (processes of this test's
-/// run only: ids are unique).
-fn pids_of_run(run_id: &str, extra: &str) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = cmdline
-            .split(|b| *b == 0)
-            .map(|s| String::from_utf8_lossy(s).into_owned())
-            .collect();
-        let has_run = args.windows(2).any(|w| w[0] == "--run" && w[1] == run_id);
-        if has_run && args.join(" ").contains(extra) && swarmseg_ipc::pid_alive(pid) {
-            out.push(pid);
-        }
-    }
-    out
 }
 
 #[test]
@@ -638,26 +572,10 @@ fn communication_rounds_cross_hosts_bit_for_bit() {
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/estimator-fig-5-11.toml");
     let out = base.join("run");
     let id = unique("rounds");
-    let connect = net.connect_all();
     let sc = scenario.to_str().unwrap();
-    let args = [
-        sc,
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1,h2",
-        "--zenoh-connect",
-        &connect,
-        "--steps",
-        "12",
-        "--record-every",
-        "1",
-    ];
-    let (st, err) = run_to_end(launcher(&net, &base, &args), 300);
+    let args = [sc, "--steps", "12", "--record-every", "1"];
+    let hosts = "h1,h2";
+    let (st, err) = run_to_end(over_hosts(&net, &base, &out, &id, hosts, &args), 300);
     assert!(st.success(), "{err}");
     let sim_out = base.join("sim");
     let sim_st = Command::new(sibling("swarmseg"))
@@ -697,29 +615,14 @@ fn a_remote_robot_process_that_dies_fails_like_a_local_one() {
     let d = Daemon::start(&net, 1, &base);
     let out = base.join("run");
     let id = unique("rdie");
-    let connect = net.connect_all();
-    let args = [
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1:5",
-        "--zenoh-connect",
-        &connect,
-        "--steps",
-        "3000",
-        "--record-every",
-        "20",
-    ];
-    let mut c = launcher(&net, &base, &args);
+    let args = ["--steps", "3000", "--record-every", "20"];
+    let hosts = "h1:5";
+    let mut c = over_hosts(&net, &base, &out, &id, hosts, &args);
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
     wait_started(&out, 2000);
     // robot 3 runs on h1 (robots 0–4 there): the daemon spawned it
-    let victims = pids_of_run(&id, "--robot 3");
+    let victims = pids_of_run(&id, Some("--robot 3"));
     assert_eq!(victims.len(), 1, "{victims:?}");
     // SAFETY: a robot process of this test's run (its daemon is this test's child).
     unsafe { libc::kill(victims[0] as i32, libc::SIGKILL) };
@@ -789,18 +692,7 @@ fn a_partition_longer_than_the_lease_loses_the_host_and_its_return_is_refused() 
         .collect();
     let out = base.join("run");
     let id = unique("part");
-    let connect = net.connect_all();
     let args = [
-        "-q",
-        "--no-viz",
-        "--out",
-        out.to_str().unwrap(),
-        "--run-id",
-        &id,
-        "--hosts",
-        "h1:5,h2:5",
-        "--zenoh-connect",
-        &connect,
         "--lease-ms",
         "1500",
         "--mode",
@@ -810,7 +702,8 @@ fn a_partition_longer_than_the_lease_loses_the_host_and_its_return_is_refused() 
         "--steps",
         "600",
     ];
-    let mut c = launcher(&net, &base, &args);
+    let hosts = "h1:5,h2:5";
+    let mut c = over_hosts(&net, &base, &out, &id, hosts, &args);
     c.stderr(Stdio::null());
     let mut child = c.spawn().unwrap();
     wait_started(&out, 500);

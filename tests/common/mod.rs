@@ -33,6 +33,10 @@ pub fn cmd(runtime: &Path, args: &[&str]) -> Command {
 #[path = "../support/watchdog.rs"]
 mod watchdog;
 pub use watchdog::wait_with_watchdog;
+#[path = "../support/procs.rs"]
+mod procs;
+#[allow(unused_imports)]
+pub use procs::pids_of_run;
 
 /// Run to completion under a watchdog; returns (status, stdout, stderr).
 pub fn run_ok(mut c: Command, secs: u64) -> (ExitStatus, String, String) {
@@ -79,29 +83,6 @@ pub fn wait_run_info(runtime: &Path, secs: u64) -> serde_json::Value {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-/// Pids of live processes whose command line contains `--run <id>` (and `extra`, if given).
-pub fn pids_of_run(run_id: &str, extra: Option<&str>) -> Vec<u32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(cmdline) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = cmdline
-            .split(|b| *b == 0)
-            .map(|s| String::from_utf8_lossy(s).into_owned())
-            .collect();
-        let has_run = args.windows(2).any(|w| w[0] == "--run" && w[1] == run_id);
-        let has_extra = extra.is_none_or(|x| args.join(" ").contains(x));
-        if has_run && has_extra && swarmseg_ipc::pid_alive(pid) {
-            out.push(pid);
-        }
-    }
-    out
 }
 
 pub fn kill(pid: u32, sig: i32) {
