@@ -8,6 +8,7 @@ mod batch_abstraction;
 mod batch_curves;
 mod batch_info;
 mod common;
+mod hosts;
 mod live;
 mod run;
 mod shard;

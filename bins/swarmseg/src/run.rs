@@ -11,9 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use swarmseg_ipc::registry::RunInfo;
 use swarmseg_runtime::cli::{self, Interrupt, Mode};
 use swarmseg_runtime::console;
-use swarmseg_runtime::supervisor::{
-    BridgeSpawn, Launch, RobotCmd, Supervised, Supervisor, UplinkSpawn,
-};
+use swarmseg_runtime::supervisor::{BridgeSpawn, Launch, RobotCmd, Supervised, Supervisor};
 use swarmseg_world::engine::BodyFate;
 use swarmseg_world::{Scenario, WorldError};
 
@@ -84,75 +82,6 @@ pub struct RunCmd {
     pub lease_ms: u64,
 }
 
-/// `--hosts NAME[:N],…` against the scenario's `n` robots: (host, its robot ids), in order.
-pub fn assign_hosts(hosts: &[String], n: usize) -> Result<Vec<(String, Vec<u32>)>, WorldError> {
-    let mut named: Vec<(String, Option<usize>)> = Vec::new();
-    for h in hosts {
-        let (name, count) = match h.split_once(':') {
-            None => (h.as_str(), None),
-            Some((name, c)) => match c.parse::<usize>() {
-                Ok(c) if c > 0 => (name, Some(c)),
-                _ => {
-                    return Err(WorldError::invalid(
-                        "--hosts",
-                        h,
-                        "a count after ':' must be a whole number of robots > 0",
-                    ));
-                }
-            },
-        };
-        if let Err(why) = swarmseg_ipc::registry::check_host_name(name) {
-            return Err(WorldError::invalid("--hosts", h, why));
-        }
-        if named.iter().any(|(m, _)| m == name) {
-            return Err(WorldError::invalid("--hosts", h, "names a host twice"));
-        }
-        named.push((name.to_string(), count));
-    }
-    let counted = named.iter().filter(|(_, c)| c.is_some()).count();
-    if counted != 0 && counted != named.len() {
-        return Err(WorldError::invalid(
-            "--hosts",
-            hosts.join(","),
-            "give a count to every host or to none",
-        ));
-    }
-    let mut out: Vec<(String, Vec<u32>)> =
-        named.iter().map(|(n, _)| (n.clone(), Vec::new())).collect();
-    if counted == 0 {
-        if named.len() > n {
-            return Err(WorldError::invalid(
-                "--hosts",
-                hosts.join(","),
-                format!(
-                    "names {} hosts for {n} robots: each host needs at least one",
-                    named.len()
-                ),
-            ));
-        }
-        for r in 0..n {
-            out[r % named.len()].1.push(r as u32);
-        }
-    } else {
-        let total: usize = named.iter().filter_map(|(_, c)| *c).sum();
-        if total > n {
-            return Err(WorldError::invalid(
-                "--hosts",
-                hosts.join(","),
-                format!("asks for {total} robots; the scenario has {n}"),
-            ));
-        }
-        let mut next = 0u32;
-        for (k, (_, c)) in named.iter().enumerate() {
-            for _ in 0..c.unwrap_or(0) {
-                out[k].1.push(next);
-                next += 1;
-            }
-        }
-    }
-    Ok(out)
-}
-
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("locating the swarmseg binary")?;
     let p = exe
@@ -169,7 +98,7 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
 }
 
 /// A binary of another package of this workspace, next to this one.
-fn sibling_built(name: &str, package: &str) -> anyhow::Result<PathBuf> {
+pub(crate) fn sibling_built(name: &str, package: &str) -> anyhow::Result<PathBuf> {
     sibling(name).map_err(|e| {
         anyhow::anyhow!("{e:#}; it is in package {package}: cargo build --release -p {package}")
     })
@@ -396,100 +325,7 @@ fn launch_plan(a: &RunCmd, scenario: &Scenario) -> anyhow::Result<Launch> {
             })
         }
     };
-    let uplink = if a.hosts.is_empty() {
-        None
-    } else {
-        if !(a.hosts_timeout.is_finite() && a.hosts_timeout > 0.0) {
-            return Err(
-                WorldError::invalid("--hosts-timeout", a.hosts_timeout, "must be > 0 s").into(),
-            );
-        }
-        if a.zenoh_connect.is_empty() && a.zenoh_listen.is_empty() {
-            return Err(WorldError::invalid(
-                "--hosts",
-                a.hosts.join(","),
-                "needs --zenoh-connect (the hosts' --listen endpoints) or --zenoh-listen (for \
-                 hosts that --connect here): peers are not discovered by multicast",
-            )
-            .into());
-        }
-        if a.lease_ms == 0 {
-            return Err(WorldError::invalid("--lease-ms", 0, "must be > 0 ms").into());
-        }
-        if !matches!(a.zenoh_mode.as_str(), "peer" | "client") {
-            return Err(WorldError::invalid(
-                "--zenoh-mode",
-                &a.zenoh_mode,
-                "must be peer or client",
-            )
-            .into());
-        }
-        let plan = assign_hosts(&a.hosts, scenario.groups.len())?;
-        let is_remote = |k: u32| plan.iter().any(|(_, ids)| ids.contains(&k));
-        // what this machine would spawn cannot run on another: say so rather than ignore it
-        if let Some(k) = a.malformed_from.filter(|&k| is_remote(k)) {
-            return Err(WorldError::invalid(
-                "--malformed-from",
-                k,
-                "must be a robot of this machine, not one of --hosts",
-            )
-            .into());
-        }
-        if a.robot_cmd.is_some() {
-            let runs = |k: u32| a.robot_cmd_robots.as_ref().is_none_or(|r| r.contains(&k));
-            if let Some(k) = (0..scenario.groups.len() as u32).find(|&k| runs(k) && is_remote(k)) {
-                return Err(WorldError::invalid(
-                    "--robot-cmd",
-                    a.robot_cmd.as_deref().unwrap_or(""),
-                    format!(
-                        "would run robot {k}, which --hosts puts on another machine (a host \
-                         runs swarmseg-robot or its own --robot-bin; use --robot-cmd-robots)"
-                    ),
-                )
-                .into());
-            }
-        }
-        if let Some(p) = &a.robot_bin
-            && (0..scenario.groups.len() as u32).all(is_remote)
-        {
-            return Err(WorldError::invalid(
-                "--robot-bin",
-                p.display(),
-                "applies to this machine's robots, and --hosts puts every robot elsewhere \
-                 (give it to the hosts: swarmseg host --robot-bin)",
-            )
-            .into());
-        }
-        let mut args = vec![
-            "--mode".to_string(),
-            a.mode.as_str().to_string(),
-            "--rate".to_string(),
-            a.rate.to_string(),
-            "--hosts-timeout".to_string(),
-            a.hosts_timeout.to_string(),
-        ];
-        let mut remote = Vec::new();
-        for (name, ids) in &plan {
-            let ids_s: Vec<String> = ids.iter().map(u32::to_string).collect();
-            args.push("--assign".into());
-            args.push(format!("{name}={}", ids_s.join(",")));
-            remote.extend_from_slice(ids);
-        }
-        for e in &a.zenoh_connect {
-            args.push(format!("--connect={e}"));
-        }
-        for e in &a.zenoh_listen {
-            args.push(format!("--listen={e}"));
-        }
-        args.push(format!("--zenoh-mode={}", a.zenoh_mode));
-        args.push(format!("--lease-ms={}", a.lease_ms));
-        remote.sort_unstable();
-        Some(UplinkSpawn {
-            bin: sibling_built("swarmseg-host", "swarmseg-host")?,
-            args,
-            remote,
-        })
-    };
+    let uplink = crate::hosts::uplink_plan(a, scenario)?;
     Ok(Launch {
         world_bin,
         robot_bin,
@@ -543,43 +379,12 @@ fn add_launcher_stats(dir: &Path, done: &Supervised) -> anyhow::Result<serde_jso
     })?;
     if let Some(rt) = summary.get_mut("runtime").and_then(|v| v.as_object_mut()) {
         done.stats.write_into(rt);
-        if let Some(hosts) = hosts_section(dir, rt) {
+        if let Some(hosts) = crate::hosts::hosts_section(dir, rt) {
             rt.insert("hosts".into(), hosts);
         }
     }
     swarmseg_world::recorder::write_summary(dir, &summary)?;
     Ok(summary)
-}
-
-/// A multi-host run: the uplink's `hosts.json` (which robot ran where, round trips) with each
-/// host's late actions added from the world's `late_actions_per_robot`.
-fn hosts_section(
-    dir: &Path,
-    rt: &serde_json::Map<String, serde_json::Value>,
-) -> Option<serde_json::Value> {
-    let text = std::fs::read_to_string(dir.join("hosts.json")).ok()?;
-    let mut v: serde_json::Value = serde_json::from_str(&text).ok()?;
-    let late: Vec<u64> = rt
-        .get("late_actions_per_robot")?
-        .as_array()?
-        .iter()
-        .map(|x| x.as_u64().unwrap_or(0))
-        .collect();
-    let hosts = v.get_mut("hosts")?.as_array_mut()?;
-    for h in hosts.iter_mut() {
-        let robots: Vec<usize> = h["robots"]
-            .as_array()
-            .map(|a| {
-                a.iter()
-                    .filter_map(|x| x.as_u64())
-                    .map(|x| x as usize)
-                    .collect()
-            })
-            .unwrap_or_default();
-        let sum: u64 = robots.iter().filter_map(|&r| late.get(r)).sum();
-        h["late_actions"] = sum.into();
-    }
-    Some(serde_json::Value::Array(hosts.clone()))
 }
 
 /// The world died without its summary (`kill -9`, a crash): write what the launcher knows,
