@@ -247,6 +247,7 @@ fn a_rogue_process_on_the_action_service_is_refused_and_the_run_equals_sim() {
             columns: [0.0; swarmseg_control::MAX_COLUMNS],
             virtual_point: None,
             outbox: Default::default(),
+            sent_ns: 0,
         },
         &mut body,
     );

@@ -1,12 +1,15 @@
 //! The floor of a lockstep tick across processes (issue 17, item 4): the world wakes N robot
-//! processes, each replies once, no payload, no controller. Two wake-up paths, side by side:
+//! processes, each replies once, no payload, no controller. Three wake-up paths, side by side:
 //!
-//! - `event`: swarmseg's own — one iceoryx2 event per robot (`swarmseg/wake/<i>`, the world
-//!   notifies each), one shared `swarmseg/done` event the robots notify (the services and sizes
-//!   of `swarmseg_ipc::services`, a unique prefix per measurement);
+//! - `event`: swarmseg's up to protocol 6 — one iceoryx2 event per robot (`swarmseg/wake/<i>`,
+//!   the world notifies each), one shared `swarmseg/done` event the robots notify (the services
+//!   and sizes it had, a unique prefix per measurement);
 //! - `futex`: one shared-memory page with a generation word and a countdown: the world bumps
 //!   the generation and wakes every robot with one `FUTEX_WAKE`, the robot that takes the
-//!   countdown to zero wakes the world.
+//!   countdown to zero wakes the world;
+//! - `bell`: swarmseg's since protocol 7, [`swarmseg_ipc::bell::Bell`] as the world and the
+//!   robots use it — one word and one `FUTEX_WAKE` per robot (so a robot starts while the world
+//!   still publishes the others' observations), the countdown back.
 //!
 //! ```sh
 //! cargo bench -p swarmseg-ipc --bench lockstep_floor              # N = 10, 100, 300
@@ -20,7 +23,41 @@ use iceoryx2::prelude::*;
 use std::process::{Child, Command};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
-use swarmseg_ipc::services::{self, EVENT_ACTION, EVENT_STOP, EVENT_TICK};
+use swarmseg_ipc::bell::Bell;
+use swarmseg_ipc::services::{self, EVENT_STOP, EVENT_TICK};
+
+/// The `done` event's id for an answer (protocol ≤ 6).
+const EVENT_ACTION: usize = 2;
+
+/// Robot i's wake-up event of protocol ≤ 6.
+fn wake_service(
+    node: &Node<ipc::Service>,
+    i: usize,
+) -> Result<services::Event, Box<dyn std::error::Error>> {
+    Ok(node
+        .service_builder(&ServiceName::new(&format!("swarmseg/wake/{i}"))?)
+        .event()
+        .max_listeners(1)
+        .max_notifiers(1)
+        .max_nodes(2)
+        .event_id_max_value(8)
+        .open_or_create()?)
+}
+
+/// The shared answer event of protocol ≤ 6.
+fn done_service(
+    node: &Node<ipc::Service>,
+    n: usize,
+) -> Result<services::Event, Box<dyn std::error::Error>> {
+    Ok(node
+        .service_builder(&ServiceName::new("swarmseg/done")?)
+        .event()
+        .max_listeners(1)
+        .max_notifiers(n + 4)
+        .max_nodes(n + 5)
+        .event_id_max_value(8)
+        .open_or_create()?)
+}
 
 const CHILD_ENV: &str = "SWARMSEG_LOCKSTEP_FLOOR_CHILD";
 /// Longest a robot or the world waits for one step of the protocol before it gives up.
@@ -44,10 +81,11 @@ fn main() {
     println!("path    N     ticks   ticks/s   µs/tick   µs/robot/tick");
     for &n in &ns {
         let ticks = (200_000 / n).clamp(300, 5_000);
-        for path in ["event", "futex"] {
+        for path in ["event", "futex", "bell"] {
             let dt = match path {
                 "event" => world_event(n, ticks),
-                _ => world_futex(n, ticks),
+                "futex" => world_futex(n, ticks),
+                _ => world_bell(n, ticks),
             };
             let per = dt.as_secs_f64() / ticks as f64;
             println!(
@@ -89,7 +127,8 @@ fn robot(spec: &str) {
     let (path, i, arg) = (parts[0], parts[1].parse::<usize>().unwrap(), parts[2]);
     match path {
         "event" => robot_event(i, arg),
-        _ => robot_futex(arg),
+        "futex" => robot_futex(arg),
+        _ => robot_bell(i, arg),
     }
 }
 
@@ -98,11 +137,11 @@ fn robot(spec: &str) {
 fn world_event(n: usize, ticks: usize) -> Duration {
     let prefix = format!("lsfloor{}_{n}_", std::process::id());
     let node = services::node(&prefix, "world").expect("world node");
-    let done = services::done_service(&node, n).expect("done service");
+    let done = done_service(&node, n).expect("done service");
     let listener = done.listener_builder().create().expect("done listener");
     let wakes: Vec<_> = (0..n)
         .map(|i| {
-            let s = services::wake_service(&node, i).expect("wake service");
+            let s = wake_service(&node, i).expect("wake service");
             let notifier = s.notifier_builder().create().expect("wake notifier");
             (s, notifier)
         })
@@ -148,10 +187,10 @@ fn collect(listener: &iceoryx2::port::listener::Listener<ipc::Service>, n: usize
 fn robot_event(i: usize, prefix: &str) {
     swarmseg_ipc::quiet_logs();
     let node = services::node(prefix, &format!("robot-{i}")).expect("robot node");
-    let wake = services::wake_service(&node, i).expect("wake service");
+    let wake = wake_service(&node, i).expect("wake service");
     let listener = wake.listener_builder().create().expect("wake listener");
     // the done service is created by the world before any robot starts
-    let done = services::done_service(&node, 0).expect("done service");
+    let done = done_service(&node, 0).expect("done service");
     let notifier = done.notifier_builder().create().expect("done notifier");
     let notify = || {
         notifier
@@ -310,6 +349,66 @@ fn robot_futex(path: &str) {
         if b.remaining.fetch_sub(1, Ordering::AcqRel) == 1 {
             b.done.store(1, Ordering::Release);
             futex_wake(&b.done, 1);
+        }
+    }
+}
+
+// ---- swarmseg's bell -------------------------------------------------------------------------
+
+fn world_bell(n: usize, ticks: usize) -> Duration {
+    let prefix = format!("lsbell{}_{n}_", std::process::id());
+    let bell = Bell::create(&prefix, n as u32).expect("bell");
+    // hello: every robot answers once when it has mapped the bell
+    bell.publishing(true);
+    bell.publishing_done(n as u32);
+    let children: Vec<Child> = (0..n)
+        .map(|i| spawn(format!("bell:{i}:{prefix}")))
+        .collect();
+    let t0 = Instant::now();
+    while bell.outstanding() > 0 {
+        bell.wait(Duration::from_millis(100));
+        assert!(t0.elapsed() < PATIENCE, "robots did not map the bell");
+    }
+    let t0 = Instant::now();
+    for _ in 0..ticks {
+        bell.publishing(true);
+        for i in 0..n {
+            bell.wake(i as u32);
+        }
+        bell.publishing_done(n as u32);
+        while bell.outstanding() > 0 {
+            bell.wait(Duration::from_millis(100));
+            assert!(t0.elapsed() < PATIENCE, "robots did not answer");
+        }
+    }
+    let dt = t0.elapsed();
+    bell.stop_all();
+    reap(children);
+    drop(bell);
+    dt
+}
+
+fn robot_bell(i: usize, prefix: &str) {
+    let n: usize = prefix
+        .trim_end_matches('_')
+        .rsplit('_')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let bell = Bell::open(prefix, n as u32).expect("open bell");
+    let mut seen = bell.robot_word(i as u32);
+    bell.answered(); // hello
+    // SAFETY: getppid has no preconditions.
+    let parent = unsafe { libc::getppid() };
+    loop {
+        let (now, woke, stop) = bell.sleep(i as u32, seen, Duration::from_millis(200));
+        if stop || orphaned(parent) {
+            return;
+        }
+        if woke {
+            seen = now;
+            bell.answered();
         }
     }
 }

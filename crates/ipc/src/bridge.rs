@@ -3,15 +3,15 @@
 //! reports their measured states back (docs/bridge.md, docs/protocol.md).
 //!
 //! Reports and claims travel on the run's shared action service (sized with spare publishers
-//! for bridges) and wake the world through its `done` event; commands come on the
+//! for bridges) and wake the world through the run's bell; commands come on the
 //! `swarmseg/bridge` service with its own wake event.
 
+use crate::bell::Bell;
 use crate::registry::RunInfo;
-use crate::services::{self, EVENT_ACTION, EVENT_HELLO, EVENT_STOP, Event, PubSub};
+use crate::services::{self, EVENT_STOP, Event, PubSub};
 use crate::wire::{self, BridgeClaim, BridgeCommand, BridgeReport, Header, Kind};
 use crate::{IpcError, ice};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -48,8 +48,8 @@ pub struct BridgeLink {
     cmd_sub: Subscriber<ipc::Service, [u8], Header>,
     cmd_listener: Listener<ipc::Service>,
     rep_pub: Publisher<ipc::Service, [u8], Header>,
-    done_notifier: Notifier<ipc::Service>,
-    _services: (PubSub, Event, PubSub, Event),
+    bell: Bell,
+    _services: (PubSub, Event, PubSub),
     _node: Node<ipc::Service>,
     tag: u64,
     seq: u64,
@@ -75,8 +75,7 @@ impl BridgeLink {
         let cmd_listener = ice!(wake.listener_builder().create(), "bridge wake listener")?;
         let actions = services::action_service(&node, n)?;
         let rep_pub = services::action_publisher(&actions, 256)?;
-        let done = services::done_service(&node, n)?;
-        let done_notifier = ice!(done.notifier_builder().create(), "done notifier")?;
+        let bell = Bell::open(&info.prefix, info.robots)?;
         let mut link = Self {
             tag: wire::run_tag(&info.run_id),
             info,
@@ -84,8 +83,8 @@ impl BridgeLink {
             cmd_sub,
             cmd_listener,
             rep_pub,
-            done_notifier,
-            _services: (cmds, wake, actions, done),
+            bell,
+            _services: (cmds, wake, actions),
             _node: node,
             seq: 0,
             buf: Vec::new(),
@@ -111,10 +110,10 @@ impl BridgeLink {
     pub fn reclaim(&mut self) -> Result<(), IpcError> {
         self.buf.clone_from(&self.claim);
         let first = self.robots.first().copied().unwrap_or(0);
-        self.publish(first, u64::MAX, Kind::BridgeClaim, EVENT_HELLO)
+        self.publish(first, u64::MAX, Kind::BridgeClaim)
     }
 
-    fn publish(&mut self, robot: u32, tick: u64, kind: Kind, event: usize) -> Result<(), IpcError> {
+    fn publish(&mut self, robot: u32, tick: u64, kind: Kind) -> Result<(), IpcError> {
         let mut s = ice!(
             self.rep_pub.loan_slice_uninit(self.buf.len()),
             "loan report"
@@ -130,18 +129,14 @@ impl BridgeLink {
         };
         self.seq += 1;
         ice!(s.write_from_slice(&self.buf).send(), "send report")?;
-        ice!(
-            self.done_notifier
-                .notify_with_custom_event_id(EventId::new(event)),
-            "notify report"
-        )?;
+        self.bell.ring();
         Ok(())
     }
 
     /// Report robot `robot`'s measured state; `tick` is the last command tick forwarded.
     pub fn report(&mut self, robot: u32, tick: u64, r: &BridgeReport) -> Result<(), IpcError> {
         wire::encode(r, &mut self.buf);
-        self.publish(robot, tick, Kind::BridgeReport, EVENT_ACTION)
+        self.publish(robot, tick, Kind::BridgeReport)
     }
 
     /// Wait up to `timeout` for the world, then drain what it sent.

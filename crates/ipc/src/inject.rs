@@ -3,20 +3,20 @@
 //! header. The robustness tests play the rogue process with it (tests/runtime.rs); see
 //! docs/protocol.md, "Trust", for what the world refuses and what it cannot.
 
+use crate::bell::Bell;
 use crate::registry::RunInfo;
-use crate::services::{self, EVENT_ACTION, Event, PubSub};
+use crate::services::{self, PubSub};
 use crate::wire::{self, Header};
 use crate::{IpcError, ice};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 
 /// A publisher on a run's action service, outside the run's own processes.
 pub struct Injector {
     publisher: Publisher<ipc::Service, [u8], Header>,
-    done: Notifier<ipc::Service>,
+    bell: Bell,
     node: Node<ipc::Service>,
-    _services: (PubSub, Event),
+    _services: PubSub,
     /// The run's tag and size, as the registry tells any local process.
     pub tag: u64,
     pub robots: u32,
@@ -29,16 +29,12 @@ impl Injector {
         let node = services::node(&info.prefix, "swarmseg-injector")?;
         let actions = services::action_service(&node, n)?;
         let publisher = services::action_publisher(&actions, 1024)?;
-        let done_service = services::done_service(&node, n)?;
-        let done = ice!(
-            done_service.notifier_builder().create(),
-            "injector notifier"
-        )?;
+        let bell = Bell::open(&info.prefix, info.robots)?;
         Ok(Self {
             publisher,
-            done,
+            bell,
             node,
-            _services: (actions, done_service),
+            _services: actions,
             tag: wire::run_tag(&info.run_id),
             robots: info.robots,
         })
@@ -49,11 +45,7 @@ impl Injector {
         let mut s = ice!(self.publisher.loan_slice_uninit(body.len()), "loan")?;
         *s.user_header_mut() = header;
         ice!(s.write_from_slice(body).send(), "send")?;
-        ice!(
-            self.done
-                .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
-            "notify"
-        )?;
+        self.bell.ring();
         Ok(())
     }
 

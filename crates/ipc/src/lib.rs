@@ -12,6 +12,7 @@
 //! hold a swarm), and every name lives under the run's own prefix, so parallel runs and
 //! parallel tests never meet. See `docs/protocol.md`.
 
+pub mod bell;
 pub mod bridge;
 pub mod inject;
 pub mod live;
@@ -52,6 +53,21 @@ macro_rules! ice {
     };
 }
 pub(crate) use ice;
+
+/// This machine's monotonic clock (CLOCK_MONOTONIC, the clock of `std::time::Instant`), in
+/// nanoseconds: one clock for every process of the machine, so a robot's stamp and the world's
+/// deadline compare.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec we own; CLOCK_MONOTONIC always exists.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
 
 /// Is process `pid` alive (and not a zombie)?
 pub fn pid_alive(pid: u32) -> bool {

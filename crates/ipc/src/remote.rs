@@ -6,17 +6,17 @@
 //!   what the hosts send back on the action service, as one more publisher that said hello
 //!   for every remote robot.
 //! - [`GatewayDown`] and [`GatewayUp`] sit on a robot host, in front of that host's robot
-//!   processes: to them they are the world (their observation and wake services, the action
-//!   service, the done event), so a robot binary cannot tell that its world is elsewhere.
+//!   processes: to them they are the world (their observation services, the action service,
+//!   the bell), so a robot binary cannot tell that its world is elsewhere.
 //!
 //! Each half has its own iceoryx2 node, made in the thread that uses it.
 
+use crate::bell::Bell;
 use crate::registry::RunInfo;
-use crate::services::{self, EVENT_ACTION, EVENT_STOP, EVENT_TICK, Event, PubSub};
+use crate::services::{self, Event, PubSub};
 use crate::wire::{self, Batch, Frame, Header, Hello, Kind, RobotsLost};
 use crate::{IpcError, ice};
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -95,8 +95,8 @@ impl UplinkDown {
 /// service, from one publisher that said hello for every remote robot.
 pub struct UplinkUp {
     act_pub: Publisher<ipc::Service, [u8], Header>,
-    done: Notifier<ipc::Service>,
-    _services: (PubSub, Event),
+    bell: Bell,
+    _services: PubSub,
     _node: Node<ipc::Service>,
     tag: u64,
     seq: u64,
@@ -109,12 +109,11 @@ impl UplinkUp {
         let node = services::node(&info.prefix, "swarmseg-uplink-up")?;
         let actions = services::action_service(&node, n)?;
         let act_pub = services::action_publisher(&actions, 4096)?;
-        let done_s = services::done_service(&node, n)?;
-        let done = ice!(done_s.notifier_builder().create(), "done notifier")?;
+        let bell = Bell::open(&info.prefix, info.robots)?;
         Ok(Self {
             act_pub,
-            done,
-            _services: (actions, done_s),
+            bell,
+            _services: actions,
             _node: node,
             tag: wire::run_tag(&info.run_id),
             seq: 0,
@@ -122,7 +121,7 @@ impl UplinkUp {
         })
     }
 
-    /// A host's samples to the world (actions, round actions), unchanged, then one done event.
+    /// A host's samples to the world (actions, round actions), unchanged, then one ring.
     /// Hellos are replaced by the uplink's own (pid 0: the world never signals a remote pid).
     pub fn forward(&mut self, frames: &[Frame]) -> Result<(), IpcError> {
         for f in frames {
@@ -176,21 +175,17 @@ impl UplinkUp {
     }
 
     pub fn notify(&self) -> Result<(), IpcError> {
-        ice!(
-            self.done
-                .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
-            "notify world"
-        )?;
+        self.bell.ring();
         Ok(())
     }
 }
 
 /// A robot host's side of a multi-host run, towards its robots: the world's observations, as
-/// the robots see them (their observation and wake services).
+/// the robots see them (their observation services and the host's bell, made here).
 pub struct GatewayDown {
     obs_pubs: HashMap<u32, Publisher<ipc::Service, [u8], Header>>,
-    wake: HashMap<u32, Notifier<ipc::Service>>,
-    _services: (Vec<PubSub>, Vec<Event>),
+    bell: Bell,
+    _services: Vec<PubSub>,
     _node: Node<ipc::Service>,
     tag: u64,
 }
@@ -199,21 +194,19 @@ impl GatewayDown {
     /// Create the services robots `robots` of run `info` read (on this host's prefix).
     pub fn create(info: &RunInfo, robots: &[u32]) -> Result<Self, IpcError> {
         let node = services::node(&info.prefix, "swarmseg-gateway-down")?;
-        let (mut obs_s, mut wake_s) = (Vec::new(), Vec::new());
-        let (mut obs_pubs, mut wake) = (HashMap::new(), HashMap::new());
+        let mut obs_s = Vec::new();
+        let mut obs_pubs = HashMap::new();
         for &r in robots {
             let s = services::observation_service(&node, r as usize)?;
             obs_pubs.insert(r, services::observation_publisher(&s)?);
             obs_s.push(s);
-            let w = services::wake_service(&node, r as usize)?;
-            wake.insert(r, ice!(w.notifier_builder().create(), "wake notifier")?);
-            wake_s.push(w);
         }
+        let bell = Bell::create(&info.prefix, info.robots)?;
         services::restrict_to_owner(&info.prefix);
         Ok(Self {
             obs_pubs,
-            wake,
-            _services: (obs_s, wake_s),
+            bell,
+            _services: obs_s,
             _node: node,
             tag: wire::run_tag(&info.run_id),
         })
@@ -231,9 +224,11 @@ impl GatewayDown {
     /// frame for a robot not on this host is skipped (counted in the return value).
     pub fn forward(&mut self, frames: &[Frame]) -> Result<usize, IpcError> {
         let mut skipped = 0;
+        // every answer wakes the gateway (it gathers them into one batch itself)
+        self.bell.publishing(false);
         for f in frames {
             let r = f.header.robot;
-            let (Some(p), Some(w)) = (self.obs_pubs.get(&r), self.wake.get(&r)) else {
+            let Some(p) = self.obs_pubs.get(&r) else {
                 skipped += 1;
                 continue;
             };
@@ -242,15 +237,7 @@ impl GatewayDown {
                 continue;
             }
             publish(p, f.header, &f.body)?;
-            let id = if f.header.kind == Kind::Stop as u32 {
-                EVENT_STOP
-            } else {
-                EVENT_TICK
-            };
-            ice!(
-                w.notify_with_custom_event_id(EventId::new(id)),
-                "wake robot"
-            )?;
+            self.bell.wake(r);
         }
         Ok(skipped)
     }
@@ -259,8 +246,8 @@ impl GatewayDown {
 /// A robot host's side of a multi-host run, towards the world: its robots' samples.
 pub struct GatewayUp {
     act_sub: Subscriber<ipc::Service, [u8], Header>,
-    done: Listener<ipc::Service>,
-    _services: (PubSub, Event),
+    bell: Bell,
+    _services: PubSub,
     _node: Node<ipc::Service>,
     tag: u64,
 }
@@ -271,21 +258,21 @@ impl GatewayUp {
         let node = services::node(&info.prefix, "swarmseg-gateway-up")?;
         let actions = services::action_service(&node, n)?;
         let act_sub = services::action_subscriber(&actions, n)?;
-        let done_s = services::done_service(&node, n)?;
-        let done = ice!(done_s.listener_builder().create(), "done listener")?;
+        // made by this host's `GatewayDown`, which is created first
+        let bell = Bell::open(&info.prefix, info.robots)?;
         services::restrict_to_owner(&info.prefix);
         Ok(Self {
             act_sub,
-            done,
-            _services: (actions, done_s),
+            bell,
+            _services: actions,
             _node: node,
             tag: wire::run_tag(&info.run_id),
         })
     }
 
-    /// Block until a robot notified (or `timeout`, at most 100 ms).
+    /// Block until a robot answered (or `timeout`, at most 100 ms).
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        timed_wait(&self.done, timeout)
+        Ok(self.bell.wait(timeout))
     }
 
     /// Drain the action service: every sample of this run, unchanged.

@@ -3,12 +3,11 @@
 //! own robot binary is `RobotLink::connect` + their controller + `run_robot`
 //! (`examples/custom-robot`).
 
+use crate::bell::Bell;
 use crate::registry::RunInfo;
-use crate::services::{self, EVENT_ACTION, EVENT_HELLO, EVENT_STOP, Event, PubSub};
-use crate::wire::{self, ActionWire, Header, Hello, Kind, ObservationWire};
+use crate::services::{self, PubSub};
+use crate::wire::{self, ActionRef, Bytes, Header, Hello, Kind, ObservationView};
 use crate::{IpcError, ice};
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -25,9 +24,10 @@ pub struct RobotLink {
     pub robot: u32,
     obs_sub: Subscriber<ipc::Service, [u8], Header>,
     act_pub: Publisher<ipc::Service, [u8], Header>,
-    tick_listener: Listener<ipc::Service>,
-    done_notifier: Notifier<ipc::Service>,
-    _services: (PubSub, PubSub, Event, Event),
+    bell: Bell,
+    /// This robot's bell word as last seen (a move means: an observation, or stop).
+    seen: u32,
+    _services: (PubSub, PubSub),
     _node: Node<ipc::Service>,
     tag: u64,
     seq: u64,
@@ -60,19 +60,17 @@ impl RobotLink {
         )?;
         let actions = services::action_service(&node, n)?;
         let act_pub = services::action_publisher(&actions, 1024)?;
-        let wake = services::wake_service(&node, robot as usize)?;
-        let tick_listener = ice!(wake.listener_builder().create(), "wake listener")?;
-        let done = services::done_service(&node, n)?;
-        let done_notifier = ice!(done.notifier_builder().create(), "done notifier")?;
+        let bell = Bell::open(&info.prefix, info.robots)?;
+        let seen = bell.robot_word(robot);
         let mut link = Self {
             tag: wire::run_tag(&info.run_id),
             info,
             robot,
             obs_sub,
             act_pub,
-            tick_listener,
-            done_notifier,
-            _services: (obs, actions, wake, done),
+            bell,
+            seen,
+            _services: (obs, actions),
             _node: node,
             seq: 0,
             buf: Vec::new(),
@@ -85,11 +83,7 @@ impl RobotLink {
             &mut link.buf,
         );
         link.publish(u64::MAX, 0, Kind::Hello)?;
-        ice!(
-            link.done_notifier
-                .notify_with_custom_event_id(EventId::new(EVENT_HELLO)),
-            "notify hello"
-        )?;
+        link.bell.ring();
         Ok(link)
     }
 
@@ -133,11 +127,7 @@ impl RobotLink {
         };
         self.seq += 1;
         ice!(s.write_from_slice(body).send(), "send raw")?;
-        ice!(
-            self.done_notifier
-                .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
-            "notify"
-        )?;
+        self.bell.ring();
         Ok(())
     }
 }
@@ -152,15 +142,29 @@ pub fn run_robot<C: Controller>(
     let mut messages: Vec<C::Msg> = Vec::new();
     let mut deliveries: Vec<Delivery> = Vec::new();
     let mut action: Action<C::Msg> = Action::default();
+    let mut outbox: [Vec<u8>; Channel::COUNT] = Default::default();
     let world_pid = link.info.world_pid;
     loop {
-        let (woke, stop) = wait_for_tick(link)?;
+        let (woke, stop) = wait_for_tick(link);
         loop {
-            let (h, round, obs) = match receive(link, &mut stats)? {
-                Received::Empty => break,
+            let sample = match link.obs_sub.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => {
+                    return Err(IpcError::Iceoryx {
+                        what: "receive observation",
+                        detail: format!("{e:?}"),
+                    });
+                }
+            };
+            let h = *sample.user_header();
+            let (round, obs) = match check(link, &h, sample.payload()) {
                 Received::Stop => return Ok(stats),
-                Received::Rejected => continue,
-                Received::Observation { header, round, obs } => (header, round, obs),
+                Received::Rejected => {
+                    stats.rejected += 1;
+                    continue;
+                }
+                Received::Observation { round, obs } => (round, obs),
             };
             if obs.group != brain.group.0 {
                 brain.regroup(swarmseg_core::GroupId(obs.group));
@@ -182,7 +186,9 @@ pub fn run_robot<C: Controller>(
                 None => brain.step(dt, &observation, &mut action),
                 Some(r) => brain.round(dt, r, &observation, &mut action),
             }
-            publish_action(link, &mut action, h.tick, round)?;
+            // the sample goes back to the world before the answer is published
+            drop(sample);
+            publish_action(link, &mut action, &mut outbox, h.tick, round)?;
             if round.is_none() {
                 stats.ticks += 1;
             }
@@ -200,84 +206,46 @@ pub fn run_robot<C: Controller>(
 }
 
 /// Wait up to [`WORLD_CHECK`] for the world's wake-up: (woken at all, told to stop).
-fn wait_for_tick(link: &RobotLink) -> Result<(bool, bool), IpcError> {
-    let mut stop = false;
-    let mut woke = false;
-    match link.tick_listener.timed_wait(
-        |e| {
-            woke = true;
-            stop |= e.id == EventId::new(EVENT_STOP);
-        },
-        WORLD_CHECK,
-    ) {
-        Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-        Err(e) => {
-            return Err(IpcError::Iceoryx {
-                what: "wait for tick",
-                detail: format!("{e:?}"),
-            });
-        }
-    }
-    Ok((woke, stop))
+fn wait_for_tick(link: &mut RobotLink) -> (bool, bool) {
+    let (now, woke, stop) = link.bell.sleep(link.robot, link.seen, WORLD_CHECK);
+    link.seen = now;
+    (woke, stop)
 }
 
-/// What one [`receive`] found.
-enum Received {
-    /// No sample waiting.
-    Empty,
+/// What one observation sample is.
+enum Received<'a> {
     /// The world says stop.
     Stop,
     /// A sample that was not for this robot or did not decode (counted in `rejected`).
     Rejected,
-    /// An observation of a tick (`round` None) or of a message round.
+    /// An observation of a tick (`round` None) or of a message round, its message bodies
+    /// still in the sample.
     Observation {
-        header: Header,
         round: Option<u32>,
-        obs: ObservationWire,
+        obs: ObservationView<'a>,
     },
 }
 
-/// Take the next observation sample, check its header and kind, and decode it.
-fn receive(link: &mut RobotLink, stats: &mut RobotStats) -> Result<Received, IpcError> {
-    let sample = match link.obs_sub.receive() {
-        Ok(Some(s)) => s,
-        Ok(None) => return Ok(Received::Empty),
-        Err(e) => {
-            return Err(IpcError::Iceoryx {
-                what: "receive observation",
-                detail: format!("{e:?}"),
-            });
-        }
-    };
-    let h = *sample.user_header();
-    let body: &[u8] = sample.payload();
+/// Check an observation sample's header and kind, and decode its body.
+fn check<'a>(link: &RobotLink, h: &Header, body: &'a [u8]) -> Received<'a> {
     if h.run != link.tag || h.robot != link.robot || h.body_len as usize != body.len() {
-        stats.rejected += 1;
-        return Ok(Received::Rejected);
+        return Received::Rejected;
     }
     let round = match Kind::from_u32(h.kind) {
-        Some(Kind::Stop) => return Ok(Received::Stop),
+        Some(Kind::Stop) => return Received::Stop,
         Some(Kind::Observation) => None,
         Some(Kind::RoundObservation) => Some(h.round),
-        _ => {
-            stats.rejected += 1;
-            return Ok(Received::Rejected);
-        }
+        _ => return Received::Rejected,
     };
-    let Ok(obs) = wire::decode::<ObservationWire>(body) else {
-        stats.rejected += 1;
-        return Ok(Received::Rejected);
-    };
-    Ok(Received::Observation {
-        header: h,
-        round,
-        obs,
-    })
+    match wire::decode_borrowed::<ObservationView<'_>>(body) {
+        Ok(obs) => Received::Observation { round, obs },
+        Err(_) => Received::Rejected,
+    }
 }
 
 /// Decode the observation's deliveries into the reused inbox buffers (rejecting bad ones).
 fn decode_inbox<M: serde::de::DeserializeOwned>(
-    obs: &ObservationWire,
+    obs: &ObservationView<'_>,
     messages: &mut Vec<M>,
     deliveries: &mut Vec<Delivery>,
     stats: &mut RobotStats,
@@ -306,36 +274,34 @@ fn decode_inbox<M: serde::de::DeserializeOwned>(
     }
 }
 
-/// Encode `action` (taking its outbox) and publish it as the answer to `tick` / `round`.
+/// Encode `action` (taking its outbox; the bodies into the reused `bodies`) and publish it as
+/// the answer to `tick` / `round`.
 fn publish_action<M: serde::Serialize>(
     link: &mut RobotLink,
     action: &mut Action<M>,
+    bodies: &mut [Vec<u8>; Channel::COUNT],
     tick: u64,
     round: Option<u32>,
 ) -> Result<(), IpcError> {
-    let mut outbox: [Option<Vec<u8>>; Channel::COUNT] = [None, None, None, None];
+    let mut sent = [false; Channel::COUNT];
     for (c, slot) in action.outbox.iter_mut().enumerate() {
         if let Some(m) = slot.take() {
-            let mut b = Vec::new();
-            wire::encode(&m, &mut b);
-            outbox[c] = Some(b);
+            wire::encode(&m, &mut bodies[c]);
+            sent[c] = true;
         }
     }
-    let a = ActionWire {
+    let a = ActionRef {
         accel: action.accel.into(),
         columns: action.columns,
         virtual_point: action.virtual_point.map(Into::into),
-        outbox,
+        outbox: std::array::from_fn(|c| sent[c].then(|| Bytes(&bodies[c]))),
+        sent_ns: crate::monotonic_ns(),
     };
     wire::encode(&a, &mut link.buf);
     match round {
         None => link.publish(tick, 0, Kind::Action)?,
         Some(r) => link.publish(tick, r, Kind::RoundAction)?,
     }
-    ice!(
-        link.done_notifier
-            .notify_with_custom_event_id(EventId::new(EVENT_ACTION)),
-        "notify action"
-    )?;
+    link.bell.answered();
     Ok(())
 }

@@ -8,12 +8,9 @@ use iceoryx2::service::port_factory::{event, publish_subscribe};
 pub type PubSub = publish_subscribe::PortFactory<ipc::Service, [u8], Header>;
 pub type Event = event::PortFactory<ipc::Service>;
 
-/// Event ids on the `wake/<i>` services.
+/// Event ids on the bridges' and the uplink's wake events (robots wake by the run's bell).
 pub const EVENT_TICK: usize = 1;
 pub const EVENT_STOP: usize = 2;
-/// Event ids on the `done` service.
-pub const EVENT_HELLO: usize = 1;
-pub const EVENT_ACTION: usize = 2;
 
 /// The longest single wait on a listener: callers loop to their own deadline, so an interrupt
 /// flag raised during a restarted system call is still seen.
@@ -168,21 +165,6 @@ pub fn action_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, Ipc
     )
 }
 
-/// Robot i's wake-up event: the world notifies it right after publishing its observation, so
-/// robot i starts computing while the world is still publishing to the others.
-pub fn wake_service(node: &Node<ipc::Service>, i: usize) -> Result<Event, IpcError> {
-    ice!(
-        node.service_builder(&name(&format!("swarmseg/wake/{i}"))?)
-            .event()
-            .max_listeners(1)
-            .max_notifiers(1)
-            .max_nodes(2)
-            .event_id_max_value(8)
-            .open_or_create(),
-        "wake event"
-    )
-}
-
 /// World → bridges: the bridged robots' commands of each tick (1 publisher, a few bridges).
 pub fn bridge_service(node: &Node<ipc::Service>) -> Result<PubSub, IpcError> {
     ice!(
@@ -246,19 +228,6 @@ pub fn uplink_wake_service(node: &Node<ipc::Service>) -> Result<Event, IpcError>
             .event_id_max_value(8)
             .open_or_create(),
         "uplink wake event"
-    )
-}
-
-pub fn done_service(node: &Node<ipc::Service>, n: usize) -> Result<Event, IpcError> {
-    ice!(
-        node.service_builder(&name("swarmseg/done")?)
-            .event()
-            .max_listeners(1)
-            .max_notifiers(n + 4)
-            .max_nodes(n + 5)
-            .event_id_max_value(8)
-            .open_or_create(),
-        "done event"
     )
 }
 

@@ -81,7 +81,7 @@ pub fn bincode_config() -> bincode::config::Configuration {
 
 /// Version of the tick protocol (services, bodies). A robot binary built from another version
 /// is refused at hello, with an error that says so, instead of half-working.
-pub const PROTOCOL_VERSION: u32 = 6;
+pub const PROTOCOL_VERSION: u32 = 7;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hello {
@@ -123,14 +123,125 @@ pub struct ObservationRef<'a> {
     pub messages: &'a [&'a [u8]],
 }
 
+/// A robot's view of an [`ObservationWire`] inside the sample: the message bodies are borrowed
+/// slices, not one fresh vector each, decoded as bytes rather than element by element. Same
+/// bytes on the wire (bincode writes a `Vec<u8>` and a byte slice alike).
+#[derive(Clone, Debug, Deserialize)]
+pub struct ObservationView<'a> {
+    pub time: f64,
+    pub group: u16,
+    pub position: [f64; 3],
+    pub velocity: [f64; 3],
+    pub deliveries: Vec<DeliveryWire>,
+    #[serde(borrow)]
+    pub messages: Vec<&'a [u8]>,
+}
+
+/// A robot's borrowed [`ActionWire`]: the outbox bodies from the robot's reused buffers, each
+/// written as one byte slice. Encodes to the same bytes as the owned one.
+#[derive(Clone, Debug, Serialize)]
+pub struct ActionRef<'a> {
+    pub accel: [f64; 3],
+    pub columns: [f64; swarmseg_control::MAX_COLUMNS],
+    pub virtual_point: Option<[f64; 3]>,
+    pub outbox: [Option<Bytes<'a>>; swarmseg_control::Channel::COUNT],
+    pub sent_ns: u64,
+}
+
+/// A byte slice that serde writes as bytes (`serialize_bytes`), not as a sequence of u8.
+#[derive(Clone, Copy, Debug)]
+pub struct Bytes<'a>(pub &'a [u8]);
+
+impl Serialize for Bytes<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(self.0)
+    }
+}
+
 /// What robot i returns for tick k.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ActionWire {
     pub accel: [f64; 3],
     pub columns: [f64; swarmseg_control::MAX_COLUMNS],
     pub virtual_point: Option<[f64; 3]>,
-    /// At most one encoded broadcast per channel.
+    /// At most one encoded broadcast per channel (read as bytes, not element by element: the
+    /// same encoding, see [`outbox_bytes`]).
+    #[serde(with = "outbox_bytes")]
     pub outbox: [Option<Vec<u8>>; swarmseg_control::Channel::COUNT],
+    /// When the robot published it, by the machine's monotonic clock
+    /// ([`crate::monotonic_ns`]; 0: not stamped). The world times a local robot's real-time
+    /// actions by it; a remote robot's clock is another machine's, so not those.
+    pub sent_ns: u64,
+}
+
+/// The outbox of an [`ActionWire`] as serde bytes. bincode writes a `Vec<u8>` as a sequence
+/// (a length, then each byte) and a byte string as a length then the bytes: the same bytes,
+/// but the sequence is visited one element at a time, ~1 µs per 340-byte message when decoded.
+pub mod outbox_bytes {
+    use super::Bytes;
+    use serde::de::{self, Deserializer, SeqAccess, Visitor};
+    use serde::ser::{SerializeTuple, Serializer};
+    use swarmseg_control::Channel;
+
+    type Outbox = [Option<Vec<u8>>; Channel::COUNT];
+
+    pub fn serialize<S: Serializer>(v: &Outbox, s: S) -> Result<S::Ok, S::Error> {
+        let mut t = s.serialize_tuple(Channel::COUNT)?;
+        for slot in v {
+            t.serialize_element(&slot.as_deref().map(Bytes))?;
+        }
+        t.end()
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Outbox, D::Error> {
+        struct Slots;
+        impl<'de> Visitor<'de> for Slots {
+            type Value = Outbox;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "{} optional byte strings", Channel::COUNT)
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Outbox, A::Error> {
+                let mut out: Outbox = Default::default();
+                for (i, slot) in out.iter_mut().enumerate() {
+                    *slot = seq
+                        .next_element::<Option<ByteBuf>>()?
+                        .ok_or_else(|| de::Error::invalid_length(i, &self))?
+                        .map(|b| b.0);
+                }
+                Ok(out)
+            }
+        }
+        d.deserialize_tuple(Channel::COUNT, Slots)
+    }
+
+    /// An owned byte string read with `deserialize_byte_buf`.
+    struct ByteBuf(Vec<u8>);
+
+    impl<'de> serde::Deserialize<'de> for ByteBuf {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            struct V;
+            impl<'de> Visitor<'de> for V {
+                type Value = ByteBuf;
+                fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                    f.write_str("a byte string")
+                }
+                fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<ByteBuf, E> {
+                    Ok(ByteBuf(v.to_vec()))
+                }
+                fn visit_byte_buf<E: de::Error>(self, v: Vec<u8>) -> Result<ByteBuf, E> {
+                    Ok(ByteBuf(v))
+                }
+                fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<ByteBuf, A::Error> {
+                    let mut v = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 16));
+                    while let Some(b) = seq.next_element()? {
+                        v.push(b);
+                    }
+                    Ok(ByteBuf(v))
+                }
+            }
+            d.deserialize_byte_buf(V)
+        }
+    }
 }
 
 /// A bridge takes over the bodies of `robots` (docs/bridge.md): from now on the world takes
@@ -235,6 +346,22 @@ pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, crate::Ip
     Ok(v)
 }
 
+/// [`decode`] for types that borrow from `bytes` ([`ObservationView`]).
+pub fn decode_borrowed<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, crate::IpcError> {
+    let (v, used): (T, usize) = bincode::serde::borrow_decode_from_slice(
+        bytes,
+        bincode_config().with_limit::<{ 64 << 20 }>(),
+    )
+    .map_err(|e| crate::IpcError::Malformed(e.to_string()))?;
+    if used != bytes.len() {
+        return Err(crate::IpcError::Malformed(format!(
+            "{} trailing bytes",
+            bytes.len() - used
+        )));
+    }
+    Ok(v)
+}
+
 /// The 64-bit tag of a run id, as carried in [`Header::run`].
 pub fn run_tag(run_id: &str) -> u64 {
     let words: Vec<u64> = run_id.bytes().map(u64::from).collect();
@@ -252,6 +379,7 @@ mod tests {
             columns: [2.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
             virtual_point: Some([0.1, 0.2, 0.0]),
             outbox: [Some(vec![1, 2, 3]), None, None, None],
+            sent_ns: 17,
         };
         let mut buf = Vec::new();
         encode(&a, &mut buf);
@@ -301,6 +429,52 @@ mod tests {
         encode(&borrowed, &mut b);
         assert_eq!(a, b);
         assert_eq!(decode::<ObservationWire>(&b).unwrap(), owned);
+        let view: ObservationView<'_> = decode_borrowed(&b).unwrap();
+        assert_eq!(view.messages, msgs);
+        assert_eq!(view.deliveries, owned.deliveries);
+        assert_eq!((view.time, view.group), (owned.time, owned.group));
+        assert!(decode_borrowed::<ObservationView<'_>>(&b[..b.len() - 1]).is_err());
+    }
+
+    #[test]
+    fn the_borrowed_action_encodes_like_the_owned_one() {
+        let owned = ActionWire {
+            accel: [1.5, -2.0, 0.0],
+            columns: [2.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            virtual_point: None,
+            outbox: [Some((0..=255).collect()), None, Some(vec![]), Some(vec![7])],
+            sent_ns: u64::MAX - 3,
+        };
+        let borrowed = ActionRef {
+            accel: owned.accel,
+            columns: owned.columns,
+            virtual_point: owned.virtual_point,
+            outbox: std::array::from_fn(|c| owned.outbox[c].as_deref().map(Bytes)),
+            sent_ns: owned.sent_ns,
+        };
+        // the derived encoding, the outbox as sequences of u8 (protocol 6's, with the stamp)
+        #[derive(Serialize)]
+        struct SeqAction {
+            accel: [f64; 3],
+            columns: [f64; swarmseg_control::MAX_COLUMNS],
+            virtual_point: Option<[f64; 3]>,
+            outbox: [Option<Vec<u8>>; swarmseg_control::Channel::COUNT],
+            sent_ns: u64,
+        }
+        let seq = SeqAction {
+            accel: owned.accel,
+            columns: owned.columns,
+            virtual_point: owned.virtual_point,
+            outbox: owned.outbox.clone(),
+            sent_ns: owned.sent_ns,
+        };
+        let (mut a, mut b, mut c) = (Vec::new(), Vec::new(), Vec::new());
+        encode(&owned, &mut a);
+        encode(&borrowed, &mut b);
+        encode(&seq, &mut c);
+        assert_eq!(a, b);
+        assert_eq!(a, c);
+        assert_eq!(decode::<ActionWire>(&c).unwrap(), owned);
     }
 
     #[test]

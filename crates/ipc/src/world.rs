@@ -1,6 +1,7 @@
-//! The world side: one publisher per robot observation service, the action subscriber, the
-//! per-robot `wake` notifiers and the `done` listener.
+//! The world side: one publisher per robot observation service, the action subscriber, and
+//! the run's [`Bell`] (the wake-ups of every tick, created here).
 
+use crate::bell::Bell;
 use crate::registry::RunInfo;
 use crate::services::{self, EVENT_STOP, EVENT_TICK, Event, PubSub};
 use crate::wire::{
@@ -9,7 +10,6 @@ use crate::wire::{
 };
 use crate::{IpcError, ice};
 use iceoryx2::identifiers::UniquePublisherId;
-use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -249,11 +249,12 @@ impl Gate {
 pub struct WorldLink {
     obs_pubs: Vec<Publisher<ipc::Service, [u8], Header>>,
     act_sub: Subscriber<ipc::Service, [u8], Header>,
-    wake_notifiers: Vec<Notifier<ipc::Service>>,
-    done_listener: Listener<ipc::Service>,
+    bell: Bell,
+    /// Observations published to local robots since [`WorldLink::begin_observations`].
+    sent_local: u32,
     bridge_pub: Publisher<ipc::Service, [u8], Header>,
     bridge_wake: Notifier<ipc::Service>,
-    _services: (Vec<PubSub>, PubSub, Vec<Event>, Event, PubSub, Event),
+    _services: (Vec<PubSub>, PubSub, PubSub, Event),
     _node: Node<ipc::Service>,
     seq: u64,
     buf: Vec<u8>,
@@ -291,15 +292,7 @@ impl WorldLink {
         }
         let actions = services::action_service(&node, n)?;
         let act_sub = services::action_subscriber(&actions, n)?;
-        let mut wake_services = Vec::with_capacity(n);
-        let mut wake_notifiers = Vec::with_capacity(n);
-        for i in 0..n {
-            let w = services::wake_service(&node, i)?;
-            wake_notifiers.push(ice!(w.notifier_builder().create(), "wake notifier")?);
-            wake_services.push(w);
-        }
-        let done = services::done_service(&node, n)?;
-        let done_listener = ice!(done.listener_builder().create(), "done listener")?;
+        let bell = Bell::create(&info.prefix, info.robots)?;
         let bridge = services::bridge_service(&node)?;
         let bridge_pub = ice!(
             bridge
@@ -340,11 +333,11 @@ impl WorldLink {
         Ok(Self {
             obs_pubs,
             act_sub,
-            wake_notifiers,
-            done_listener,
+            bell,
+            sent_local: 0,
             bridge_pub,
             bridge_wake,
-            _services: (obs_services, actions, wake_services, done, bridge, bw),
+            _services: (obs_services, actions, bridge, bw),
             _node: node,
             seq: 0,
             buf: Vec::new(),
@@ -379,7 +372,8 @@ impl WorldLink {
     ) -> Result<(), IpcError> {
         wire::encode(obs, &mut self.buf);
         self.send(robot, tick, 0, Kind::Observation)?;
-        self.wake(robot, EVENT_TICK)
+        self.wake(robot);
+        Ok(())
     }
 
     /// Publish robot i's observation of communication round `round` of `tick`.
@@ -392,7 +386,21 @@ impl WorldLink {
     ) -> Result<(), IpcError> {
         wire::encode(obs, &mut self.buf);
         self.send(robot, tick, round, Kind::RoundObservation)?;
-        self.wake(robot, EVENT_TICK)
+        self.wake(robot);
+        Ok(())
+    }
+
+    /// Before a tick's (or round's) observations are published: no robot's answer wakes the
+    /// world until [`WorldLink::end_observations`].
+    pub fn begin_observations(&mut self) {
+        self.sent_local = 0;
+        self.bell.publishing(true);
+    }
+
+    /// After they are: the last of the local robots it woke wakes the world (in both modes:
+    /// in real time the world times each action by its stamp, not by when it drains it).
+    pub fn end_observations(&mut self) {
+        self.bell.publishing_done(self.sent_local);
     }
 
     fn send(&mut self, robot: u32, tick: u64, round: u32, kind: Kind) -> Result<(), IpcError> {
@@ -412,6 +420,11 @@ impl WorldLink {
             round,
         };
         self.seq += 1;
+        if matches!(kind, Kind::Observation | Kind::RoundObservation)
+            && !self.remote[robot as usize]
+        {
+            self.sent_local += 1;
+        }
         if self.remote[robot as usize] {
             self.batch.push(Frame {
                 header,
@@ -456,23 +469,19 @@ impl WorldLink {
         Ok(())
     }
 
-    fn wake(&self, robot: u32, event: usize) -> Result<(), IpcError> {
-        if self.remote[robot as usize] {
-            return Ok(());
+    fn wake(&self, robot: u32) {
+        if !self.remote[robot as usize] {
+            self.bell.wake(robot);
         }
-        ice!(
-            self.wake_notifiers[robot as usize].notify_with_custom_event_id(EventId::new(event)),
-            "wake robot"
-        )?;
-        Ok(())
     }
 
-    /// Tell every robot and every bridge to exit (a Stop sample and a Stop event).
+    /// Tell every robot and every bridge to exit (a Stop sample, the bell's stop flag and a
+    /// wake-up; the bridges' Stop event).
     pub fn stop_all(&mut self, tick: u64) -> Result<(), IpcError> {
         for r in 0..self.gate.robots {
             let _ = self.send(r, tick, 0, Kind::Stop);
-            let _ = self.wake(r, EVENT_STOP);
         }
+        self.bell.stop_all();
         let _ = self.flush_remote();
         self.buf.clear();
         let _ = self.publish_bridge(tick, Kind::Stop);
@@ -516,9 +525,10 @@ impl WorldLink {
         Ok(())
     }
 
-    /// Block until a robot notifies (or `timeout`, at most 100 ms); true if something arrived.
+    /// Block until something answered on the bell (or `timeout`, at most 100 ms); true if
+    /// something did. In lockstep a tick's robots wake the world once, with the last answer.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        services::timed_wait(&self.done_listener, timeout, "wait for robots")
+        Ok(self.bell.wait(timeout))
     }
 
     /// Drain the action service: valid samples go to `f`, invalid ones are counted.

@@ -94,8 +94,9 @@ fn action() -> impl Strategy<Value = ActionWire> {
             prop::option::of(prop::collection::vec(any::<u8>(), 0..40)),
             swarmseg_control::Channel::COUNT,
         ),
+        any::<u64>(),
     )
-        .prop_map(|(accel, columns, virtual_point, outbox)| {
+        .prop_map(|(accel, columns, virtual_point, outbox, sent_ns)| {
             let mut o: [Option<Vec<u8>>; swarmseg_control::Channel::COUNT] = Default::default();
             for (slot, v) in o.iter_mut().zip(outbox) {
                 *slot = v;
@@ -109,6 +110,7 @@ fn action() -> impl Strategy<Value = ActionWire> {
                 columns: c,
                 virtual_point,
                 outbox: o,
+                sent_ns,
             }
         })
 }

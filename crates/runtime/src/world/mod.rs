@@ -159,7 +159,17 @@ impl WorldStart {
             thaw: Vec::new(),
             deliveries: Vec::new(),
             lost_hosts: Vec::new(),
+            remote: {
+                let mut r = vec![false; n];
+                for &i in &self.info.remote_robots {
+                    if let Some(x) = r.get_mut(i as usize) {
+                        *x = true;
+                    }
+                }
+                r
+            },
             t0: Instant::now(),
+            t0_ns: swarmseg_ipc::monotonic_ns(),
             ready_seconds,
             interrupt: self.interrupt,
             interrupted: false,
@@ -232,7 +242,11 @@ pub struct WorldDriver {
     deliveries: Vec<DeliveryWire>,
     /// Hosts the uplink reported gone, and the tick their robots failed.
     lost_hosts: Vec<LostHostStats>,
+    /// Robots on other hosts (their action stamps are of another machine's clock).
+    remote: Vec<bool>,
     t0: Instant,
+    /// `t0` on the machine's monotonic clock, ns (the robots' action stamps).
+    t0_ns: u64,
     ready_seconds: f64,
     interrupt: Interrupt,
     interrupted: bool,
@@ -454,6 +468,7 @@ impl WorldDriver {
     /// inactive robot's answer is not expected.
     fn publish_observations(&mut self, k: u64, round: Option<u32>) -> Result<(), RuntimeError> {
         let mut bodies: Vec<&[u8]> = Vec::new();
+        self.link.begin_observations();
         for i in 0..self.got.len() {
             let active = self.engine.active()[i];
             self.got[i] = !active;
@@ -487,6 +502,7 @@ impl WorldDriver {
                 Some(r) => self.link.send_round_observation(i as u32, k, r, &wire)?,
             }
         }
+        self.link.end_observations();
         self.link.flush_remote()?;
         Ok(())
     }
@@ -536,7 +552,9 @@ impl WorldDriver {
             lateness_ms,
             opts,
             t0,
+            t0_ns,
             period,
+            remote: link_remote,
             ..
         } = self;
         let mut claims = Vec::new();
@@ -570,9 +588,16 @@ impl WorldDriver {
                     return;
                 }
                 if opts.mode == Mode::Realtime {
+                    // a local robot's stamp says when it published; the world may drain it
+                    // later (it sleeps until the last answer or the deadline)
                     let due = *t0 + *period * (tick as u32);
-                    lateness_ms
-                        .push(Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3);
+                    let due_ns = *t0_ns + (period.as_nanos() as u64) * tick;
+                    let ms = if action.sent_ns > 0 && !link_remote[i] {
+                        action.sent_ns.saturating_sub(due_ns) as f64 * 1e-6
+                    } else {
+                        Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3
+                    };
+                    lateness_ms.push(ms);
                 }
                 if tick == k && round.is_none() {
                     got[i] = true;
