@@ -2,8 +2,9 @@
 //! emulator). It claims robot ids, receives their commands of every tick from the world and
 //! reports their measured states back (docs/bridge.md, docs/protocol.md).
 //!
-//! Reports and claims travel on the run's shared action service (sized with spare publishers
-//! for bridges) and wake the world through the run's bell; commands come on the
+//! Reports and claims travel on the run's bulk action service (`swarmseg/act-bulk`: a queue
+//! deep enough for a report of every robot a bridge owns) and wake the world through the
+//! run's bell; commands come on the
 //! `swarmseg/bridge` service with its own wake event.
 
 use crate::bell::Bell;
@@ -73,7 +74,7 @@ impl BridgeLink {
         )?;
         let wake = services::bridge_wake_service(&node)?;
         let cmd_listener = ice!(wake.listener_builder().create(), "bridge wake listener")?;
-        let actions = services::action_service(&node, n)?;
+        let actions = services::bulk_service(&node, n)?;
         let rep_pub = services::action_publisher(&actions, 256)?;
         let bell = Bell::open(&info.prefix, info.robots)?;
         let mut link = Self {

@@ -107,7 +107,7 @@ impl UplinkUp {
     pub fn connect(info: &RunInfo) -> Result<Self, IpcError> {
         let n = info.robots as usize;
         let node = services::node(&info.prefix, "swarmseg-uplink-up")?;
-        let actions = services::action_service(&node, n)?;
+        let actions = services::bulk_service(&node, n)?;
         let act_pub = services::action_publisher(&actions, 4096)?;
         let bell = Bell::open(&info.prefix, info.robots)?;
         Ok(Self {
@@ -257,7 +257,7 @@ impl GatewayUp {
         let n = info.robots as usize;
         let node = services::node(&info.prefix, "swarmseg-gateway-up")?;
         let actions = services::action_service(&node, n)?;
-        let act_sub = services::action_subscriber(&actions, n)?;
+        let act_sub = services::action_subscriber(&actions)?;
         // made by this host's `GatewayDown`, which is created first
         let bell = Bell::open(&info.prefix, info.robots)?;
         services::restrict_to_owner(&info.prefix);

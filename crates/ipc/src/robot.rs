@@ -145,8 +145,11 @@ pub fn run_robot<C: Controller>(
     let mut outbox: [Vec<u8>; Channel::COUNT] = Default::default();
     let world_pid = link.info.world_pid;
     loop {
-        let (woke, stop) = wait_for_tick(link);
-        loop {
+        let (published, stop) = wait_for_tick(link);
+        let woke = published > 0;
+        // one wake-up per sample the world published: take that many, without a last
+        // receive that finds the queue empty (a lost or late one ends the loop early)
+        for _ in 0..published {
             let sample = match link.obs_sub.receive() {
                 Ok(Some(s)) => s,
                 Ok(None) => break,
@@ -205,11 +208,13 @@ pub fn run_robot<C: Controller>(
     }
 }
 
-/// Wait up to [`WORLD_CHECK`] for the world's wake-up: (woken at all, told to stop).
-fn wait_for_tick(link: &mut RobotLink) -> (bool, bool) {
-    let (now, woke, stop) = link.bell.sleep(link.robot, link.seen, WORLD_CHECK);
+/// Wait up to [`WORLD_CHECK`] for the world's wake-up: (how many samples the world published
+/// since the last wake-up, told to stop).
+fn wait_for_tick(link: &mut RobotLink) -> (u32, bool) {
+    let (now, _, stop) = link.bell.sleep(link.robot, link.seen, WORLD_CHECK);
+    let published = now.wrapping_sub(link.seen);
     link.seen = now;
-    (woke, stop)
+    (published, stop)
 }
 
 /// What one observation sample is.

@@ -71,7 +71,8 @@ pub fn node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, IpcError> {
     )
 }
 
-/// A publisher on the action service (robots, bridges, tools), its samples starting at
+/// A publisher on an action service (robots and tools on `swarmseg/act`, bridges and the
+/// uplink on `swarmseg/act-bulk`), its samples starting at
 /// `initial_len` bytes and growing by powers of two, already connected to the world.
 pub fn action_publisher(
     actions: &PubSub,
@@ -133,22 +134,27 @@ pub fn observation_publisher(
     )
 }
 
-/// The one subscriber of the action service (the world's, or a host gateway's), sized for `n`
-/// robots.
+/// Samples one robot's publisher can have queued at the world: a tick's action, a round's
+/// answer, a hello, and what a robot that fell behind in real time answers at once (its
+/// observation queue holds 4). iceoryx2 keeps one queue of this size per publisher, and sizes
+/// every publisher's shared memory by it: protocol ≤ 6 used 4N + 16 here, so each of N robots
+/// preallocated 4N + 20 chunks (O(N²) memory and start-up; 2 MB per robot at N = 500).
+pub const ROBOT_QUEUE: usize = 16;
+
+/// The one subscriber of the action service (the world's, or a host gateway's).
 pub fn action_subscriber(
     actions: &PubSub,
-    n: usize,
 ) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], Header>, IpcError> {
     ice!(
         actions
             .subscriber_builder()
-            .buffer_size(4 * n + 16)
+            .buffer_size(ROBOT_QUEUE)
             .create(),
         "action subscriber"
     )
 }
 
-/// The action service, sized for `n` robots (plus spare publishers for tools and bridges).
+/// The action service of `n` robots, one publisher each (plus spare publishers for tools).
 pub fn action_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, IpcError> {
     ice!(
         node.service_builder(&name("swarmseg/act")?)
@@ -157,11 +163,44 @@ pub fn action_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, Ipc
             .max_publishers(n + 4)
             .max_subscribers(1)
             .max_nodes(n + 5)
-            .subscriber_max_buffer_size(4 * n + 16)
+            .subscriber_max_buffer_size(ROBOT_QUEUE)
             .subscriber_max_borrowed_samples(2)
             .history_size(0)
             .open_or_create(),
         "action service"
+    )
+}
+
+/// Publishers that speak for many robots at once: the bridges (a report per robot they own)
+/// and the uplink (every remote robot's answers of a tick in one go).
+pub const BULK_PUBLISHERS: usize = MAX_BRIDGES + 1;
+
+/// The action service of the publishers that speak for many robots ([`BULK_PUBLISHERS`]):
+/// the same samples as `swarmseg/act`, a queue of 4N + 16 per publisher.
+pub fn bulk_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, IpcError> {
+    ice!(
+        node.service_builder(&name("swarmseg/act-bulk")?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<Header>()
+            .max_publishers(BULK_PUBLISHERS)
+            .max_subscribers(1)
+            .max_nodes(BULK_PUBLISHERS + 1)
+            .subscriber_max_buffer_size(4 * n + 16)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .open_or_create(),
+        "bulk action service"
+    )
+}
+
+/// The world's subscriber of the bulk action service.
+pub fn bulk_subscriber(
+    bulk: &PubSub,
+    n: usize,
+) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], Header>, IpcError> {
+    ice!(
+        bulk.subscriber_builder().buffer_size(4 * n + 16).create(),
+        "bulk action subscriber"
     )
 }
 

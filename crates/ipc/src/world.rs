@@ -249,12 +249,14 @@ impl Gate {
 pub struct WorldLink {
     obs_pubs: Vec<Publisher<ipc::Service, [u8], Header>>,
     act_sub: Subscriber<ipc::Service, [u8], Header>,
+    /// The bridges' and the uplink's samples (`swarmseg/act-bulk`).
+    bulk_sub: Subscriber<ipc::Service, [u8], Header>,
     bell: Bell,
     /// Observations published to local robots since [`WorldLink::begin_observations`].
     sent_local: u32,
     bridge_pub: Publisher<ipc::Service, [u8], Header>,
     bridge_wake: Notifier<ipc::Service>,
-    _services: (Vec<PubSub>, PubSub, PubSub, Event),
+    _services: (Vec<PubSub>, PubSub, PubSub, PubSub, Event),
     _node: Node<ipc::Service>,
     seq: u64,
     buf: Vec<u8>,
@@ -291,7 +293,9 @@ impl WorldLink {
             obs_services.push(s);
         }
         let actions = services::action_service(&node, n)?;
-        let act_sub = services::action_subscriber(&actions, n)?;
+        let act_sub = services::action_subscriber(&actions)?;
+        let bulk = services::bulk_service(&node, n)?;
+        let bulk_sub = services::bulk_subscriber(&bulk, n)?;
         let bell = Bell::create(&info.prefix, info.robots)?;
         let bridge = services::bridge_service(&node)?;
         let bridge_pub = ice!(
@@ -333,11 +337,12 @@ impl WorldLink {
         Ok(Self {
             obs_pubs,
             act_sub,
+            bulk_sub,
             bell,
             sent_local: 0,
             bridge_pub,
             bridge_wake,
-            _services: (obs_services, actions, bridge, bw),
+            _services: (obs_services, actions, bulk, bridge, bw),
             _node: node,
             seq: 0,
             buf: Vec::new(),
@@ -531,12 +536,19 @@ impl WorldLink {
         Ok(self.bell.wait(timeout))
     }
 
-    /// Drain the action service: valid samples go to `f`, invalid ones are counted.
+    /// Drain the action services (the robots', then the bulk one): valid samples go to `f`,
+    /// invalid ones are counted.
     pub fn receive(&mut self, mut f: impl FnMut(Incoming)) -> Result<(), IpcError> {
+        let mut bulk = false;
         loop {
-            let sample = match self.act_sub.receive() {
+            let sub = if bulk { &self.bulk_sub } else { &self.act_sub };
+            let sample = match sub.receive() {
                 Ok(Some(s)) => s,
-                Ok(None) => return Ok(()),
+                Ok(None) if bulk => return Ok(()),
+                Ok(None) => {
+                    bulk = true;
+                    continue;
+                }
                 Err(e) => {
                     return Err(IpcError::Iceoryx {
                         what: "receive action",

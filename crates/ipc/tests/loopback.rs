@@ -59,6 +59,8 @@ fn robot(run_id: String, k: u32, done: mpsc::Sender<(u32, Result<RobotStats, Str
 /// The world's side of tick `k`: robot i is at x = i + k and hears the other robot's
 /// broadcast of tick k − 1.
 fn publish(world: &mut WorldLink, k: u64, last: &[Option<Vec<u8>>]) {
+    // the bell's countdown, as the world driver holds it: the last answer wakes the world
+    world.begin_observations();
     for i in 0..ROBOTS {
         let other = (1 - i) as usize;
         let (deliveries, messages): (Vec<DeliveryWire>, Vec<&[u8]>) = match &last[other] {
@@ -82,6 +84,7 @@ fn publish(world: &mut WorldLink, k: u64, last: &[Option<Vec<u8>>]) {
         };
         world.send_observation(i, k, &obs).unwrap();
     }
+    world.end_observations();
 }
 
 /// Every robot's action of tick `k`, checked against what `Echo` computes.
