@@ -82,7 +82,7 @@ zombies() {
     ps -eo pid=,ppid=,stat=,comm= | awk -v f="$1" 'BEGIN {while ((getline p < f) > 0) seen[p] = 1}
         $3 ~ /^Z/ && (($1 in seen) || ($2 in seen))'
 }
-shm_left() { ls -R /dev/shm /tmp/iceoryx2 2>/dev/null | grep -- "ss_$1_" || true; }
+shm_left() { ls -R /dev/shm 2>/dev/null | grep -- "ss_$1_" || true; }
 sample() { # sample <csv> <t> <pid> <role>
     local rss fds
     # VmRSS, and its parts: RssAnon (heap), RssShmem (touched shared memory, e.g. iceoryx2 segments)

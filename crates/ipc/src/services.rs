@@ -44,13 +44,30 @@ pub(crate) fn timed_wait(
     }
 }
 
+/// Where iceoryx2 keeps its service and node files (not the shared memory itself, which is in
+/// `/dev/shm`): a directory of this user's in `/dev/shm`, a tmpfs. iceoryx2's default,
+/// `/tmp/iceoryx2/`, is a disk directory on most machines: there every one of the ~3 files
+/// per service was an ext4 inode allocation (slow after many runs created and deleted
+/// thousands: the allocator scans for recently deleted inodes) and an `fsync` — most of the
+/// world's start-up at N = 500 in a profile.
+pub fn root_dir() -> std::path::PathBuf {
+    // SAFETY: getuid has no preconditions.
+    let uid = unsafe { libc::getuid() };
+    std::path::PathBuf::from(format!("/dev/shm/swarmseg-iceoryx2-{uid}/"))
+}
+
 /// The iceoryx2 config of a run: its own prefix, so that its files and services are disjoint
-/// from every other run's, and the automatic dead-node scans off (they cost O(N²) at start-up
-/// and shutdown with hundreds of robot nodes; the world and `swarmseg clean` clean up
-/// explicitly instead).
+/// from every other run's, its root in [`root_dir`], and the automatic dead-node scans off
+/// (they cost O(N²) at start-up and shutdown with hundreds of robot nodes; the world and
+/// `swarmseg clean` clean up explicitly instead).
 pub fn config(prefix: &str) -> Result<Config, IpcError> {
     let mut c = Config::default();
     c.global.prefix = ice!(FileName::new(prefix.as_bytes()), "prefix")?;
+    let root = root_dir();
+    c.global.set_root_path(&ice!(
+        iceoryx2::prelude::Path::new(root.as_os_str().as_encoded_bytes()),
+        "root path"
+    )?);
     c.global.node.cleanup_dead_nodes_on_creation = false;
     c.global.node.cleanup_dead_nodes_on_destruction = false;
     c.global.service.cleanup_dead_nodes_on_open = false;
@@ -298,14 +315,10 @@ pub fn clean_prefix(prefix: &str, all: bool) -> Result<usize, IpcError> {
 
 /// Belt and braces: files of this prefix left in /dev/shm and iceoryx2's root path.
 pub fn remove_files_with_prefix(prefix: &str) -> usize {
-    let mut n = 0;
-    for dir in [
-        "/dev/shm",
-        "/tmp/iceoryx2",
-        "/tmp/iceoryx2/services",
-        "/tmp/iceoryx2/nodes",
-    ] {
-        n += remove_in(std::path::Path::new(dir), prefix);
+    let root = root_dir();
+    let mut n = remove_in(std::path::Path::new("/dev/shm"), prefix);
+    for dir in [root.clone(), root.join("services"), root.join("nodes")] {
+        n += remove_in(&dir, prefix);
     }
     n
 }
@@ -344,8 +357,8 @@ pub fn files_with_prefix(prefix: &str) -> Vec<std::path::PathBuf> {
             }
         }
     }
+    // /dev/shm holds the root directory too
     walk(std::path::Path::new("/dev/shm"), prefix, &mut out);
-    walk(std::path::Path::new("/tmp/iceoryx2"), prefix, &mut out);
     out
 }
 
