@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Lockstep across processes against its floor (docs/benchmarks.md, "The floor of a lockstep
 # tick"): the bench `lockstep_floor` (the world wakes N processes, each replies once, no
-# payload; iceoryx2 events as swarmseg uses them, and one futex word in shared memory), then
+# payload; iceoryx2 events as swarmseg used them up to protocol 6, one futex word in shared
+# memory for all, and swarmseg's bell: a futex word per robot and a countdown), then
 # `swarmseg run` in lockstep at the same N (radial Scenario 2, groups of 10), in one run so the
 # figures compare. Usage: scripts/bench-lockstep-floor.sh [N ...]   (default 10 100 300)
 set -euo pipefail

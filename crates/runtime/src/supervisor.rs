@@ -136,6 +136,9 @@ pub struct BridgeSpawn {
 #[derive(Clone, Debug, Serialize)]
 pub struct LauncherStats {
     pub run_id: String,
+    /// From spawning the world to its `READY` (its services and the bell made): with
+    /// `ready_seconds` (from `READY` to the last robot's hello) the run's whole start-up.
+    pub world_start_seconds: f64,
     /// From the world's `READY` to the last child spawned.
     pub spawn_seconds: f64,
     pub robot_exit_codes: Vec<Option<i32>>,
@@ -193,8 +196,10 @@ impl Supervisor {
         interrupt: Interrupt,
         mut progress: impl FnMut(u64, u64),
     ) -> Result<Supervised, RuntimeError> {
+        let t_world = Instant::now();
         let mut s = Self::spawn_world(launch, info, interrupt)?;
         s.await_world_ready()?;
+        let world_start_seconds = t_world.elapsed().as_secs_f64();
         let t_spawn = Instant::now();
         if let Some(u) = &launch.uplink {
             s.spawn_uplink(u, info)?;
@@ -212,6 +217,7 @@ impl Supervisor {
             alive_seen: s.lines.alive.load(Ordering::Relaxed),
             stats: LauncherStats {
                 run_id: info.run_id.clone(),
+                world_start_seconds,
                 spawn_seconds,
                 robot_exit_codes: std::mem::take(&mut s.exit_codes),
                 robots_killed_by_launcher: s.killed,
