@@ -79,10 +79,25 @@ pub fn radial_error(
     let order = &mut scratch.order;
     order.clear();
     let mut max_g = 0u16;
+    // each group's nearest and farthest distance (groups < 64), for the segregated shortcut
+    let mut near = [f64::INFINITY; 64];
+    let mut far = [f64::NEG_INFINITY; 64];
+    let mut no_nan = true;
     for i in 0..positions.len() {
         if alive[i] {
-            order.push(((positions[i] - centre).norm(), groups[i]));
-            max_g = max_g.max(groups[i]);
+            let (d, g) = ((positions[i] - centre).norm(), groups[i]);
+            order.push((d, g));
+            max_g = max_g.max(g);
+            if let (Some(a), Some(b)) = (near.get_mut(g as usize), far.get_mut(g as usize)) {
+                // (NaN compares false both ways: it is caught below)
+                if d < *a {
+                    *a = d;
+                }
+                if d > *b {
+                    *b = d;
+                }
+            }
+            no_nan &= !d.is_nan();
         }
     }
     let m = max_g as usize + 1;
@@ -104,6 +119,33 @@ pub fn radial_error(
     let n = order.len() as u64;
     let sq: u64 = counts.iter().map(|c| c * c).sum();
     let cross = (n * n - sq) / 2;
+
+    // Segregated (every cross pair good, so wrong = 0) iff each group's nearest robot is
+    // strictly farther than the farthest robot of every lower group: then the sorted walk
+    // below would count every cross pair as good. O(N), no sort; most ticks of a run that
+    // has segregated take it. Anything else (a NaN, a tie, 64 groups or more, an unsegregated
+    // swarm) takes the count below.
+    if no_nan && m <= 64 {
+        let mut lower_far = f64::NEG_INFINITY;
+        let mut ordered = true;
+        for g in 0..m {
+            if counts[g] == 0 {
+                continue;
+            }
+            if !(lower_far < near[g]) {
+                ordered = false;
+                break;
+            }
+            lower_far = lower_far.max(far[g]);
+        }
+        if ordered {
+            return RadialError {
+                wrong_pairs: 0,
+                cross_pairs: cross,
+                robots: n,
+            };
+        }
+    }
 
     order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     // good pairs: lower group strictly nearer. Walk outward; for each block of equal distance,
@@ -342,6 +384,59 @@ mod tests {
             let e2 = radial_error(&moved, &g, &alive, &(c + t), &mut s);
             assert_eq!(e.wrong_pairs, e2.wrong_pairs);
         }
+    }
+
+    /// The O(N) shortcut for a segregated swarm gives the count's answer: rings in group order
+    /// with touching bands (ties at a boundary), a robot out of its band, gaps in the group
+    /// numbers, dead robots, and more than 64 groups (no shortcut).
+    #[test]
+    fn radial_error_of_near_segregated_rings_matches_brute_force() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut s = Scratch::default();
+        let mut segregated = 0;
+        for round in 0..400 {
+            let n = rng.random_range(1..60);
+            let groups = if round % 10 == 0 { 70 } else { 6 };
+            let g: Vec<u16> = (0..n)
+                .map(|_| rng.random_range(0..groups) * if round % 3 == 0 { 2 } else { 1 })
+                .collect();
+            let p: Vec<Vec3> = g
+                .iter()
+                .map(|&h| {
+                    // band [h, h + 1] in radius; the band's edges exactly now and then
+                    let r = match rng.random_range(0..10) {
+                        0 => f64::from(h),
+                        1 => f64::from(h) + 1.0,
+                        2 if round % 4 == 0 => rng.random_range(0.0..8.0),
+                        _ => f64::from(h) + rng.random_range(0.01..0.99),
+                    };
+                    let a: f64 = rng.random_range(0.0..TAU);
+                    Vec3::new(r * a.cos(), r * a.sin(), 0.0)
+                })
+                .collect();
+            let alive: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
+            let c = Vec3::zeros();
+            let (mut wrong, mut cross) = (0, 0);
+            for i in 0..n {
+                for j in 0..n {
+                    if alive[i] && alive[j] && g[i] < g[j] {
+                        cross += 1;
+                        if (p[i] - c).norm() >= (p[j] - c).norm() {
+                            wrong += 1;
+                        }
+                    }
+                }
+            }
+            let e = radial_error(&p, &g, &alive, &c, &mut s);
+            assert_eq!(
+                (e.wrong_pairs, e.cross_pairs),
+                (wrong, cross),
+                "round {round}"
+            );
+            segregated += usize::from(wrong == 0 && cross > 0);
+        }
+        assert!(segregated > 50, "{segregated} segregated cases");
     }
 
     /// The author's count (`radial_consensus_v104.m`), restated: every ordered pair (i, j)

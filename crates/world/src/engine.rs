@@ -952,6 +952,7 @@ impl<M: Clone> Engine<M> {
         let mut wrong = 0u64;
         let mut collisions = 0u32;
         let r2 = (2.0 * robot_radius) * (2.0 * robot_radius);
+        self.medium.ensure_grid(&self.positions, &self.roster.alive);
         let mut cand = std::mem::take(&mut self.cand);
         let mut sizes = std::mem::take(&mut self.group_counts);
         sizes.clear();
@@ -1012,6 +1013,7 @@ impl<M: Clone> Engine<M> {
     fn min_distance(&mut self) -> f64 {
         let mut best = f64::INFINITY;
         let mut cand = Vec::new();
+        self.medium.ensure_grid(&self.positions, &self.roster.alive);
         for i in 0..self.positions.len() {
             if !self.roster.alive[i] {
                 continue;

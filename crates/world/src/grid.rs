@@ -247,13 +247,63 @@ pub struct NeighbourLists {
     pairs: Vec<(u32, u32)>,
     unsorted: Vec<u32>,
     cursor: Vec<u32>,
+    /// Scratch of [`NeighbourLists::all_pairs`]: one bit row of `words` words per robot.
+    bits: Vec<u64>,
 }
+
+/// Up to this many robots, [`NeighbourLists::all_pairs`] (every pair tested once, no grid)
+/// beats rebuilding the grid and its half stencil: the fixed cost of the grid (the box of
+/// cells, its prefix sums, the pair scratch and the transpose) dominates a small swarm's tick.
+/// Measured on `swarmseg batch fig-5-18` (2–100 robots, docs/benchmarks.md).
+pub const ALL_PAIRS_UP_TO: usize = 64;
 
 impl NeighbourLists {
     /// Robot i's neighbours, ascending ids.
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
         &self.ids[self.start[i] as usize..self.start[i + 1] as usize]
+    }
+
+    /// The lists [`Grid::neighbour_lists`] gives after a [`Grid::rebuild`] on (`positions`,
+    /// `include`) with a cell ≥ `radius`, without a grid: every pair of included robots is
+    /// tested once, with the grid's test bit for bit (‖q − p‖² as dx² + dy² + dz² ≤ r², which
+    /// is symmetric in p and q), and marked in both robots' bit rows; each row, read from its
+    /// lowest bit, is the ascending list. O(N²): for small swarms ([`ALL_PAIRS_UP_TO`]).
+    pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
+        let n = positions.len();
+        let words = n.div_ceil(64).max(1);
+        let r2 = radius * radius;
+        self.bits.clear();
+        self.bits.resize(n * words, 0);
+        let bits = &mut self.bits[..];
+        for i in 0..n {
+            if !include[i] {
+                continue;
+            }
+            let p = positions[i];
+            let (wi, bi) = (i / 64, 1u64 << (i % 64));
+            for j in i + 1..n {
+                let q = positions[j];
+                let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                if dx * dx + dy * dy + dz * dz <= r2 && include[j] {
+                    bits[i * words + j / 64] |= 1u64 << (j % 64);
+                    bits[j * words + wi] |= bi;
+                }
+            }
+        }
+        self.start.clear();
+        self.start.push(0);
+        self.ids.clear();
+        for i in 0..n {
+            for w in 0..words {
+                let mut b = bits[i * words + w];
+                while b != 0 {
+                    self.ids.push((w * 64) as u32 + b.trailing_zeros());
+                    b &= b - 1;
+                }
+            }
+            self.start.push(self.ids.len() as u32);
+        }
     }
 }
 
@@ -462,7 +512,11 @@ mod tests {
                 let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
+                let mut pairs = NeighbourLists::default();
+                pairs.all_pairs(&pos, &include, r);
                 grid.neighbour_lists(&pos, r, &mut lists);
+                assert_eq!(pairs.start, lists.start);
+                assert_eq!(pairs.ids, lists.ids);
                 for i in 0..n {
                     if include[i] {
                         grid.within(&pos, i, r, &mut out);

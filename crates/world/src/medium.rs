@@ -17,7 +17,7 @@
 //! does not depend on who evaluates it or in which order.
 
 use crate::faults::{Faults, draw};
-use crate::grid::{Grid, NeighbourLists};
+use crate::grid::{ALL_PAIRS_UP_TO, Grid, NeighbourLists};
 use std::collections::{BTreeMap, HashMap};
 use swarmseg_control::{Action, Channel, Delivery, Inbox};
 use swarmseg_core::graph::Graph;
@@ -78,6 +78,9 @@ pub struct Medium<M> {
     topology: Option<Graph>,
     groups: Vec<u16>,
     grid: Grid,
+    /// Whether `grid` indexes the positions of the last routed tick (a small swarm's tick
+    /// skips the rebuild: [`Medium::ensure_grid`] does it when someone asks).
+    grid_fresh: bool,
     messages: Vec<M>,
     deliveries: Vec<Delivery>,
     offsets: Vec<u32>,
@@ -119,6 +122,7 @@ impl<M: Clone> Medium<M> {
             topology,
             groups,
             grid: Grid::default(),
+            grid_fresh: false,
             messages: Vec::new(),
             deliveries: Vec::new(),
             offsets: vec![0; n + 1],
@@ -154,9 +158,21 @@ impl<M: Clone> Medium<M> {
         &self.heard
     }
 
-    /// The spatial index of the last routed tick (rebuilt on `positions` by [`Medium::route`]).
+    /// The spatial index of the last routed tick; call [`Medium::ensure_grid`] after
+    /// [`Medium::route`] first (a small swarm's route does not build it).
     pub fn grid(&self) -> &Grid {
+        debug_assert!(self.grid_fresh, "Medium::grid before ensure_grid");
         &self.grid
+    }
+
+    /// Build the spatial index on the last routed tick's `positions` and `alive` (the same
+    /// slices [`Medium::route`] was given), unless the route already did.
+    pub fn ensure_grid(&mut self, positions: &[Vec3], alive: &[bool]) {
+        if !self.grid_fresh {
+            self.grid
+                .rebuild(positions, alive, self.comm_radius, self.three_d);
+            self.grid_fresh = true;
+        }
     }
 
     pub fn set_group(&mut self, i: usize, g: u16) {
@@ -213,19 +229,25 @@ impl<M: Clone> Medium<M> {
         };
         due.sort_by_key(|p| p.receiver);
         let mut due_at = 0;
-        self.grid
-            .rebuild(positions, alive, self.comm_radius, self.three_d);
         // the range queries of every receiver, ahead of the loop and spread over threads (the
         // lists are what the loop below would compute, in the same order)
         let ahead = used[Channel::Range.index()] && self.parallel.applies(n);
         let mut neighbours = std::mem::take(&mut self.neighbours);
         let mut lists = std::mem::take(&mut self.lists);
+        self.grid_fresh = false;
         if ahead {
+            self.ensure_grid(positions, alive);
             neighbours.compute(&self.grid, positions, alive, self.comm_radius);
         } else if used[Channel::Range.index()] {
-            // every receiver's list at once, each pair tested once (the same lists)
-            self.grid
-                .neighbour_lists(positions, self.comm_radius, &mut lists);
+            // every receiver's list at once, each pair tested once (the same lists); a small
+            // swarm without the grid at all
+            if n <= ALL_PAIRS_UP_TO {
+                lists.all_pairs(positions, alive, self.comm_radius);
+            } else {
+                self.ensure_grid(positions, alive);
+                self.grid
+                    .neighbour_lists(positions, self.comm_radius, &mut lists);
+            }
         }
         self.offsets[0] = 0;
         for i in 0..n {
