@@ -69,25 +69,36 @@ pub const MEMORY_CAPACITY: usize = 32;
 
 /// h_i^d of Alg. 4.2: what robot i has seen of robots of higher groups on outer circles, as
 /// (group, level) pairs with at most one entry per group (the highest level seen). Fixed
-/// capacity, so a message is plain data and costs no allocation.
+/// capacity, so a message is plain data and costs no allocation. The groups and the levels are
+/// kept in two arrays (196 bytes, not the 260 of (u16, u32) pairs with their padding): every
+/// message carries a whole memory, copied and read by every receiver each tick.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(C)]
 pub struct Memory {
     len: u8,
-    entries: [(u16, u32); MEMORY_CAPACITY],
+    groups: [u16; MEMORY_CAPACITY],
+    levels: [u32; MEMORY_CAPACITY],
 }
 
 impl Default for Memory {
     fn default() -> Self {
         Self {
             len: 0,
-            entries: [(0, 0); MEMORY_CAPACITY],
+            groups: [0; MEMORY_CAPACITY],
+            levels: [0; MEMORY_CAPACITY],
         }
     }
 }
 
 impl Memory {
-    pub fn entries(&self) -> &[(u16, u32)] {
-        &self.entries[..self.len as usize]
+    /// The (group, level) pairs, in insertion order.
+    #[inline]
+    pub fn entries(&self) -> impl ExactSizeIterator<Item = (u16, u32)> + '_ {
+        let n = self.len as usize;
+        self.groups[..n]
+            .iter()
+            .copied()
+            .zip(self.levels[..n].iter().copied())
     }
 
     pub fn clear(&mut self) {
@@ -101,14 +112,14 @@ impl Memory {
     /// h^d ← h^d ∪ {(h, λ)}, keeping the higher level when the group is already present.
     /// Returns false when the memory is full and the group is new (the pair is dropped).
     pub fn insert(&mut self, group: u16, level: u32) -> bool {
-        for e in &mut self.entries[..self.len as usize] {
-            if e.0 == group {
-                e.1 = e.1.max(level);
-                return true;
-            }
+        let n = self.len as usize;
+        if let Some(k) = self.groups[..n].iter().position(|&g| g == group) {
+            self.levels[k] = self.levels[k].max(level);
+            return true;
         }
-        if (self.len as usize) < MEMORY_CAPACITY {
-            self.entries[self.len as usize] = (group, level);
+        if n < MEMORY_CAPACITY {
+            self.groups[n] = group;
+            self.levels[n] = level;
             self.len += 1;
             true
         } else {
@@ -122,7 +133,7 @@ impl Serialize for Memory {
         use serde::ser::SerializeSeq;
         let mut seq = s.serialize_seq(Some(self.len as usize))?;
         for e in self.entries() {
-            seq.serialize_element(e)?;
+            seq.serialize_element(&e)?;
         }
         seq.end()
     }
@@ -145,7 +156,8 @@ impl<'de> Deserialize<'de> for Memory {
                     if m.len as usize == MEMORY_CAPACITY {
                         return Err(serde::de::Error::invalid_length(MEMORY_CAPACITY + 1, &self));
                     }
-                    m.entries[m.len as usize] = e;
+                    m.groups[m.len as usize] = e.0;
+                    m.levels[m.len as usize] = e.1;
                     m.len += 1;
                 }
                 Ok(m)
@@ -156,14 +168,19 @@ impl<'de> Deserialize<'de> for Memory {
 }
 
 /// What a radial robot broadcasts each tick (Alg. 4.2 line 3, plus the consensus state).
+///
+/// Laid out for the receivers (`repr(C)`, 272 bytes): the level and the group every
+/// heuristic step reads first, the angles and the consensus state, then the memory (its length
+/// first). Serialised as [`RadialMsgWire`], the fields in the order they have always had on the
+/// wire (group, level, memory, θ, θ̇, z, ż, û).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(from = "RadialMsgWire", into = "RadialMsgWire")]
+#[repr(C)]
 pub struct RadialMsg {
-    /// h_i
-    pub group: u16,
     /// λ_i, with r_i = λ_i d
     pub level: u32,
-    /// h_i^d
-    pub memory: Memory,
+    /// h_i
+    pub group: u16,
     /// θ_i, θ̇_i (for the neighbour angles of eq. 4.39)
     pub theta: f64,
     pub theta_dot: f64,
@@ -172,6 +189,72 @@ pub struct RadialMsg {
     pub z_dot: [f64; 2],
     /// û_i of this tick (lets receivers advance z_i, ż_i by one tick)
     pub u_hat: [f64; 2],
+    /// h_i^d
+    pub memory: Memory,
+}
+
+/// [`RadialMsg`] in its serialised field order.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+#[serde(rename = "RadialMsg")]
+struct RadialMsgWire {
+    group: u16,
+    level: u32,
+    memory: Memory,
+    theta: f64,
+    theta_dot: f64,
+    z: [f64; 2],
+    z_dot: [f64; 2],
+    u_hat: [f64; 2],
+}
+
+impl From<RadialMsgWire> for RadialMsg {
+    fn from(w: RadialMsgWire) -> Self {
+        let RadialMsgWire {
+            group,
+            level,
+            memory,
+            theta,
+            theta_dot,
+            z,
+            z_dot,
+            u_hat,
+        } = w;
+        Self {
+            level,
+            group,
+            theta,
+            theta_dot,
+            z,
+            z_dot,
+            u_hat,
+            memory,
+        }
+    }
+}
+
+impl From<RadialMsg> for RadialMsgWire {
+    fn from(m: RadialMsg) -> Self {
+        let RadialMsg {
+            level,
+            group,
+            theta,
+            theta_dot,
+            z,
+            z_dot,
+            u_hat,
+            memory,
+        } = m;
+        Self {
+            group,
+            level,
+            memory,
+            theta,
+            theta_dot,
+            z,
+            z_dot,
+            u_hat,
+        }
+    }
 }
 
 /// One robot's radial controller state.
@@ -244,10 +327,27 @@ impl Radial {
             self.memory.insert(j.group, j.level);
         }
         // lines 23–26: j remembers a robot k of a group lower than mine at or beyond my radius
-        for &(hk, lk) in j.memory.entries() {
-            if hi > hk && self.level <= lk {
+        if author {
+            for (hk, lk) in j.memory.entries() {
+                if hi > hk && self.level <= lk {
+                    self.memory.clear();
+                    self.level += 1;
+                }
+            }
+        } else {
+            // The listing's r_i = r_k + d, entry by entry, ends at (the highest such λ_k) + 1
+            // if that λ_k ≥ λ_i, and leaves λ_i alone otherwise: a hit only raises λ_i, to
+            // λ_k + 1 ≤ max + 1, and the entry of the highest λ_k is a hit unless λ_i is
+            // already max + 1. So one branch-free maximum gives the same level and the same
+            // memory (emptied iff some entry hits).
+            let mut top = -1i64;
+            for (hk, lk) in j.memory.entries() {
+                let cand = if hi > hk { i64::from(lk) } else { -1 };
+                top = top.max(cand);
+            }
+            if top >= i64::from(self.level) {
                 self.memory.clear();
-                self.level = if author { self.level + 1 } else { lk + 1 };
+                self.level = top as u32 + 1;
             }
         }
     }
@@ -560,9 +660,9 @@ mod tests {
         // A (group 0, circle 1) meets X (group 1, circle 2) and remembers it.
         let mut a = robot(0, 1, 0.0);
         a.heuristic_step(&msg(1, 2));
-        assert_eq!(a.memory.entries(), &[(1, 2)]);
+        assert_eq!(a.memory.entries().collect::<Vec<_>>(), [(1, 2)]);
         a.heuristic_step(&msg(2, 1)); // not outside: not stored
-        assert_eq!(a.memory.entries(), &[(1, 2)]);
+        assert_eq!(a.memory.entries().collect::<Vec<_>>(), [(1, 2)]);
         // Y (group 2) stuck on circle 2 with X, never meeting X, hears A's memory.
         let mut y = robot(2, 2, 0.0);
         let mut from_a = msg(0, 1);
@@ -588,12 +688,12 @@ mod tests {
         a.heuristic_step(&msg(1, 3));
         assert!(a.memory.is_empty());
         a.heuristic_step(&msg(1, 2));
-        assert_eq!(a.memory.entries(), &[(1, 2)]);
+        assert_eq!(a.memory.entries().collect::<Vec<_>>(), [(1, 2)]);
         // a same-group neighbour on my own circle empties the memory (the listing keeps it)
         let mut listing = robot(0, 1, 0.0);
         listing.heuristic_step(&msg(1, 2));
         listing.heuristic_step(&msg(0, 1));
-        assert_eq!(listing.memory.entries(), &[(1, 2)]);
+        assert_eq!(listing.memory.entries().collect::<Vec<_>>(), [(1, 2)]);
         a.heuristic_step(&msg(0, 1));
         assert!(a.memory.is_empty());
         // a hit moves one circle out from my own radius, not from the remembered one
@@ -609,13 +709,98 @@ mod tests {
         assert_eq!(y.level, 6, "the listing: r_k + d");
     }
 
+    /// The heuristic as it was written before lines 23–26 became one maximum (listing rule):
+    /// every entry in turn.
+    fn heuristic_entry_by_entry(me: &mut Radial, j: &RadialMsg) {
+        let hi = me.group;
+        if hi > j.group && j.level >= me.level {
+            me.memory.clear();
+            me.level = j.level + 1;
+        }
+        if hi == j.group && j.level > me.level {
+            me.memory.clear();
+            me.level = j.level;
+        }
+        if j.group > hi && j.level > me.level {
+            me.memory.insert(j.group, j.level);
+        }
+        for (hk, lk) in j.memory.entries() {
+            if hi > hk && me.level <= lk {
+                me.memory.clear();
+                me.level = lk + 1;
+            }
+        }
+    }
+
+    #[test]
+    fn the_listings_memory_hits_as_one_maximum_equal_the_loop() {
+        use rand::Rng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        for _ in 0..20_000 {
+            let mut me = robot(rng.random_range(0..6), rng.random_range(1..8), 0.0);
+            me.memory
+                .insert(rng.random_range(0..6), rng.random_range(1..8));
+            let mut j = msg(rng.random_range(0..6), rng.random_range(1..8));
+            for _ in 0..rng.random_range(0..6) {
+                j.memory
+                    .insert(rng.random_range(0..6), rng.random_range(0..9));
+            }
+            let mut want = me.clone();
+            heuristic_entry_by_entry(&mut want, &j);
+            me.heuristic_step(&j);
+            assert_eq!((me.level, me.memory), (want.level, want.memory));
+        }
+    }
+
+    #[test]
+    fn a_message_serialises_with_the_fields_in_their_wire_order() {
+        // the field order of the message before its repr(C) layout
+        #[derive(Serialize)]
+        struct Before {
+            group: u16,
+            level: u32,
+            memory: Memory,
+            theta: f64,
+            theta_dot: f64,
+            z: [f64; 2],
+            z_dot: [f64; 2],
+            u_hat: [f64; 2],
+        }
+        let mut m = msg(3, 7);
+        m.memory.insert(4, 9);
+        m.memory.insert(6, 8);
+        m.theta = 1.25;
+        m.theta_dot = -0.5;
+        m.z = [1.0, 2.0];
+        m.z_dot = [3.0, 4.0];
+        m.u_hat = [5.0, 6.0];
+        let b = Before {
+            group: m.group,
+            level: m.level,
+            memory: m.memory,
+            theta: m.theta,
+            theta_dot: m.theta_dot,
+            z: m.z,
+            z_dot: m.z_dot,
+            u_hat: m.u_hat,
+        };
+        let cfg = bincode::config::standard();
+        assert_eq!(
+            bincode::serde::encode_to_vec(m, cfg).unwrap(),
+            bincode::serde::encode_to_vec(&b, cfg).unwrap()
+        );
+        let json = serde_json::to_string(&m).unwrap();
+        assert_eq!(json, serde_json::to_string(&b).unwrap());
+        assert_eq!(serde_json::from_str::<RadialMsg>(&json).unwrap(), m);
+    }
+
     #[test]
     fn memory_keeps_one_entry_per_group_and_serialises_compactly() {
         let mut m = Memory::default();
         assert!(m.insert(3, 2));
         assert!(m.insert(3, 5));
         assert!(m.insert(3, 4));
-        assert_eq!(m.entries(), &[(3, 5)]);
+        assert_eq!(m.entries().collect::<Vec<_>>(), [(3, 5)]);
         let cfg = bincode::config::standard();
         let mut msg = msg(1, 1);
         msg.memory = m;

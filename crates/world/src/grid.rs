@@ -265,42 +265,45 @@ impl NeighbourLists {
     }
 
     /// The lists [`Grid::neighbour_lists`] gives after a [`Grid::rebuild`] on (`positions`,
-    /// `include`) with a cell ≥ `radius`, without a grid: every pair of included robots is
-    /// tested once, with the grid's test bit for bit (‖q − p‖² as dx² + dy² + dz² ≤ r², which
-    /// is symmetric in p and q), and marked in both robots' bit rows; each row, read from its
-    /// lowest bit, is the ascending list. O(N²): for small swarms ([`ALL_PAIRS_UP_TO`]).
+    /// `include`) with a cell ≥ `radius`, without a grid, for at most [`ALL_PAIRS_UP_TO`] = 64
+    /// robots: every pair is tested once, with the grid's test bit for bit (‖q − p‖² as
+    /// dx² + dy² + dz² ≤ r², which is symmetric in p and q), and marked in both robots' 64-bit
+    /// rows; each row, read from its lowest bit, is the ascending list. Branch-free in the
+    /// pair loop (a hit is a bit, not a jump: the hits of a small swarm are a coin toss).
     pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
         let n = positions.len();
-        let words = n.div_ceil(64).max(1);
+        assert!(n <= ALL_PAIRS_UP_TO, "all_pairs of {n} robots");
         let r2 = radius * radius;
+        let mut inc = 0u64;
+        for (j, &b) in include.iter().enumerate() {
+            inc |= u64::from(b) << j;
+        }
         self.bits.clear();
-        self.bits.resize(n * words, 0);
+        self.bits.resize(n, 0);
         let bits = &mut self.bits[..];
         for i in 0..n {
             if !include[i] {
                 continue;
             }
             let p = positions[i];
-            let (wi, bi) = (i / 64, 1u64 << (i % 64));
+            let mut row = 0u64;
             for j in i + 1..n {
                 let q = positions[j];
                 let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
-                if dx * dx + dy * dy + dz * dz <= r2 && include[j] {
-                    bits[i * words + j / 64] |= 1u64 << (j % 64);
-                    bits[j * words + wi] |= bi;
-                }
+                let hit = u64::from(dx * dx + dy * dy + dz * dz <= r2) & (inc >> j);
+                row |= hit << j;
+                bits[j] |= hit << i;
             }
+            bits[i] |= row;
         }
         self.start.clear();
         self.start.push(0);
         self.ids.clear();
-        for i in 0..n {
-            for w in 0..words {
-                let mut b = bits[i * words + w];
-                while b != 0 {
-                    self.ids.push((w * 64) as u32 + b.trailing_zeros());
-                    b &= b - 1;
-                }
+        for &row in bits.iter() {
+            let mut b = row;
+            while b != 0 {
+                self.ids.push(b.trailing_zeros());
+                b &= b - 1;
             }
             self.start.push(self.ids.len() as u32);
         }
@@ -488,7 +491,11 @@ mod tests {
         let mut lists = NeighbourLists::default();
         for three_d in [false, true] {
             for _ in 0..60 {
-                let n = rng.random_range(1..200);
+                let n = if rng.random_bool(0.5) {
+                    rng.random_range(1..=ALL_PAIRS_UP_TO)
+                } else {
+                    rng.random_range(1..200)
+                };
                 let spread = rng.random_range(1.0..50.0);
                 let pos: Vec<Vec3> = (0..n)
                     .map(|_| {
@@ -512,11 +519,13 @@ mod tests {
                 let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
-                let mut pairs = NeighbourLists::default();
-                pairs.all_pairs(&pos, &include, r);
                 grid.neighbour_lists(&pos, r, &mut lists);
-                assert_eq!(pairs.start, lists.start);
-                assert_eq!(pairs.ids, lists.ids);
+                if n <= ALL_PAIRS_UP_TO {
+                    let mut pairs = NeighbourLists::default();
+                    pairs.all_pairs(&pos, &include, r);
+                    assert_eq!(pairs.start, lists.start);
+                    assert_eq!(pairs.ids, lists.ids);
+                }
                 for i in 0..n {
                     if include[i] {
                         grid.within(&pos, i, r, &mut out);

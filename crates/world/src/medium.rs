@@ -222,6 +222,9 @@ impl<M: Clone> Medium<M> {
             }
         }
         let faulty = self.faults.any_link_fault();
+        // only range broadcasts, delivered as they are: nothing else can reach an inbox
+        let range_only =
+            !faulty && (0..Channel::COUNT).all(|c| used[c] == (c == Channel::Range.index()));
         let mut due = if faulty {
             self.pending.remove(&(tick + 1)).unwrap_or_default()
         } else {
@@ -273,6 +276,21 @@ impl<M: Clone> Medium<M> {
                                         );
                                     }
                                 }
+                            } else if range_only {
+                                // no link faults and no other channel: every sender in the
+                                // list is a distinct robot heard, no stamps needed
+                                for &j in list {
+                                    let idx = self.slot[j as usize][c];
+                                    if idx != NO_MSG {
+                                        reached += 1;
+                                        self.deliveries.push(Delivery {
+                                            from: RobotId(j),
+                                            channel: ch,
+                                            index: idx,
+                                        });
+                                    }
+                                }
+                                heard += reached as u32;
                             } else {
                                 // no link faults: straight into the inbox (Range is the first
                                 // channel, so the later channels' segment follows it, as the
