@@ -76,76 +76,84 @@ pub fn radial_error(
     centre: &Vec3,
     scratch: &mut Scratch,
 ) -> RadialError {
-    let order = &mut scratch.order;
-    order.clear();
-    let mut max_g = 0u16;
-    // each group's nearest and farthest distance (groups < 64), for the segregated shortcut
+    // Each group's nearest and farthest squared distance (groups < 64), for the segregated
+    // shortcut below: ‖·‖ is the square root of ‖·‖² (nalgebra's `norm`), and the square root
+    // is monotone, so the root of the least square is the least distance, bit for bit.
     let mut near = [f64::INFINITY; 64];
     let mut far = [f64::NEG_INFINITY; 64];
     let mut no_nan = true;
+    let mut max_g = 0u16;
+    let mut per_group = [0u64; 64];
+    let mut n = 0u64;
     for i in 0..positions.len() {
         if alive[i] {
-            let (d, g) = ((positions[i] - centre).norm(), groups[i]);
-            order.push((d, g));
+            let (d2, g) = ((positions[i] - centre).norm_squared(), groups[i]);
             max_g = max_g.max(g);
-            if let (Some(a), Some(b)) = (near.get_mut(g as usize), far.get_mut(g as usize)) {
-                // (NaN compares false both ways: it is caught below)
-                if d < *a {
-                    *a = d;
+            n += 1;
+            if let Some(k) = per_group.get_mut(g as usize) {
+                *k += 1;
+                // (NaN compares false both ways: it is caught by `no_nan`)
+                if d2 < near[g as usize] {
+                    near[g as usize] = d2;
                 }
-                if d > *b {
-                    *b = d;
+                if d2 > far[g as usize] {
+                    far[g as usize] = d2;
                 }
             }
-            no_nan &= !d.is_nan();
+            no_nan &= !d2.is_nan();
         }
     }
     let m = max_g as usize + 1;
-    let fw = &mut scratch.fenwick;
-    fw.clear();
-    fw.resize(m + 1, 0);
-    // cross pairs = (n² − Σ n_g²) / 2
-    let mut per_group = [0u64; 64];
-    let mut sizes_big: Vec<u64> = Vec::new();
-    let counts: &mut [u64] = if m <= 64 {
-        &mut per_group[..m]
-    } else {
-        sizes_big.resize(m, 0);
-        &mut sizes_big
-    };
-    for &(_, g) in order.iter() {
-        counts[g as usize] += 1;
-    }
-    let n = order.len() as u64;
-    let sq: u64 = counts.iter().map(|c| c * c).sum();
-    let cross = (n * n - sq) / 2;
-
     // Segregated (every cross pair good, so wrong = 0) iff each group's nearest robot is
     // strictly farther than the farthest robot of every lower group: then the sorted walk
-    // below would count every cross pair as good. O(N), no sort; most ticks of a run that
-    // has segregated take it. Anything else (a NaN, a tie, 64 groups or more, an unsegregated
-    // swarm) takes the count below.
+    // below would count every cross pair as good. O(N), no sort and one square root per
+    // group; most ticks of a run that has segregated take it. Anything else (a NaN, a tie, 64
+    // groups or more, an unsegregated swarm) takes the count below.
     if no_nan && m <= 64 {
+        let sq: u64 = per_group[..m].iter().map(|c| c * c).sum();
         let mut lower_far = f64::NEG_INFINITY;
         let mut ordered = true;
         for g in 0..m {
-            if counts[g] == 0 {
+            if per_group[g] == 0 {
                 continue;
             }
-            if !(lower_far < near[g]) {
+            if !(lower_far < near[g].sqrt()) {
                 ordered = false;
                 break;
             }
-            lower_far = lower_far.max(far[g]);
+            lower_far = lower_far.max(far[g].sqrt());
         }
         if ordered {
             return RadialError {
                 wrong_pairs: 0,
-                cross_pairs: cross,
+                cross_pairs: (n * n - sq) / 2,
                 robots: n,
             };
         }
     }
+    let order = &mut scratch.order;
+    order.clear();
+    for i in 0..positions.len() {
+        if alive[i] {
+            order.push(((positions[i] - centre).norm(), groups[i]));
+        }
+    }
+    let fw = &mut scratch.fenwick;
+    fw.clear();
+    fw.resize(m + 1, 0);
+    // cross pairs = (n² − Σ n_g²) / 2
+    let mut sizes_big: Vec<u64> = Vec::new();
+    let counts: &[u64] = if m <= 64 {
+        &per_group[..m]
+    } else {
+        sizes_big.resize(m, 0);
+        for &(_, g) in order.iter() {
+            sizes_big[g as usize] += 1;
+        }
+        &mut sizes_big
+    };
+    let sq: u64 = counts.iter().map(|c| c * c).sum();
+    let cross = (n * n - sq) / 2;
 
     order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     // good pairs: lower group strictly nearer. Walk outward; for each block of equal distance,

@@ -512,6 +512,12 @@ mod tests {
                     })
                     .collect();
                 let mut pos = pos;
+                if rng.random_bool(0.3) {
+                    // a lattice of R_com / 2: ties, pairs exactly R_com apart
+                    for p in &mut pos {
+                        *p = (*p / 2.5).map(f64::round) * 2.5;
+                    }
+                }
                 if rng.random_bool(0.5) {
                     // a far outlier forces the hashed mode
                     pos[0] = Vec3::new(1e6, -1e6, if three_d { 1e6 } else { 0.0 });

@@ -1,0 +1,72 @@
+//! The engine's scaling curve in one process (issue 17, target 2): radial Scenario 2
+//! (examples/radial-s2.toml) in groups of 10, the initial spread scaled with √N so that the
+//! density stays that of 15 robots at σ = 5 m (σ = 5·√(N/15) m, as in docs/benchmarks.md,
+//! "Parallel tick"), no recorder, one thread:
+//!
+//!     cargo run --release -p swarmseg-world --example scaling -- [N …]
+//!
+//! For each N: a short warm-up, then ticks until ~`ROBOT_STEPS` robot-steps (at least 5
+//! ticks). Prints ticks/s, robot-steps/s, the mean number of messages each robot received per
+//! tick (k, range neighbours) and the time per robot-step and per delivered message, so a cost
+//! O(N·k) shows as a flat ns/(robot-step·(1 + k)) column. `scripts/bench-scaling.sh` runs it.
+
+use std::time::Instant;
+use swarmseg_world::scenario::{InitialFile, ScenarioFile};
+use swarmseg_world::sim::Sim;
+
+fn main() {
+    let ns: Vec<u64> = {
+        let v: Vec<u64> = std::env::args()
+            .skip(1)
+            .map(|s| s.parse().expect("N"))
+            .collect();
+        if v.is_empty() {
+            vec![100, 300, 1_000, 3_000, 10_000, 30_000, 100_000]
+        } else {
+            v
+        }
+    };
+    let robot_steps: u64 = std::env::var("ROBOT_STEPS")
+        .ok()
+        .map_or(10_000_000, |s| s.parse().expect("ROBOT_STEPS"));
+    let base = ScenarioFile::parse(
+        include_str!("../../../examples/radial-s2.toml"),
+        std::path::Path::new("radial-s2.toml"),
+    )
+    .expect("radial-s2.toml");
+    println!(
+        "{:>8} {:>7} {:>10} {:>13} {:>8} {:>12} {:>16}",
+        "N", "ticks", "ticks/s", "robot-steps/s", "k", "ns/robot-st", "ns/(r-st·(1+k))"
+    );
+    for n in ns {
+        let groups = (n / 10).max(1) as usize;
+        let mut f = base.clone();
+        f.groups.sizes = vec![10; groups];
+        f.steps = u64::MAX;
+        if let InitialFile::Normal { std, .. } = &mut f.initial {
+            *std = 5.0 * (n as f64 / 15.0).sqrt();
+        }
+        let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().expect("scenario"));
+        let warm = (robot_steps / n / 10).clamp(2, 1_000);
+        for _ in 0..warm {
+            sim.step(None).expect("step");
+        }
+        let ticks = (robot_steps / n).max(5);
+        let (mut sent, mut delivered) = (0u64, 0u64);
+        let t = Instant::now();
+        for _ in 0..ticks {
+            let m = sim.step(None).expect("step");
+            sent += m.traffic.sent;
+            delivered += m.traffic.delivered;
+        }
+        let s = t.elapsed().as_secs_f64();
+        let k = delivered as f64 / sent.max(1) as f64;
+        let per = s / (ticks * n) as f64 * 1e9;
+        println!(
+            "{n:>8} {ticks:>7} {:>10.1} {:>13.3e} {k:>8.2} {per:>12.1} {:>16.2}",
+            ticks as f64 / s,
+            (ticks * n) as f64 / s,
+            per / (1.0 + k)
+        );
+    }
+}
