@@ -254,7 +254,9 @@ pub struct NeighbourLists {
 /// Up to this many robots, [`NeighbourLists::all_pairs`] (every pair tested once, no grid)
 /// beats rebuilding the grid and its half stencil: the fixed cost of the grid (the box of
 /// cells, its prefix sums, the pair scratch and the transpose) dominates a small swarm's tick.
-/// Measured on `swarmseg batch fig-5-18` (2–100 robots, docs/benchmarks.md).
+/// 64 (one `u64` row per robot) measured better than 40 (the grid from 41 robots) and than 128
+/// (`u128` rows) on the cells of `swarmseg batch fig-5-18` (2–100 robots, `fig518_ticks`,
+/// docs/benchmarks.md, session 8).
 pub const ALL_PAIRS_UP_TO: usize = 64;
 
 impl NeighbourLists {
