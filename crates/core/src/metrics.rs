@@ -76,32 +76,82 @@ pub fn radial_error(
     centre: &Vec3,
     scratch: &mut Scratch,
 ) -> RadialError {
-    let order = &mut scratch.order;
-    order.clear();
+    // Each group's nearest and farthest squared distance (groups < 64), for the segregated
+    // shortcut below: ‖·‖ is the square root of ‖·‖² (nalgebra's `norm`), and the square root
+    // is monotone, so the root of the least square is the least distance, bit for bit.
+    let mut near = [f64::INFINITY; 64];
+    let mut far = [f64::NEG_INFINITY; 64];
+    let mut no_nan = true;
     let mut max_g = 0u16;
+    let mut per_group = [0u64; 64];
+    let mut n = 0u64;
     for i in 0..positions.len() {
         if alive[i] {
-            order.push(((positions[i] - centre).norm(), groups[i]));
-            max_g = max_g.max(groups[i]);
+            let (d2, g) = ((positions[i] - centre).norm_squared(), groups[i]);
+            max_g = max_g.max(g);
+            n += 1;
+            if let Some(k) = per_group.get_mut(g as usize) {
+                *k += 1;
+                // (NaN compares false both ways: it is caught by `no_nan`)
+                if d2 < near[g as usize] {
+                    near[g as usize] = d2;
+                }
+                if d2 > far[g as usize] {
+                    far[g as usize] = d2;
+                }
+            }
+            no_nan &= !d2.is_nan();
         }
     }
     let m = max_g as usize + 1;
+    // Segregated (every cross pair good, so wrong = 0) iff each group's nearest robot is
+    // strictly farther than the farthest robot of every lower group: then the sorted walk
+    // below would count every cross pair as good. O(N), no sort and one square root per
+    // group; most ticks of a run that has segregated take it. Anything else (a NaN, a tie, 64
+    // groups or more, an unsegregated swarm) takes the count below.
+    if no_nan && m <= 64 {
+        let sq: u64 = per_group[..m].iter().map(|c| c * c).sum();
+        let mut lower_far = f64::NEG_INFINITY;
+        let mut ordered = true;
+        for g in 0..m {
+            if per_group[g] == 0 {
+                continue;
+            }
+            if !(lower_far < near[g].sqrt()) {
+                ordered = false;
+                break;
+            }
+            lower_far = lower_far.max(far[g].sqrt());
+        }
+        if ordered {
+            return RadialError {
+                wrong_pairs: 0,
+                cross_pairs: (n * n - sq) / 2,
+                robots: n,
+            };
+        }
+    }
+    let order = &mut scratch.order;
+    order.clear();
+    for i in 0..positions.len() {
+        if alive[i] {
+            order.push(((positions[i] - centre).norm(), groups[i]));
+        }
+    }
     let fw = &mut scratch.fenwick;
     fw.clear();
     fw.resize(m + 1, 0);
     // cross pairs = (n² − Σ n_g²) / 2
-    let mut per_group = [0u64; 64];
     let mut sizes_big: Vec<u64> = Vec::new();
-    let counts: &mut [u64] = if m <= 64 {
-        &mut per_group[..m]
+    let counts: &[u64] = if m <= 64 {
+        &per_group[..m]
     } else {
         sizes_big.resize(m, 0);
+        for &(_, g) in order.iter() {
+            sizes_big[g as usize] += 1;
+        }
         &mut sizes_big
     };
-    for &(_, g) in order.iter() {
-        counts[g as usize] += 1;
-    }
-    let n = order.len() as u64;
     let sq: u64 = counts.iter().map(|c| c * c).sum();
     let cross = (n * n - sq) / 2;
 
@@ -342,6 +392,59 @@ mod tests {
             let e2 = radial_error(&moved, &g, &alive, &(c + t), &mut s);
             assert_eq!(e.wrong_pairs, e2.wrong_pairs);
         }
+    }
+
+    /// The O(N) shortcut for a segregated swarm gives the count's answer: rings in group order
+    /// with touching bands (ties at a boundary), a robot out of its band, gaps in the group
+    /// numbers, dead robots, and more than 64 groups (no shortcut).
+    #[test]
+    fn radial_error_of_near_segregated_rings_matches_brute_force() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut s = Scratch::default();
+        let mut segregated = 0;
+        for round in 0..400 {
+            let n = rng.random_range(1..60);
+            let groups = if round % 10 == 0 { 70 } else { 6 };
+            let g: Vec<u16> = (0..n)
+                .map(|_| rng.random_range(0..groups) * if round % 3 == 0 { 2 } else { 1 })
+                .collect();
+            let p: Vec<Vec3> = g
+                .iter()
+                .map(|&h| {
+                    // band [h, h + 1] in radius; the band's edges exactly now and then
+                    let r = match rng.random_range(0..10) {
+                        0 => f64::from(h),
+                        1 => f64::from(h) + 1.0,
+                        2 if round % 4 == 0 => rng.random_range(0.0..8.0),
+                        _ => f64::from(h) + rng.random_range(0.01..0.99),
+                    };
+                    let a: f64 = rng.random_range(0.0..TAU);
+                    Vec3::new(r * a.cos(), r * a.sin(), 0.0)
+                })
+                .collect();
+            let alive: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
+            let c = Vec3::zeros();
+            let (mut wrong, mut cross) = (0, 0);
+            for i in 0..n {
+                for j in 0..n {
+                    if alive[i] && alive[j] && g[i] < g[j] {
+                        cross += 1;
+                        if (p[i] - c).norm() >= (p[j] - c).norm() {
+                            wrong += 1;
+                        }
+                    }
+                }
+            }
+            let e = radial_error(&p, &g, &alive, &c, &mut s);
+            assert_eq!(
+                (e.wrong_pairs, e.cross_pairs),
+                (wrong, cross),
+                "round {round}"
+            );
+            segregated += usize::from(wrong == 0 && cross > 0);
+        }
+        assert!(segregated > 50, "{segregated} segregated cases");
     }
 
     /// The author's count (`radial_consensus_v104.m`), restated: every ordered pair (i, j)

@@ -247,13 +247,68 @@ pub struct NeighbourLists {
     pairs: Vec<(u32, u32)>,
     unsorted: Vec<u32>,
     cursor: Vec<u32>,
+    /// Scratch of [`NeighbourLists::all_pairs`]: one bit row of `words` words per robot.
+    bits: Vec<u64>,
 }
+
+/// Up to this many robots, [`NeighbourLists::all_pairs`] (every pair tested once, no grid)
+/// beats rebuilding the grid and its half stencil: the fixed cost of the grid (the box of
+/// cells, its prefix sums, the pair scratch and the transpose) dominates a small swarm's tick.
+/// 64 (one `u64` row per robot) measured better than 40 (the grid from 41 robots) and than 128
+/// (`u128` rows) on the cells of `swarmseg batch fig-5-18` (2–100 robots, `fig518_ticks`,
+/// docs/benchmarks.md, session 8).
+pub const ALL_PAIRS_UP_TO: usize = 64;
 
 impl NeighbourLists {
     /// Robot i's neighbours, ascending ids.
     #[inline]
     pub fn of(&self, i: usize) -> &[u32] {
         &self.ids[self.start[i] as usize..self.start[i + 1] as usize]
+    }
+
+    /// The lists [`Grid::neighbour_lists`] gives after a [`Grid::rebuild`] on (`positions`,
+    /// `include`) with a cell ≥ `radius`, without a grid, for at most [`ALL_PAIRS_UP_TO`] = 64
+    /// robots: every pair is tested once, with the grid's test bit for bit (‖q − p‖² as
+    /// dx² + dy² + dz² ≤ r², which is symmetric in p and q), and marked in both robots' 64-bit
+    /// rows; each row, read from its lowest bit, is the ascending list. Branch-free in the
+    /// pair loop (a hit is a bit, not a jump: the hits of a small swarm are a coin toss).
+    pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
+        let n = positions.len();
+        assert!(n <= ALL_PAIRS_UP_TO, "all_pairs of {n} robots");
+        let r2 = radius * radius;
+        let mut inc = 0u64;
+        for (j, &b) in include.iter().enumerate() {
+            inc |= u64::from(b) << j;
+        }
+        self.bits.clear();
+        self.bits.resize(n, 0);
+        let bits = &mut self.bits[..];
+        for i in 0..n {
+            if !include[i] {
+                continue;
+            }
+            let p = positions[i];
+            let mut row = 0u64;
+            for j in i + 1..n {
+                let q = positions[j];
+                let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                let hit = u64::from(dx * dx + dy * dy + dz * dz <= r2) & (inc >> j);
+                row |= hit << j;
+                bits[j] |= hit << i;
+            }
+            bits[i] |= row;
+        }
+        self.start.clear();
+        self.start.push(0);
+        self.ids.clear();
+        for &row in bits.iter() {
+            let mut b = row;
+            while b != 0 {
+                self.ids.push(b.trailing_zeros());
+                b &= b - 1;
+            }
+            self.start.push(self.ids.len() as u32);
+        }
     }
 }
 
@@ -438,7 +493,11 @@ mod tests {
         let mut lists = NeighbourLists::default();
         for three_d in [false, true] {
             for _ in 0..60 {
-                let n = rng.random_range(1..200);
+                let n = if rng.random_bool(0.5) {
+                    rng.random_range(1..=ALL_PAIRS_UP_TO)
+                } else {
+                    rng.random_range(1..200)
+                };
                 let spread = rng.random_range(1.0..50.0);
                 let pos: Vec<Vec3> = (0..n)
                     .map(|_| {
@@ -455,6 +514,12 @@ mod tests {
                     })
                     .collect();
                 let mut pos = pos;
+                if rng.random_bool(0.3) {
+                    // a lattice of R_com / 2: ties, pairs exactly R_com apart
+                    for p in &mut pos {
+                        *p = (*p / 2.5).map(f64::round) * 2.5;
+                    }
+                }
                 if rng.random_bool(0.5) {
                     // a far outlier forces the hashed mode
                     pos[0] = Vec3::new(1e6, -1e6, if three_d { 1e6 } else { 0.0 });
@@ -463,6 +528,12 @@ mod tests {
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
                 grid.neighbour_lists(&pos, r, &mut lists);
+                if n <= ALL_PAIRS_UP_TO {
+                    let mut pairs = NeighbourLists::default();
+                    pairs.all_pairs(&pos, &include, r);
+                    assert_eq!(pairs.start, lists.start);
+                    assert_eq!(pairs.ids, lists.ids);
+                }
                 for i in 0..n {
                     if include[i] {
                         grid.within(&pos, i, r, &mut out);
