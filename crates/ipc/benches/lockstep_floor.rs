@@ -23,7 +23,7 @@ use iceoryx2::prelude::*;
 use std::process::{Child, Command};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
-use swarmseg_ipc::bell::Bell;
+use swarmseg_ipc::bell::{Bell, futex_wait, futex_wake};
 use swarmseg_ipc::services::{self, EVENT_STOP, EVENT_TICK};
 
 /// The `done` event's id for an answer (protocol ≤ 6).
@@ -243,31 +243,6 @@ struct Barrier {
     ready: AtomicU32,
 }
 
-fn futex_wait(word: &AtomicU32, expected: u32) {
-    let timeout = libc::timespec {
-        tv_sec: 1,
-        tv_nsec: 0,
-    };
-    // SAFETY: `word` is a valid, aligned u32 in a shared mapping for the process's lifetime;
-    // FUTEX_WAIT only reads it.
-    unsafe {
-        libc::syscall(
-            libc::SYS_futex,
-            word.as_ptr(),
-            libc::FUTEX_WAIT,
-            expected,
-            &timeout as *const libc::timespec,
-        );
-    }
-}
-
-fn futex_wake(word: &AtomicU32, n: i32) {
-    // SAFETY: as in `futex_wait`; FUTEX_WAKE does not touch the word.
-    unsafe {
-        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE, n);
-    }
-}
-
 /// Map the shared page at `path` (created by the world, opened by the robots).
 fn map(path: &str, create: bool) -> &'static Barrier {
     let c = std::ffi::CString::new(path).expect("path");
@@ -313,15 +288,15 @@ fn world_futex(n: usize, ticks: usize) -> Duration {
         b.remaining.store(n as u32, Ordering::Relaxed);
         b.done.store(0, Ordering::Relaxed);
         b.generation.fetch_add(1, Ordering::Release);
-        futex_wake(&b.generation, i32::MAX);
+        futex_wake(&b.generation);
         while b.done.load(Ordering::Acquire) == 0 {
-            futex_wait(&b.done, 0);
+            futex_wait(&b.done, 0, Duration::from_secs(1));
         }
     }
     let dt = t0.elapsed();
     b.stop.store(1, Ordering::Release);
     b.generation.fetch_add(1, Ordering::Release);
-    futex_wake(&b.generation, i32::MAX);
+    futex_wake(&b.generation);
     reap(children);
     let _ = std::fs::remove_file(&path);
     dt
@@ -336,7 +311,7 @@ fn robot_futex(path: &str) {
     loop {
         let g = b.generation.load(Ordering::Acquire);
         if g == seen {
-            futex_wait(&b.generation, g); // at most 1 s
+            futex_wait(&b.generation, g, Duration::from_secs(1));
             if orphaned(parent) {
                 return;
             }
@@ -348,7 +323,7 @@ fn robot_futex(path: &str) {
         }
         if b.remaining.fetch_sub(1, Ordering::AcqRel) == 1 {
             b.done.store(1, Ordering::Release);
-            futex_wake(&b.done, 1);
+            futex_wake(&b.done);
         }
     }
 }

@@ -397,8 +397,9 @@ impl Drop for Bell {
 }
 
 /// FUTEX_WAIT on `word` while it holds `expected`, for at most `timeout`. Not the private
-/// variant: the word is shared between processes.
-fn futex_wait(word: &AtomicU32, expected: u32, timeout: Duration) {
+/// variant: the word is shared between processes. (Public for the floor bench's one-word
+/// path.)
+pub fn futex_wait(word: &AtomicU32, expected: u32, timeout: Duration) {
     let ts = libc::timespec {
         tv_sec: timeout.as_secs() as libc::time_t,
         tv_nsec: timeout.subsec_nanos() as libc::c_long,
@@ -418,7 +419,7 @@ fn futex_wait(word: &AtomicU32, expected: u32, timeout: Duration) {
 }
 
 /// FUTEX_WAKE every sleeper on `word`.
-fn futex_wake(word: &AtomicU32) {
+pub fn futex_wake(word: &AtomicU32) {
     // SAFETY: as in `futex_wait`; FUTEX_WAKE does not touch the word's value.
     unsafe {
         libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE, i32::MAX);

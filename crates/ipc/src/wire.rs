@@ -333,20 +333,12 @@ pub fn encode<T: Serialize>(v: &T, buf: &mut Vec<u8>) {
         .expect("encoding into a Vec cannot fail");
 }
 
+/// Decode a whole body (64 MiB at most; trailing bytes are an error).
 pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, crate::IpcError> {
-    let (v, used): (T, usize) =
-        bincode::serde::decode_from_slice(bytes, bincode_config().with_limit::<{ 64 << 20 }>())
-            .map_err(|e| crate::IpcError::Malformed(e.to_string()))?;
-    if used != bytes.len() {
-        return Err(crate::IpcError::Malformed(format!(
-            "{} trailing bytes",
-            bytes.len() - used
-        )));
-    }
-    Ok(v)
+    decode_borrowed(bytes)
 }
 
-/// [`decode`] for types that borrow from `bytes` ([`ObservationView`]).
+/// [`decode`] for types that may borrow from `bytes` ([`ObservationView`]).
 pub fn decode_borrowed<'a, T: Deserialize<'a>>(bytes: &'a [u8]) -> Result<T, crate::IpcError> {
     let (v, used): (T, usize) = bincode::serde::borrow_decode_from_slice(
         bytes,
