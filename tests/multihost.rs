@@ -645,14 +645,22 @@ fn a_remote_robot_process_that_dies_fails_like_a_local_one() {
 
 #[test]
 fn a_host_of_another_protocol_is_refused_naming_both_versions() {
-    // no namespaces needed: a zenoh session of this test plays a host of protocol 5
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let old = swarmseg_net::open(&swarmseg_net::Endpoints::peer(vec![], vec![ep.clone()])).unwrap();
+    // no namespaces needed: a zenoh session of this test plays a host of protocol 5, on a
+    // free port (asked of the kernel, then bound by zenoh: another test may take it in
+    // between, so a port in use is tried again with another)
+    let (ep, old) = (0..10)
+        .find_map(|_| {
+            let port = std::net::TcpListener::bind("127.0.0.1:0")
+                .ok()?
+                .local_addr()
+                .ok()?
+                .port();
+            let ep = format!("tcp/127.0.0.1:{port}");
+            swarmseg_net::open(&swarmseg_net::Endpoints::peer(vec![], vec![ep.clone()]))
+                .ok()
+                .map(|s| (ep, s))
+        })
+        .expect("no free port for the old host's zenoh session in 10 tries");
     use swarmseg_net::zenoh::Wait;
     let _token = old
         .liveliness()
