@@ -69,6 +69,109 @@ pub fn monotonic_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Which of many processes have ended, asked of the kernel with one `poll` over pidfds
+/// (Linux ≥ 5.3) instead of reading `/proc/<pid>/stat` process by process.
+///
+/// The world asks it, each tick, about every robot whose action is missing: in real time
+/// under load that is hundreds of robots a tick, and three syscalls and the kernel's
+/// formatting of a stat line each cost the world ~1.5 ms of a 20 ms tick at 500 robots
+/// (`perf record -a` of `swarmseg run --mode realtime`, docs/benchmarks.md), which made it
+/// later still. A pidfd is opened when the watch is made, so it keeps naming that process
+/// even if the pid is reused later; a zombie counts as ended (its pidfd is readable), a
+/// stopped process as alive. Where a pidfd cannot be had (an old kernel, no file
+/// descriptors left) that process is asked through [`pid_alive`].
+#[derive(Debug)]
+pub struct ProcessWatch {
+    /// pid (0: not watched, never ended) and its pidfd (-1: ask /proc), per index.
+    procs: Vec<(u32, i32)>,
+    /// Indices known to have ended (sticky).
+    ended: Vec<bool>,
+    scratch: Vec<(usize, libc::pollfd)>,
+}
+
+impl ProcessWatch {
+    /// Watch `pids` (0 = nobody: such an index never ends).
+    pub fn new(pids: &[u32]) -> Self {
+        let mut ended = vec![false; pids.len()];
+        let procs = pids
+            .iter()
+            .enumerate()
+            .map(|(i, &pid)| {
+                if pid == 0 {
+                    return (0, -1);
+                }
+                // SAFETY: pidfd_open takes a pid and flags and returns a new fd or -1.
+                let fd = unsafe { libc::syscall(libc::SYS_pidfd_open, pid as libc::pid_t, 0) };
+                if fd >= 0 {
+                    (pid, fd as i32)
+                } else {
+                    if std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH) {
+                        ended[i] = true;
+                    }
+                    (pid, -1)
+                }
+            })
+            .collect();
+        Self {
+            procs,
+            ended,
+            scratch: Vec::new(),
+        }
+    }
+
+    /// Has the process of index `i` ended? (Known from an earlier [`ProcessWatch::poll`].)
+    pub fn ended(&self, i: usize) -> bool {
+        self.ended[i]
+    }
+
+    /// Ask about the processes of `indices` at once (one `poll`, no waiting); afterwards
+    /// [`ProcessWatch::ended`] answers for them.
+    pub fn poll(&mut self, indices: impl IntoIterator<Item = usize>) {
+        self.scratch.clear();
+        for i in indices {
+            let (pid, fd) = self.procs[i];
+            if pid == 0 || self.ended[i] {
+                continue;
+            }
+            if fd < 0 {
+                self.ended[i] = !pid_alive(pid);
+                continue;
+            }
+            let pfd = libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            self.scratch.push((i, pfd));
+        }
+        if self.scratch.is_empty() {
+            return;
+        }
+        let mut fds: Vec<libc::pollfd> = self.scratch.iter().map(|&(_, p)| p).collect();
+        // SAFETY: `fds` is a live array of `fds.len()` pollfds; timeout 0 never blocks.
+        let r = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 0) };
+        for (k, &(i, _)) in self.scratch.iter().enumerate() {
+            if r < 0 {
+                // poll itself failed (EINTR, ENOMEM): ask /proc as before
+                self.ended[i] = !pid_alive(self.procs[i].0);
+            } else if fds[k].revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0 {
+                self.ended[i] = true;
+            }
+        }
+    }
+}
+
+impl Drop for ProcessWatch {
+    fn drop(&mut self) {
+        for &(_, fd) in &self.procs {
+            if fd >= 0 {
+                // SAFETY: the fd was opened by this watch and is closed once.
+                unsafe { libc::close(fd) };
+            }
+        }
+    }
+}
+
 /// Is process `pid` alive (and not a zombie)?
 pub fn pid_alive(pid: u32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
@@ -86,4 +189,45 @@ pub fn pid_alive(pid: u32) -> bool {
 /// Lower iceoryx2's own console logging to errors (it logs at Info by default).
 pub fn quiet_logs() {
     iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::process::Command;
+
+    /// A child: running, stopped (alive), killed but not reaped (a zombie: ended), and a pid
+    /// of nobody; asked at once, as the world asks about its late robots.
+    #[test]
+    fn process_watch_tells_ended_from_stopped_and_running() {
+        let mut a = Command::new("sleep").arg("30").spawn().expect("sleep");
+        let mut b = Command::new("sleep").arg("30").spawn().expect("sleep");
+        let (pa, pb) = (a.id(), b.id());
+        let mut w = ProcessWatch::new(&[pa, pb, 0]);
+        w.poll([0, 1, 2]);
+        assert!(!w.ended(0) && !w.ended(1) && !w.ended(2));
+        // SAFETY: signals to our own children, by pid
+        unsafe {
+            libc::kill(pa as libc::pid_t, libc::SIGSTOP);
+            libc::kill(pb as libc::pid_t, libc::SIGKILL);
+        }
+        // the zombie's pidfd turns readable once the kernel has ended it
+        let t = std::time::Instant::now();
+        while !w.ended(1) && t.elapsed() < std::time::Duration::from_secs(10) {
+            w.poll([0, 1, 2]);
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert!(w.ended(1), "a killed, unreaped child has ended");
+        assert!(!w.ended(0), "a stopped child is alive");
+        assert!(!w.ended(2), "index without a pid never ends");
+        assert!(!pid_alive(pb), "/proc agrees");
+        // SAFETY: as above
+        unsafe { libc::kill(pa as libc::pid_t, libc::SIGKILL) };
+        a.wait().expect("reap a");
+        b.wait().expect("reap b");
+        // a pid that has already gone when the watch is made
+        let mut w2 = ProcessWatch::new(&[pa]);
+        w2.poll([0]);
+        assert!(w2.ended(0));
+    }
 }

@@ -1086,10 +1086,42 @@ impl<'a, M: Clone> Senses<'a, M> {
             },
         }
     }
+    /// Ask the CPU to fetch the first cache line of every message in robot i's inbox, so that
+    /// they arrive while the robots before it are stepped (a receiver's neighbours' messages
+    /// lie anywhere in the arena: at thousands of robots the first read of each was a cache
+    /// miss, a quarter of the radial controller's time). A hint only: no effect on any value.
+    #[inline]
+    pub fn prefetch(&self, i: usize) {
+        if self.empty_inbox || i >= self.states.len() {
+            return;
+        }
+        let inbox = self.medium.inbox(i);
+        for d in inbox.deliveries {
+            if let Some(m) = inbox.messages.get(d.index as usize) {
+                prefetch_line(m);
+            }
+        }
+    }
+
     pub fn tick(&self) -> u64 {
         self.tick
     }
     pub fn time(&self) -> f64 {
         self.time
     }
+}
+
+/// A hint to bring the cache line holding `*x` towards the core (no effect on values).
+#[inline(always)]
+pub(crate) fn prefetch_line<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: a prefetch never faults and reads nothing the program sees; SSE is part of the
+    // x86_64 baseline.
+    unsafe {
+        core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(
+            (x as *const T).cast::<i8>(),
+        );
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
 }

@@ -26,6 +26,9 @@ pub struct Grid {
     ids: Vec<u32>,
     /// Positions in bucket order, next to `ids` (contiguous scans in `within`).
     pts: Vec<Vec3>,
+    /// Cells in bucket order, next to `ids` (a hashed bucket may mix cells: the half stencil of
+    /// [`Grid::neighbour_lists`] keeps only the cell it asked for).
+    bcells: Vec<[i64; 3]>,
     cursor: Vec<u32>,
     /// Each robot's cell (the cell coordinates of `rebuild`, zeros for a robot left out).
     cells: Vec<[i64; 3]>,
@@ -164,11 +167,14 @@ impl Grid {
         self.cursor.extend_from_slice(&self.start[..buckets]);
         self.pts.clear();
         self.pts.resize(total, Vec3::zeros());
+        self.bcells.clear();
+        self.bcells.resize(total, [0; 3]);
         for (i, &b) in self.bucket_of.iter().enumerate() {
             if b != u32::MAX {
                 let at = self.cursor[b as usize] as usize;
                 self.ids[at] = i as u32;
                 self.pts[at] = positions[i];
+                self.bcells[at] = self.cells[i];
                 self.cursor[b as usize] += 1;
             }
         }
@@ -315,37 +321,107 @@ impl NeighbourLists {
 impl Grid {
     /// Every indexed robot's neighbours within `radius` (≤ the cell) on the positions of the
     /// last [`Grid::rebuild`], into `out`: robot i's list equals [`Grid::within`]'s for i; a
-    /// robot left out of the index gets an empty list. In a dense 2D grid each pair is found
-    /// once (a half stencil: the rest of the robot's own cell and the next cell of its row, one
-    /// contiguous scan, then the three cells of the next row, another) and the distance test
-    /// is symmetric bit for bit ((a − b)² = (b − a)²); the lists are then put in ascending order
-    /// by two counting passes (scatter by robot, then transpose), with no comparison sort.
-    /// Other grids ask [`Grid::within`] robot by robot.
-    pub fn neighbour_lists(&self, positions: &[Vec3], radius: f64, out: &mut NeighbourLists) {
+    /// robot left out of the index gets an empty list. Each pair is found once, by a half
+    /// stencil, and the distance test is symmetric bit for bit ((a − b)² = (b − a)²); the lists
+    /// are then put in ascending order by two counting passes (scatter by robot, then
+    /// transpose), with no comparison sort. In a dense 2D grid the half stencil is two
+    /// contiguous scans per robot (the rest of its own cell and the next cell of its row, then
+    /// the three cells of the next row); otherwise (hashed, or 3D) it is the rest of the robot's
+    /// bucket and the buckets of the 4 (2D) or 13 (3D) cells ahead of its own, keeping only
+    /// the robots of the cell asked for (a hashed bucket may mix cells).
+    pub fn neighbour_lists(&self, radius: f64, out: &mut NeighbourLists) {
         let n = self.bucket_of.len();
         out.start.clear();
         out.start.resize(n + 1, 0);
         out.ids.clear();
-        let g = match self.dense {
-            Some(g) if !self.three_d => g,
-            _ => {
-                let mut tmp = std::mem::take(&mut out.unsorted);
-                for i in 0..n {
-                    if self.bucket_of[i] != u32::MAX {
-                        self.within(positions, i, radius, &mut tmp);
-                        out.ids.extend_from_slice(&tmp);
+        out.pairs.clear();
+        match self.dense {
+            Some(g) if !self.three_d => self.dense_2d_pairs(g, radius, &mut out.pairs),
+            _ => self.stencil_pairs(radius, &mut out.pairs),
+        }
+        out.transpose(n);
+    }
+
+    /// The pairs within `radius` of a hashed or 3D grid, each once: robot a (in bucket order)
+    /// against the robots after it in its bucket that share its cell, then against the robots
+    /// of each cell ahead of its own (the offsets lexicographically after (0, 0, 0) in (z, y,
+    /// x)), looked up by bucket and kept only if they are in that cell. Two cells sharing a
+    /// bucket are each asked for, and each keeps only its own robots: no pair twice.
+    fn stencil_pairs(&self, radius: f64, pairs: &mut Vec<(u32, u32)>) {
+        const AHEAD_2D: [[i64; 3]; 4] = [[1, 0, 0], [-1, 1, 0], [0, 1, 0], [1, 1, 0]];
+        let mut ahead_3d = [[0i64; 3]; 13];
+        let mut k = 0;
+        for dz in -1..=1i64 {
+            for dy in -1..=1i64 {
+                for dx in -1..=1i64 {
+                    if (dz, dy, dx) > (0, 0, 0) {
+                        ahead_3d[k] = [dx, dy, dz];
+                        k += 1;
                     }
-                    out.start[i + 1] = out.ids.len() as u32;
                 }
-                out.unsorted = tmp;
-                return;
+            }
+        }
+        let ahead: &[[i64; 3]] = if self.three_d { &ahead_3d } else { &AHEAD_2D };
+        let r2 = radius * radius;
+        let (start, ids, pts, bcells) = (
+            &self.start[..],
+            &self.ids[..],
+            &self.pts[..],
+            &self.bcells[..],
+        );
+        let bucket = |c: [i64; 3]| -> Option<usize> {
+            match &self.dense {
+                Some(g) => {
+                    let inside = (0..3).all(|k| {
+                        let (o, e) = [(g.x0, g.w), (g.y0, g.h), (g.z0, g.d)][k];
+                        c[k] >= o && c[k] - o < e
+                    });
+                    inside.then(|| g.bucket(c[0], c[1], c[2]) as usize)
+                }
+                None => Some(hash_cell(c[0], c[1], c[2], self.mask) as usize),
             }
         };
+        #[inline(always)]
+        fn scan(
+            p: Vec3,
+            i: u32,
+            cell: [i64; 3],
+            r2: f64,
+            run: (&[u32], &[Vec3], &[[i64; 3]]),
+            pairs: &mut Vec<(u32, u32)>,
+        ) {
+            for ((&j, q), c) in run.0.iter().zip(run.1).zip(run.2) {
+                let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                if *c == cell && dx * dx + dy * dy + dz * dz <= r2 {
+                    pairs.push((i, j));
+                }
+            }
+        }
+        let buckets = start.len() - 1;
+        for b in 0..buckets {
+            let (s, e) = (start[b] as usize, start[b + 1] as usize);
+            for a in s..e {
+                let (p, i, c) = (pts[a], ids[a], bcells[a]);
+                let run = (&ids[a + 1..e], &pts[a + 1..e], &bcells[a + 1..e]);
+                scan(p, i, c, r2, run, pairs);
+                for off in ahead {
+                    // a clamped cell (±2^60) plus one stays far inside i64
+                    let c2 = [c[0] + off[0], c[1] + off[1], c[2] + off[2]];
+                    if let Some(b2) = bucket(c2) {
+                        let (s2, e2) = (start[b2] as usize, start[b2 + 1] as usize);
+                        let run = (&ids[s2..e2], &pts[s2..e2], &bcells[s2..e2]);
+                        scan(p, i, c2, r2, run, pairs);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The pairs within `radius` of a dense 2D grid, each once (see [`Grid::neighbour_lists`]).
+    fn dense_2d_pairs(&self, g: Dense, radius: f64, pairs: &mut Vec<(u32, u32)>) {
         let r2 = radius * radius;
         let (w, h) = (g.w as usize, g.h as usize);
         let (start, ids, pts) = (&self.start[..], &self.ids[..], &self.pts[..]);
-        let pairs = &mut out.pairs;
-        pairs.clear();
         // one contiguous run of candidates for the robot at p
         #[inline(always)]
         fn scan(p: Vec3, i: u32, r2: f64, ids: &[u32], pts: &[Vec3], pairs: &mut Vec<(u32, u32)>) {
@@ -383,6 +459,14 @@ impl Grid {
                 }
             }
         }
+    }
+}
+
+impl NeighbourLists {
+    /// The lists of `n` robots from `pairs` (each pair once, any order), ascending.
+    fn transpose(&mut self, n: usize) {
+        let out = self;
+        let pairs = &out.pairs;
         // counts per robot, then each pair into both lists (unsorted), then the transpose:
         // walking senders s in ascending order and appending s to each of its neighbours'
         // lists leaves every list ascending
@@ -447,6 +531,13 @@ mod tests {
             g.within(&pts, 0, cell, &mut out);
             let want: Vec<u32> = if cell >= 1.0 { vec![1] } else { vec![] };
             assert_eq!(out, want, "cell {cell}");
+            // the half stencil over clamped cells: the same lists
+            let mut lists = NeighbourLists::default();
+            g.neighbour_lists(cell, &mut lists);
+            for i in 0..pts.len() {
+                g.within(&pts, i, cell, &mut out);
+                assert_eq!(lists.of(i), &out[..], "cell {cell}, robot {i}");
+            }
         }
     }
 
@@ -527,7 +618,7 @@ mod tests {
                 let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
-                grid.neighbour_lists(&pos, r, &mut lists);
+                grid.neighbour_lists(r, &mut lists);
                 if n <= ALL_PAIRS_UP_TO {
                     let mut pairs = NeighbourLists::default();
                     pairs.all_pairs(&pos, &include, r);

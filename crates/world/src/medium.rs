@@ -248,8 +248,7 @@ impl<M: Clone> Medium<M> {
                 lists.all_pairs(positions, alive, self.comm_radius);
             } else {
                 self.ensure_grid(positions, alive);
-                self.grid
-                    .neighbour_lists(positions, self.comm_radius, &mut lists);
+                self.grid.neighbour_lists(self.comm_radius, &mut lists);
             }
         }
         self.offsets[0] = 0;

@@ -95,12 +95,17 @@ pub fn step_brains<C: Controller>(
     }
     let (senses, actions, alive) = engine.sense_and_actions();
     each_robot(parallel, brains, actions, |i, brain, out| {
+        // the messages of a robot a few ahead, fetched while this one steps
+        senses.prefetch(i + PREFETCH_AHEAD);
         if alive[i] {
             brain.step(dt, &senses.observation(i), out);
         }
     });
     engine.finish_tick(recorder)
 }
+
+/// How many robots ahead [`step_brains`] asks for the messages of the inbox it will read.
+const PREFETCH_AHEAD: usize = 2;
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
 /// rayon's threads. Each call reads only shared state and writes only robot i's brain and

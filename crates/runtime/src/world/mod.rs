@@ -151,6 +151,7 @@ impl WorldStart {
             bridges,
             opts: self.opts,
             robot_timeout: self.info.robot_timeout,
+            watch: swarmseg_ipc::ProcessWatch::new(&pids),
             pids,
             got: vec![false; n],
             active: Vec::with_capacity(n),
@@ -228,6 +229,8 @@ pub struct WorldDriver {
     robot_timeout: f64,
     /// Each robot's pid, from its hello (0: unknown, never signalled).
     pids: Vec<u32>,
+    /// The robot processes, watched by pidfd (is a robot without its action gone?).
+    watch: swarmseg_ipc::ProcessWatch,
     /// Lockstep: how long a tick waits for the actions, and then for the bridges' reports.
     timeout: Duration,
     /// Real time: one tick of wall clock.
@@ -617,12 +620,16 @@ impl WorldDriver {
     /// A robot without its action of tick `k` failed if its process is gone (its body by
     /// `--failed-body`); otherwise it is late, and its last action holds (zero-order hold).
     fn settle_missing_actions(&mut self, k: u64) {
+        // one poll over the pidfds of every robot without its action (not /proc, robot by robot)
+        let got = &self.got;
+        self.watch
+            .poll((0..got.len()).filter(|&i| !got[i] && self.pids[i] != 0));
         for i in 0..self.got.len() {
             if self.got[i] {
                 continue;
             }
             let pid = self.pids[i];
-            if pid != 0 && !swarmseg_ipc::pid_alive(pid) {
+            if pid != 0 && self.watch.ended(i) {
                 tracing::warn!("robot {i} (pid {pid}) died at tick {k}");
                 self.engine.fail(i, self.opts.failed_body);
             } else {
