@@ -93,10 +93,13 @@ pub fn step_brains<C: Controller>(
             engine.route_round();
         }
     }
+    let prefetch = brains.len() >= PREFETCH_FROM;
     let (senses, actions, alive) = engine.sense_and_actions();
     each_robot(parallel, brains, actions, |i, brain, out| {
         // the messages of a robot a few ahead, fetched while this one steps
-        senses.prefetch(i + PREFETCH_AHEAD);
+        if prefetch {
+            senses.prefetch(i + PREFETCH_AHEAD);
+        }
         if alive[i] {
             brain.step(dt, &senses.observation(i), out);
         }
@@ -106,6 +109,22 @@ pub fn step_brains<C: Controller>(
 
 /// How many robots ahead [`step_brains`] asks for the messages of the inbox it will read.
 const PREFETCH_AHEAD: usize = 2;
+/// From how many robots on it asks: below, the messages (272 bytes each for the radial
+/// controller) stay in the caches and the hint only costs (0.97× at 100 robots, 1.25× at
+/// 10,000: `scripts/bench-scaling.sh`, docs/benchmarks.md).
+const PREFETCH_FROM: usize = 1024;
+
+/// Every cache line of `*x`, asked for ahead of its use (a hint: no effect on values).
+#[inline(always)]
+fn prefetch_all<T>(x: &T) {
+    let p = (x as *const T).cast::<u8>();
+    let mut off = 0;
+    while off < std::mem::size_of::<T>() {
+        // SAFETY: `off` stays inside `*x`, a live object
+        crate::engine::prefetch_line(unsafe { &*p.add(off) });
+        off += 64;
+    }
+}
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
 /// rayon's threads. Each call reads only shared state and writes only robot i's brain and
@@ -125,8 +144,13 @@ fn each_robot<B: Send, A: Send>(
             .with_min_len(64)
             .for_each(|(i, (b, a))| f(i, b, a));
     } else {
-        for (i, (b, a)) in brains.iter_mut().zip(actions.iter_mut()).enumerate() {
-            f(i, b, a);
+        let ahead = brains.len() >= PREFETCH_FROM;
+        for i in 0..brains.len() {
+            if ahead && i + PREFETCH_AHEAD < brains.len() {
+                prefetch_all(&brains[i + PREFETCH_AHEAD]);
+                prefetch_all(&actions[i + PREFETCH_AHEAD]);
+            }
+            f(i, &mut brains[i], &mut actions[i]);
         }
     }
 }
