@@ -4,6 +4,10 @@
 # start-up time (world spawned → READY, READY → last robot spawned, READY → every robot's hello). Radial Scenario 2, groups of 10, each run
 # SECONDS of simulated time (default 6). Usage: scripts/bench-capacity.sh [N ...] (default
 # 100 200 300 500). Needs a release build; prints one line per run.
+#
+# DENSITY=held spreads the swarm with N (initial σ = 5·√(N/15) m, the density of 15 robots at
+# σ = 5 m, as `scripts/bench-scaling.sh` does): each robot then hears a handful of others. By
+# default σ stays 5 m whatever N, so 500 robots start packed (~110 messages in each inbox).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ns=("$@"); [ ${#ns[@]} -gt 0 ] || ns=(100 200 300 500)
@@ -17,8 +21,14 @@ for n in "${ns[@]}"; do
   for hz in 20 50 100; do
     steps=$(( secs * hz ))
     out="$work/rt-$n-$hz"
+    scenario=()
+    if [ "${DENSITY:-}" = held ]; then
+      std=$(python3 -c "import sys; print(5.0 * (int(sys.argv[1]) / 15) ** 0.5)" "$n")
+      sed "s/^std = .*/std = $std/" examples/radial-s2.toml > "$work/s-$n.toml"
+      scenario=("$work/s-$n.toml")
+    fi
     target/release/swarmseg run -q --mode realtime --rate "$hz" --groups "$g" --steps "$steps" \
-      --record-every "$steps" --no-viz --out "$out" >/dev/null 2>&1 || true
+      --record-every "$steps" --no-viz --out "$out" "${scenario[@]}" >/dev/null 2>&1 || true
     python3 - "$out/summary.json" "$n" "$hz" <<'PY'
 import json, sys
 try:
