@@ -41,6 +41,29 @@ pub struct RobotStats {
     pub rejected: u64,
 }
 
+/// A service of the run that this robot cannot open with its own settings (queue sizes, types)
+/// was made by a world of another swarmseg build: say so, since the hello that would have told
+/// the versions apart never goes out (a protocol-6 robot met protocol 7's action queue this
+/// way, with iceoryx2's bare `DoesNotSupportRequestedMinBufferSize`).
+pub(crate) fn built_elsewhere(e: IpcError) -> IpcError {
+    match e {
+        IpcError::Iceoryx { what, detail }
+            if detail.contains("DoesNotSupport") || detail.contains("Incompatible") =>
+        {
+            IpcError::Iceoryx {
+                what,
+                detail: format!(
+                    "{detail}: the run's service was made with other settings than this robot \
+                     binary's (protocol {}); the world is likely from another swarmseg build: \
+                     rebuild every binary from one commit",
+                    wire::PROTOCOL_VERSION
+                ),
+            }
+        }
+        e => e,
+    }
+}
+
 impl RobotLink {
     /// Connect robot `robot` of run `run_id` (found in the run registry) and say hello.
     pub fn connect(run_id: &str, robot: u32) -> Result<Self, IpcError> {
@@ -53,12 +76,12 @@ impl RobotLink {
         }
         let n = info.robots as usize;
         let node = services::node(&info.prefix, &format!("swarmseg-robot-{robot}"))?;
-        let obs = services::observation_service(&node, robot as usize)?;
+        let obs = services::observation_service(&node, robot as usize).map_err(built_elsewhere)?;
         let obs_sub = ice!(
             obs.subscriber_builder().buffer_size(4).create(),
             "observation subscriber"
         )?;
-        let actions = services::action_service(&node, n)?;
+        let actions = services::action_service(&node, n).map_err(built_elsewhere)?;
         let act_pub = services::action_publisher(&actions, 1024)?;
         let bell = Bell::open(&info.prefix, info.robots)?;
         let seen = bell.robot_word(robot);
@@ -309,4 +332,43 @@ fn publish_action<M: serde::Serialize>(
     }
     link.bell.answered();
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A world of another build made `swarmseg/act` with a smaller queue than this robot asks
+    /// for: the error says to rebuild, not only iceoryx2's variant name.
+    #[test]
+    fn a_service_of_another_build_is_named_as_such() {
+        let prefix = format!("sgt{}x", std::process::id());
+        let node = services::node(&prefix, "other-build-world").expect("node");
+        let _old = node
+            .service_builder(&"swarmseg/act".try_into().expect("name"))
+            .publish_subscribe::<[u8]>()
+            .user_header::<crate::wire::Header>()
+            .max_publishers(8)
+            .max_subscribers(1)
+            .subscriber_max_buffer_size(2)
+            .subscriber_max_borrowed_samples(2)
+            .history_size(0)
+            .create()
+            .expect("the other build's service");
+        let robot = services::node(&prefix, "this-build-robot").expect("node");
+        let e = services::action_service(&robot, 4)
+            .map(|_| ())
+            .map_err(built_elsewhere)
+            .expect_err("queue 16 > 2");
+        let text = e.to_string();
+        assert!(text.contains("DoesNotSupport"), "{text}");
+        assert!(
+            text.contains("rebuild every binary from one commit"),
+            "{text}"
+        );
+        drop(robot);
+        drop(_old);
+        drop(node);
+        crate::services::remove_files_with_prefix(&prefix);
+    }
 }
