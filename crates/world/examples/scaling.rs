@@ -9,6 +9,7 @@
 //! ticks). Prints ticks/s, robot-steps/s, the mean number of messages each robot received per
 //! tick (k, range neighbours) and the time per robot-step and per delivered message, so a cost
 //! O(N·k) shows as a flat ns/(robot-step·(1 + k)) column. `scripts/bench-scaling.sh` runs it.
+//! `THREADS=2` runs the parallel tick on two threads (the same bits).
 
 use std::time::Instant;
 use swarmseg_world::scenario::{InitialFile, ScenarioFile};
@@ -25,6 +26,18 @@ fn main() {
         } else {
             v
         }
+    };
+    // THREADS=N: the parallel tick (`swarmseg sim --threads N`) on N rayon threads
+    let parallel = match std::env::var("THREADS") {
+        Ok(t) => {
+            let t: usize = t.parse().expect("THREADS");
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(t)
+                .build_global()
+                .expect("rayon pool");
+            t > 1
+        }
+        Err(_) => false,
     };
     let robot_steps: u64 = std::env::var("ROBOT_STEPS")
         .ok()
@@ -47,6 +60,10 @@ fn main() {
             *std = 5.0 * (n as f64 / 15.0).sqrt();
         }
         let mut sim = Sim::<swarmseg_control::radial::Radial>::new(f.validate().expect("scenario"));
+        if parallel {
+            sim.engine
+                .set_parallel(swarmseg_world::parallel::Parallel::On);
+        }
         let warm = (robot_steps / n / 10).clamp(2, 1_000);
         for _ in 0..warm {
             sim.step(None).expect("step");

@@ -255,6 +255,8 @@ pub struct NeighbourLists {
     cursor: Vec<u32>,
     /// Scratch of [`NeighbourLists::all_pairs`]: one bit row of `words` words per robot.
     bits: Vec<u64>,
+    /// Scratch of [`Grid::neighbour_lists_parallel`]: each chunk's pairs.
+    chunk_pairs: Vec<Vec<(u32, u32)>>,
 }
 
 /// Up to this many robots, [`NeighbourLists::all_pairs`] (every pair tested once, no grid)
@@ -335,11 +337,46 @@ impl Grid {
         out.start.resize(n + 1, 0);
         out.ids.clear();
         out.pairs.clear();
-        match self.dense {
-            Some(g) if !self.three_d => self.dense_2d_pairs(g, radius, &mut out.pairs),
-            _ => self.stencil_pairs(radius, &mut out.pairs),
+        let buckets = self.start.len().saturating_sub(1);
+        self.pairs_of(radius, 0..buckets, &mut out.pairs);
+        out.transpose(n);
+    }
+
+    /// [`Grid::neighbour_lists`] with the pair search spread over rayon's threads, in chunks
+    /// of buckets (each chunk's pairs in a buffer of its own, then joined in chunk order):
+    /// the same pairs, so the same lists, since the transpose orders every list whatever the
+    /// order of the pairs.
+    pub fn neighbour_lists_parallel(&self, radius: f64, out: &mut NeighbourLists) {
+        use rayon::prelude::*;
+        let n = self.bucket_of.len();
+        out.start.clear();
+        out.start.resize(n + 1, 0);
+        out.ids.clear();
+        out.pairs.clear();
+        let buckets = self.start.len().saturating_sub(1);
+        let tasks = (4 * rayon::current_num_threads()).max(1);
+        let chunk = buckets.div_ceil(tasks).max(64);
+        out.chunk_pairs
+            .resize_with(buckets.div_ceil(chunk), Vec::new);
+        out.chunk_pairs
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(c, pairs)| {
+                pairs.clear();
+                self.pairs_of(radius, c * chunk..((c + 1) * chunk).min(buckets), pairs);
+            });
+        for p in &out.chunk_pairs {
+            out.pairs.extend_from_slice(p);
         }
         out.transpose(n);
+    }
+
+    /// The pairs whose first robot (in the half stencil's sense) lies in `buckets`.
+    fn pairs_of(&self, radius: f64, buckets: std::ops::Range<usize>, pairs: &mut Vec<(u32, u32)>) {
+        match self.dense {
+            Some(g) if !self.three_d => self.dense_2d_pairs(g, radius, buckets, pairs),
+            _ => self.stencil_pairs(radius, buckets, pairs),
+        }
     }
 
     /// The pairs within `radius` of a hashed or 3D grid, each once: robot a (in bucket order)
@@ -347,7 +384,12 @@ impl Grid {
     /// of each cell ahead of its own (the offsets lexicographically after (0, 0, 0) in (z, y,
     /// x)), looked up by bucket and kept only if they are in that cell. Two cells sharing a
     /// bucket are each asked for, and each keeps only its own robots: no pair twice.
-    fn stencil_pairs(&self, radius: f64, pairs: &mut Vec<(u32, u32)>) {
+    fn stencil_pairs(
+        &self,
+        radius: f64,
+        buckets: std::ops::Range<usize>,
+        pairs: &mut Vec<(u32, u32)>,
+    ) {
         const AHEAD_2D: [[i64; 3]; 4] = [[1, 0, 0], [-1, 1, 0], [0, 1, 0], [1, 1, 0]];
         let mut ahead_3d = [[0i64; 3]; 13];
         let mut k = 0;
@@ -397,8 +439,7 @@ impl Grid {
                 }
             }
         }
-        let buckets = start.len() - 1;
-        for b in 0..buckets {
+        for b in buckets {
             let (s, e) = (start[b] as usize, start[b + 1] as usize);
             for a in s..e {
                 let (p, i, c) = (pts[a], ids[a], bcells[a]);
@@ -418,7 +459,13 @@ impl Grid {
     }
 
     /// The pairs within `radius` of a dense 2D grid, each once (see [`Grid::neighbour_lists`]).
-    fn dense_2d_pairs(&self, g: Dense, radius: f64, pairs: &mut Vec<(u32, u32)>) {
+    fn dense_2d_pairs(
+        &self,
+        g: Dense,
+        radius: f64,
+        buckets: std::ops::Range<usize>,
+        pairs: &mut Vec<(u32, u32)>,
+    ) {
         let r2 = radius * radius;
         let (w, h) = (g.w as usize, g.h as usize);
         let (start, ids, pts) = (&self.start[..], &self.ids[..], &self.pts[..]);
@@ -432,9 +479,9 @@ impl Grid {
                 }
             }
         }
-        for y in 0..h {
-            for x in 0..w {
-                let b = x + w * y;
+        for b in buckets {
+            let (x, y) = (b % w, b / w);
+            {
                 let (s, e) = (start[b] as usize, start[b + 1] as usize);
                 if s == e {
                     continue;
@@ -619,6 +666,13 @@ mod tests {
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
                 grid.neighbour_lists(r, &mut lists);
+                let mut par = NeighbourLists::default();
+                grid.neighbour_lists_parallel(r, &mut par);
+                assert_eq!(
+                    (&par.start, &par.ids),
+                    (&lists.start, &lists.ids),
+                    "parallel"
+                );
                 if n <= ALL_PAIRS_UP_TO {
                     let mut pairs = NeighbourLists::default();
                     pairs.all_pairs(&pos, &include, r);

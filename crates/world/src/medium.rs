@@ -96,8 +96,6 @@ pub struct Medium<M> {
     in_flight: HashMap<u64, u32>,
     link_bad: HashMap<u64, bool>,
     segment: Vec<(u8, u32, u64, u32)>,
-    /// Range neighbour lists computed ahead of the receiver loop, in parallel chunks.
-    neighbours: Neighbours,
     /// Whether the range queries run in parallel ([`crate::parallel`]).
     pub parallel: crate::parallel::Parallel,
     /// Traffic of the last routed tick.
@@ -137,7 +135,6 @@ impl<M: Clone> Medium<M> {
             in_flight: HashMap::new(),
             link_bad: HashMap::new(),
             segment: Vec::new(),
-            neighbours: Neighbours::default(),
             parallel: crate::parallel::Parallel::Off,
             last: Traffic::default(),
             total: Traffic::default(),
@@ -235,12 +232,14 @@ impl<M: Clone> Medium<M> {
         // the range queries of every receiver, ahead of the loop and spread over threads (the
         // lists are what the loop below would compute, in the same order)
         let ahead = used[Channel::Range.index()] && self.parallel.applies(n);
-        let mut neighbours = std::mem::take(&mut self.neighbours);
         let mut lists = std::mem::take(&mut self.lists);
         self.grid_fresh = false;
-        if ahead {
+        if ahead && n > ALL_PAIRS_UP_TO {
+            // the half stencil's pair search in chunks of buckets over the threads (the same
+            // lists)
             self.ensure_grid(positions, alive);
-            neighbours.compute(&self.grid, positions, alive, self.comm_radius);
+            self.grid
+                .neighbour_lists_parallel(self.comm_radius, &mut lists);
         } else if used[Channel::Range.index()] {
             // every receiver's list at once, each pair tested once (the same lists); a small
             // swarm without the grid at all
@@ -264,7 +263,7 @@ impl<M: Clone> Medium<M> {
                     }
                     match ch {
                         Channel::Range => {
-                            let list: &[u32] = if ahead { neighbours.of(i) } else { lists.of(i) };
+                            let list: &[u32] = lists.of(i);
                             let mut reached = 0;
                             if faulty {
                                 for &j in list {
@@ -377,7 +376,6 @@ impl<M: Clone> Medium<M> {
             self.heard[i] = heard;
             self.offsets[i + 1] = self.deliveries.len() as u32;
         }
-        self.neighbours = neighbours;
         self.lists = lists;
         t.delivered = self.deliveries.len() as u64;
         self.last = t;
@@ -456,52 +454,5 @@ impl<M: Clone> Medium<M> {
                     .push(p);
             }
         }
-    }
-}
-
-/// Every alive receiver's range neighbours (ascending ids, as [`Grid::within`] gives them),
-/// computed in chunks of consecutive receivers, one chunk per rayon task. The buffers keep
-/// their capacity from tick to tick.
-#[derive(Debug, Default)]
-struct Neighbours {
-    chunk: usize,
-    chunks: Vec<NeighbourChunk>,
-}
-
-#[derive(Debug, Default)]
-struct NeighbourChunk {
-    /// starts[k]..starts[k + 1] is receiver (chunk start + k)'s slice of `ids`.
-    starts: Vec<u32>,
-    ids: Vec<u32>,
-    tmp: Vec<u32>,
-}
-
-impl Neighbours {
-    fn compute(&mut self, grid: &Grid, positions: &[Vec3], alive: &[bool], radius: f64) {
-        use rayon::prelude::*;
-        let n = positions.len();
-        let tasks = 4 * rayon::current_num_threads();
-        self.chunk = n.div_ceil(tasks).max(64);
-        let count = n.div_ceil(self.chunk);
-        self.chunks.resize_with(count, NeighbourChunk::default);
-        let chunk = self.chunk;
-        self.chunks.par_iter_mut().enumerate().for_each(|(c, buf)| {
-            buf.starts.clear();
-            buf.ids.clear();
-            buf.starts.push(0);
-            for i in c * chunk..((c + 1) * chunk).min(n) {
-                if alive[i] {
-                    grid.within(positions, i, radius, &mut buf.tmp);
-                    buf.ids.extend_from_slice(&buf.tmp);
-                }
-                buf.starts.push(buf.ids.len() as u32);
-            }
-        });
-    }
-
-    fn of(&self, i: usize) -> &[u32] {
-        let b = &self.chunks[i / self.chunk];
-        let k = i % self.chunk;
-        &b.ids[b.starts[k] as usize..b.starts[k + 1] as usize]
     }
 }
