@@ -96,6 +96,8 @@ pub struct Medium<M> {
     in_flight: HashMap<u64, u32>,
     link_bad: HashMap<u64, bool>,
     segment: Vec<(u8, u32, u64, u32)>,
+    /// Scratch of the parallel receiver loop, one per chunk of receivers.
+    range_chunks: Vec<RangeChunk>,
     /// Whether the range queries run in parallel ([`crate::parallel`]).
     pub parallel: crate::parallel::Parallel,
     /// Traffic of the last routed tick.
@@ -135,6 +137,7 @@ impl<M: Clone> Medium<M> {
             in_flight: HashMap::new(),
             link_bad: HashMap::new(),
             segment: Vec::new(),
+            range_chunks: Vec::new(),
             parallel: crate::parallel::Parallel::Off,
             last: Traffic::default(),
             total: Traffic::default(),
@@ -251,135 +254,197 @@ impl<M: Clone> Medium<M> {
             }
         }
         self.offsets[0] = 0;
-        for i in 0..n {
-            self.generation += 1;
-            let mut heard = 0;
-            self.segment.clear();
-            if alive[i] {
-                for ch in Channel::ALL {
-                    let c = ch.index();
-                    if !used[c] {
-                        continue; // nobody broadcast on this channel this tick
-                    }
-                    match ch {
-                        Channel::Range => {
-                            let list: &[u32] = lists.of(i);
-                            let mut reached = 0;
-                            if faulty {
-                                for &j in list {
-                                    if self.slot[j as usize][c] != NO_MSG {
-                                        reached += 1;
-                                        self.offer(
-                                            tick, i, j as usize, ch, positions, faulty, &mut t,
-                                        );
+        if range_only && ahead && n > ALL_PAIRS_UP_TO {
+            // a receiver's inbox is its list filtered by who sent: chunks of receivers over the
+            // threads, joined in receiver order (the same inboxes as the loop below builds)
+            self.generation += n as u64;
+            self.deliver_range_parallel(alive, range_senders, &lists, &mut t);
+        } else {
+            for i in 0..n {
+                self.generation += 1;
+                let mut heard = 0;
+                self.segment.clear();
+                if alive[i] {
+                    for ch in Channel::ALL {
+                        let c = ch.index();
+                        if !used[c] {
+                            continue; // nobody broadcast on this channel this tick
+                        }
+                        match ch {
+                            Channel::Range => {
+                                let list: &[u32] = lists.of(i);
+                                let mut reached = 0;
+                                if faulty {
+                                    for &j in list {
+                                        if self.slot[j as usize][c] != NO_MSG {
+                                            reached += 1;
+                                            self.offer(
+                                                tick, i, j as usize, ch, positions, faulty, &mut t,
+                                            );
+                                        }
                                     }
-                                }
-                            } else if range_only {
-                                // no link faults and no other channel: every sender in the
-                                // list is a distinct robot heard, no stamps needed
-                                for &j in list {
-                                    let idx = self.slot[j as usize][c];
-                                    if idx != NO_MSG {
-                                        reached += 1;
-                                        self.deliveries.push(Delivery {
-                                            from: RobotId(j),
-                                            channel: ch,
-                                            index: idx,
-                                        });
+                                } else if range_only {
+                                    // no link faults and no other channel: every sender in the
+                                    // list is a distinct robot heard, no stamps needed
+                                    for &j in list {
+                                        let idx = self.slot[j as usize][c];
+                                        if idx != NO_MSG {
+                                            reached += 1;
+                                            self.deliveries.push(Delivery {
+                                                from: RobotId(j),
+                                                channel: ch,
+                                                index: idx,
+                                            });
+                                        }
                                     }
-                                }
-                                heard += reached as u32;
-                            } else {
-                                // no link faults: straight into the inbox (Range is the first
-                                // channel, so the later channels' segment follows it, as the
-                                // sorted-segment path would order them; nothing is due)
-                                for &j in list {
-                                    let idx = self.slot[j as usize][c];
-                                    if idx != NO_MSG {
-                                        reached += 1;
-                                        self.deliveries.push(Delivery {
-                                            from: RobotId(j),
-                                            channel: ch,
-                                            index: idx,
-                                        });
-                                        if self.stamp[j as usize] != self.generation {
-                                            self.stamp[j as usize] = self.generation;
-                                            heard += 1;
+                                    heard += reached as u32;
+                                } else {
+                                    // no link faults: straight into the inbox (Range is the first
+                                    // channel, so the later channels' segment follows it, as the
+                                    // sorted-segment path would order them; nothing is due)
+                                    for &j in list {
+                                        let idx = self.slot[j as usize][c];
+                                        if idx != NO_MSG {
+                                            reached += 1;
+                                            self.deliveries.push(Delivery {
+                                                from: RobotId(j),
+                                                channel: ch,
+                                                index: idx,
+                                            });
+                                            if self.stamp[j as usize] != self.generation {
+                                                self.stamp[j as usize] = self.generation;
+                                                heard += 1;
+                                            }
                                         }
                                     }
                                 }
+                                let own = u64::from(self.slot[i][c] != NO_MSG);
+                                t.dropped_range += range_senders - own - reached;
                             }
-                            let own = u64::from(self.slot[i][c] != NO_MSG);
-                            t.dropped_range += range_senders - own - reached;
-                        }
-                        Channel::Topology => {
-                            if let Some(g) = self.topology.take() {
-                                for &j in g.neighbors(i) {
-                                    if alive[j as usize] && self.slot[j as usize][c] != NO_MSG {
-                                        self.offer(
-                                            tick, i, j as usize, ch, positions, faulty, &mut t,
-                                        );
+                            Channel::Topology => {
+                                if let Some(g) = self.topology.take() {
+                                    for &j in g.neighbors(i) {
+                                        if alive[j as usize] && self.slot[j as usize][c] != NO_MSG {
+                                            self.offer(
+                                                tick, i, j as usize, ch, positions, faulty, &mut t,
+                                            );
+                                        }
                                     }
+                                    self.topology = Some(g);
                                 }
-                                self.topology = Some(g);
                             }
-                        }
-                        Channel::Group | Channel::Global => {
-                            for j in 0..n {
-                                let same =
-                                    ch == Channel::Global || self.groups[j] == self.groups[i];
-                                if j != i && alive[j] && same && self.slot[j][c] != NO_MSG {
-                                    self.offer(tick, i, j, ch, positions, faulty, &mut t);
+                            Channel::Group | Channel::Global => {
+                                for j in 0..n {
+                                    let same =
+                                        ch == Channel::Global || self.groups[j] == self.groups[i];
+                                    if j != i && alive[j] && same && self.slot[j][c] != NO_MSG {
+                                        self.offer(tick, i, j, ch, positions, faulty, &mut t);
+                                    }
                                 }
                             }
                         }
                     }
                 }
-            }
-            // copies delayed from earlier ticks that are due now
-            while due_at < due.len() && (due[due_at].receiver as usize) < i {
-                due_at += 1; // receiver died meanwhile: the copy is lost
-            }
-            while due_at < due.len() && due[due_at].receiver as usize == i {
-                let p = &due[due_at];
-                let key = link_key(p.sender, p.receiver, p.channel);
-                if let Some(c) = self.in_flight.get_mut(&key) {
-                    *c = c.saturating_sub(1);
+                // copies delayed from earlier ticks that are due now
+                while due_at < due.len() && (due[due_at].receiver as usize) < i {
+                    due_at += 1; // receiver died meanwhile: the copy is lost
                 }
-                if alive[i] {
-                    self.segment.push((
-                        p.channel as u8,
-                        p.sender,
-                        p.sent_at,
-                        self.messages.len() as u32,
-                    ));
-                    self.messages.push(p.msg.clone());
+                while due_at < due.len() && due[due_at].receiver as usize == i {
+                    let p = &due[due_at];
+                    let key = link_key(p.sender, p.receiver, p.channel);
+                    if let Some(c) = self.in_flight.get_mut(&key) {
+                        *c = c.saturating_sub(1);
+                    }
+                    if alive[i] {
+                        self.segment.push((
+                            p.channel as u8,
+                            p.sender,
+                            p.sent_at,
+                            self.messages.len() as u32,
+                        ));
+                        self.messages.push(p.msg.clone());
+                    }
+                    due_at += 1;
                 }
-                due_at += 1;
-            }
-            if faulty {
-                self.segment.sort_unstable();
-            }
-            for k in 0..self.segment.len() {
-                let (c, j, _, idx) = self.segment[k];
-                let ch = Channel::from_index(c).expect("valid channel");
-                self.deliveries.push(Delivery {
-                    from: RobotId(j),
-                    channel: ch,
-                    index: idx,
-                });
-                if self.stamp[j as usize] != self.generation {
-                    self.stamp[j as usize] = self.generation;
-                    heard += 1;
+                if faulty {
+                    self.segment.sort_unstable();
                 }
+                for k in 0..self.segment.len() {
+                    let (c, j, _, idx) = self.segment[k];
+                    let ch = Channel::from_index(c).expect("valid channel");
+                    self.deliveries.push(Delivery {
+                        from: RobotId(j),
+                        channel: ch,
+                        index: idx,
+                    });
+                    if self.stamp[j as usize] != self.generation {
+                        self.stamp[j as usize] = self.generation;
+                        heard += 1;
+                    }
+                }
+                self.heard[i] = heard;
+                self.offsets[i + 1] = self.deliveries.len() as u32;
             }
-            self.heard[i] = heard;
-            self.offsets[i + 1] = self.deliveries.len() as u32;
         }
         self.lists = lists;
         t.delivered = self.deliveries.len() as u64;
         self.last = t;
         self.total += t;
+    }
+
+    /// The range-only, fault-free receiver loop of [`Medium::route`] on rayon's threads:
+    /// chunks of consecutive receivers each fill a buffer of their own (deliveries in list
+    /// order, one count per receiver), joined in receiver order into the inboxes.
+    fn deliver_range_parallel(
+        &mut self,
+        alive: &[bool],
+        range_senders: u64,
+        lists: &NeighbourLists,
+        t: &mut Traffic,
+    ) {
+        use rayon::prelude::*;
+        let n = alive.len();
+        let c = Channel::Range.index();
+        let chunk = n.div_ceil(4 * rayon::current_num_threads()).max(256);
+        self.range_chunks
+            .resize_with(n.div_ceil(chunk), RangeChunk::default);
+        let slot = &self.slot;
+        self.range_chunks
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, buf)| {
+                buf.deliveries.clear();
+                buf.counts.clear();
+                buf.dropped = 0;
+                for i in k * chunk..((k + 1) * chunk).min(n) {
+                    let mut reached = 0u32;
+                    if alive[i] {
+                        for &j in lists.of(i) {
+                            let idx = slot[j as usize][c];
+                            if idx != NO_MSG {
+                                reached += 1;
+                                buf.deliveries.push(Delivery {
+                                    from: RobotId(j),
+                                    channel: Channel::Range,
+                                    index: idx,
+                                });
+                            }
+                        }
+                        let own = u64::from(slot[i][c] != NO_MSG);
+                        buf.dropped += range_senders - own - u64::from(reached);
+                    }
+                    buf.counts.push(reached);
+                }
+            });
+        for (k, buf) in self.range_chunks.iter().enumerate() {
+            self.deliveries.extend_from_slice(&buf.deliveries);
+            for (o, &count) in buf.counts.iter().enumerate() {
+                let i = k * chunk + o;
+                self.heard[i] = count;
+                self.offsets[i + 1] = self.offsets[i] + count;
+            }
+            t.dropped_range += buf.dropped;
+        }
     }
 
     /// Offer j's broadcast on `ch` to i: deliver it now, hold it for later, or drop it.
@@ -455,4 +520,12 @@ impl<M: Clone> Medium<M> {
             }
         }
     }
+}
+
+/// One chunk's part of the parallel receiver loop ([`Medium::route`]).
+#[derive(Debug, Default)]
+struct RangeChunk {
+    deliveries: Vec<Delivery>,
+    counts: Vec<u32>,
+    dropped: u64,
 }
