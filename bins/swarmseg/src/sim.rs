@@ -14,9 +14,10 @@ use swarmseg_world::sim::AnySim;
 pub struct SimCmd {
     #[command(flatten)]
     pub common: RunArgs,
-    /// Threads for a tick's per-robot work (sense → control, the range queries). Default 1:
-    /// on a 2-core machine more threads measured no faster (docs/benchmarks.md, "Parallel
-    /// tick"). A run's bits never depend on it.
+    /// Threads for a tick's per-robot work (sense → control, the range lists, the inboxes of a
+    /// range-only tick). Default 1: on a 2-core machine two threads measured 0.9–1.3× one at
+    /// 1,000–10,000 robots (docs/benchmarks.md, "Parallel tick"). A run's bits never depend
+    /// on it.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
 }

@@ -1,15 +1,16 @@
 //! Whether the in-process tick spreads its per-robot work over threads (issue 17, item 2).
 //!
-//! Two parts of a tick can run in parallel: sense → control (each robot reads shared state and
-//! writes only its own brain and action) and the medium's range queries (each receiver's
-//! neighbour list is read off the grid alone). Everything that writes shared state — building
-//! inboxes in receiver order, link faults, metrics, integration — stays on one thread in
-//! robot-id order, so a parallel tick gives the same bits as a serial one
+//! Three parts of a tick can run in parallel: sense → control (each robot reads shared state
+//! and writes only its own brain and action), the medium's range lists (the half stencil's
+//! pair search, in chunks of grid buckets) and, when a tick has only range broadcasts and no
+//! link faults, the inboxes (chunks of receivers, joined in receiver order). Everything else —
+//! the lists' transpose, inboxes with faults or other channels, metrics, integration — stays
+//! on one thread in robot-id order, so a parallel tick gives the same bits as a serial one
 //! (`tests/parallel.rs`).
 //!
-//! Off unless asked for (`swarmseg sim --threads N`): on the 2-core development machine it
-//! measured slower at 1,000 robots (0.82×) and no faster at 10,000 (0.96–1.16×)
-//! (`docs/benchmarks.md`, "Parallel tick"), so the default stays one thread.
+//! Off unless asked for (`swarmseg sim --threads N`): on the 2-core development machine two
+//! threads measured 1.0–1.15× one at 1,000 robots and 0.87–1.26× at 10,000, with the host's
+//! moments deciding (`docs/benchmarks.md`, "Parallel tick"), so the default stays one thread.
 
 /// Whether a `Sim` and its engine spread a tick's per-robot work over rayon's threads.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
