@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Two builds of the in-process `scaling` example alternated (docs/benchmarks.md, "Large swarms
+# and late robots, session 9"): old new old new …, ROUNDS rounds per N, then the median, max and
+# min ticks/s of each. Build each with `cargo build --release -p swarmseg-world --example
+# scaling` (a git worktree of the old commit for the old one) and copy the binary aside.
+#
+#   ROUNDS=5 scripts/compare-scaling.sh OLD_BIN NEW_BIN 10000 [N …]
+#   ROBOT_STEPS=3000000 (default) robot-steps timed per run; THREADS=2 for the parallel tick
+set -euo pipefail
+[ $# -ge 3 ] || { echo "usage: $0 OLD_BIN NEW_BIN N [N ...]" >&2; exit 2; }
+old=$1; new=$2; shift 2
+rounds=${ROUNDS:-5}
+export ROBOT_STEPS=${ROBOT_STEPS:-3000000}
+echo "$(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg), $rounds rounds, $ROBOT_STEPS robot-steps a run"
+for n in "$@"; do
+  declare -A runs=([old]="" [new]="")
+  for _ in $(seq "$rounds"); do
+    for which in old new; do
+      bin=$old; [ "$which" = new ] && bin=$new
+      runs[$which]+="$("$bin" "$n" | tail -1 | awk '{print $3}') "
+    done
+  done
+  for which in old new; do
+    echo "${runs[$which]}" | tr ' ' '\n' | grep . | sort -n | awk -v n="$n" -v w="$which" \
+      '{a[NR]=$1} END {printf "N %7d %s  median %10.1f  max %10.1f  min %10.1f ticks/s\n", n, w, a[int((NR+1)/2)], a[NR], a[1]}'
+  done
+done
