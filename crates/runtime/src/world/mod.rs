@@ -157,6 +157,8 @@ impl WorldStart {
             active: Vec::with_capacity(n),
             late: vec![0; n],
             lateness_ms: LatenessHistogram::new(),
+            publish_ms: LatenessHistogram::new(),
+            world_late_ticks: 0,
             thaw: Vec::new(),
             deliveries: Vec::new(),
             lost_hosts: Vec::new(),
@@ -240,6 +242,10 @@ pub struct WorldDriver {
     active: Vec<bool>,
     late: Vec<u64>,
     lateness_ms: LatenessHistogram,
+    /// Real time: when, after its tick's start, each tick's observations were all out.
+    publish_ms: LatenessHistogram,
+    /// Real time: ticks whose observations were all out only after the tick's deadline.
+    world_late_ticks: u64,
     /// Frozen robot processes to continue: (tick, pid).
     thaw: Vec<(u64, u32)>,
     deliveries: Vec<DeliveryWire>,
@@ -299,6 +305,15 @@ impl WorldDriver {
         self.exchange_rounds(k, deadline)?;
         // 1. sense
         self.publish_observations(k, None)?;
+        if self.opts.mode == Mode::Realtime {
+            let now = Instant::now();
+            let due = self.t0 + self.period * (k as u32);
+            self.publish_ms
+                .push(now.saturating_duration_since(due).as_secs_f64() * 1e3);
+            if now >= deadline {
+                self.world_late_ticks += 1;
+            }
+        }
         // 2. control happens in the robot processes
         self.collect_actions(k, deadline)?;
         self.fail_lost_hosts(k);
@@ -769,6 +784,9 @@ impl WorldDriver {
             rate_hz: self.opts.rate,
             lateness_ms_p50: self.lateness_ms.quantile(0.5),
             lateness_ms_p99: self.lateness_ms.quantile(0.99),
+            publish_ms_p50: self.publish_ms.quantile(0.5),
+            publish_ms_p99: self.publish_ms.quantile(0.99),
+            world_late_ticks: self.world_late_ticks,
         });
         RuntimeStats {
             robot_processes: n,

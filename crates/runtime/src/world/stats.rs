@@ -111,6 +111,13 @@ pub struct RealtimeStats {
     /// How long after its tick's start an action arrived.
     pub lateness_ms_p50: f64,
     pub lateness_ms_p99: f64,
+    /// How long after its tick's start the world had published every observation of the tick
+    /// (its own serial part; a robot cannot answer before it has its observation).
+    pub publish_ms_p50: f64,
+    pub publish_ms_p99: f64,
+    /// Ticks whose observations the world finished publishing only after the tick's deadline:
+    /// every robot is late in such a tick, and not by its own doing.
+    pub world_late_ticks: u64,
 }
 
 /// Only when a bridge took part (claimed, was lost, or stalled).
@@ -282,6 +289,9 @@ mod tests {
             rate_hz: 50.0,
             lateness_ms_p50: 1.0,
             lateness_ms_p99: 2.0,
+            publish_ms_p50: 0.5,
+            publish_ms_p99: 0.7,
+            world_late_ticks: 0,
         });
         let mut b = Bridges::new(2, 0.25);
         b.claim(
@@ -298,6 +308,9 @@ mod tests {
             "rate_hz",
             "lateness_ms_p50",
             "lateness_ms_p99",
+            "publish_ms_p50",
+            "publish_ms_p99",
+            "world_late_ticks",
             "bridged_robots",
             "bridges",
             "bridge_reports_per_robot",
