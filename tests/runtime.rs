@@ -580,7 +580,10 @@ fn realtime_mode_paces_the_world_on_the_wall_clock_and_reports_lateness() {
         s["runtime"]["publish_ms_p50"].as_f64().unwrap(),
         s["runtime"]["publish_ms_p99"].as_f64().unwrap(),
     );
-    assert!(pub50 >= 0.0 && pub99 >= pub50, "publish p50 {pub50} p99 {pub99}");
+    assert!(
+        pub50 >= 0.0 && pub99 >= pub50,
+        "publish p50 {pub50} p99 {pub99}"
+    );
     // a tick the world published past its deadline is a late tick of every robot
     let world_late = s["runtime"]["world_late_ticks"].as_u64().unwrap();
     let late = s["runtime"]["late_actions_per_robot"].as_array().unwrap();
