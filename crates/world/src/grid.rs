@@ -333,9 +333,6 @@ impl Grid {
     /// the robots of the cell asked for (a hashed bucket may mix cells).
     pub fn neighbour_lists(&self, radius: f64, out: &mut NeighbourLists) {
         let n = self.bucket_of.len();
-        out.start.clear();
-        out.start.resize(n + 1, 0);
-        out.ids.clear();
         out.pairs.clear();
         let buckets = self.start.len().saturating_sub(1);
         self.pairs_of(radius, 0..buckets, &mut out.pairs);
@@ -349,9 +346,6 @@ impl Grid {
     pub fn neighbour_lists_parallel(&self, radius: f64, out: &mut NeighbourLists) {
         use rayon::prelude::*;
         let n = self.bucket_of.len();
-        out.start.clear();
-        out.start.resize(n + 1, 0);
-        out.ids.clear();
         out.pairs.clear();
         let buckets = self.start.len().saturating_sub(1);
         let tasks = (4 * rayon::current_num_threads()).max(1);
@@ -513,6 +507,9 @@ impl NeighbourLists {
     /// The lists of `n` robots from `pairs` (each pair once, any order), ascending.
     fn transpose(&mut self, n: usize) {
         let out = self;
+        out.start.clear();
+        out.start.resize(n + 1, 0);
+        out.ids.clear();
         let pairs = &out.pairs;
         // counts per robot, then each pair into both lists (unsorted), then the transpose:
         // walking senders s in ascending order and appending s to each of its neighbours'
