@@ -3,8 +3,12 @@
 //!
 //! Cells are cubes of side R_com. Cell coordinates are hashed into a table of 2^k buckets
 //! (2^k ≥ 2N), filled by a counting sort, so memory is O(N) however far robots wander and a
-//! rebuild allocates nothing once the buffers have grown. A query visits the 3×3 (2D) or 3×3×3
-//! (3D) cells around the receiver; two cells that hash to one bucket are visited once, and
+//! rebuild allocates nothing once the buffers have grown. The "hash" wraps the cells onto a
+//! torus of 2^k buckets shaped like the swarm's box (the low bits of each cell coordinate side
+//! by side, [`wrap_cell`]), so neighbouring cells are neighbouring buckets: since session 9,
+//! when a mixing hash made every cell of a query a cache miss (cachegrind of 10,000 spread-out
+//! robots: the range lists' D1 read misses 14.1 M → 2.2 M). A query visits the 3×3 (2D) or
+//! 3×3×3 (3D) cells around the receiver; two cells that share a bucket are visited once, and
 //! every candidate is checked against the exact distance, so collisions cost time, never
 //! correctness.
 //!
@@ -14,7 +18,6 @@
 //! de-duplication. Robots far apart fall back to hashing.
 
 use swarmseg_core::Vec3;
-use swarmseg_core::rng::mix64;
 
 #[derive(Debug, Default, Clone)]
 pub struct Grid {
@@ -32,6 +35,8 @@ pub struct Grid {
     cursor: Vec<u32>,
     /// Each robot's cell (the cell coordinates of `rebuild`, zeros for a robot left out).
     cells: Vec<[i64; 3]>,
+    /// Hashed mode: bits of the bucket torus per axis ([`wrap_cell`]).
+    bits: [u32; 3],
     /// Dense mode: origin cell and extent of the box, in cells.
     dense: Option<Dense>,
 }
@@ -73,13 +78,39 @@ pub(crate) fn cell_coord(x: f64, cell: f64) -> i64 {
     }
 }
 
+/// The bucket of a cell in a hashed grid: the cell coordinates wrapped onto a torus of
+/// 2^bx × 2^by (× 2^bz) buckets, low bits of each coordinate side by side — so cells next to
+/// each other are buckets next to each other (a query's cells are near in memory), and cells
+/// a whole period apart share a bucket (told apart by the cell kept beside each robot).
 #[inline]
-fn hash_cell(cx: i64, cy: i64, cz: i64, mask: u64) -> u32 {
-    (mix64(
-        (cx as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-            ^ (cy as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-            ^ (cz as u64),
-    ) & mask) as u32
+fn wrap_cell(cx: i64, cy: i64, cz: i64, bits: [u32; 3]) -> u32 {
+    let [bx, by, bz] = bits;
+    let x = (cx as u64) & ((1u64 << bx) - 1);
+    let y = (cy as u64) & ((1u64 << by) - 1);
+    let z = (cz as u64) & ((1u64 << bz) - 1);
+    (x | (y << bx) | (z << (bx + by))) as u32
+}
+
+/// Bits of the torus per axis for 2^k buckets over a box of w × h × d cells: its shape
+/// followed as far as 2^k allows, at least 4 buckets along x and y (so that a query's three
+/// cells of a row never wrap onto one another) when 2^k ≥ 16.
+fn wrap_bits(k: u32, w: i64, h: i64, d: i64, three_d: bool) -> [u32; 3] {
+    let lg = |v: i64| (v.max(1) as f64).log2();
+    if three_d {
+        let bz = ((k as f64 + 2.0 * lg(d) - lg(w) - lg(h)) / 3.0)
+            .round()
+            .clamp(0.0, k.saturating_sub(4) as f64) as u32;
+        let rest = k - bz;
+        let bx = ((rest as f64 + lg(w) - lg(h)) / 2.0)
+            .round()
+            .clamp(2.0, rest.saturating_sub(2).max(2) as f64) as u32;
+        [bx.min(rest), rest - bx.min(rest), bz]
+    } else {
+        let bx = ((k as f64 + lg(w) - lg(h)) / 2.0)
+            .round()
+            .clamp(2.0, k.saturating_sub(2).max(2) as f64) as u32;
+        [bx.min(k), k - bx.min(k), 0]
+    }
 }
 
 impl Grid {
@@ -138,6 +169,9 @@ impl Grid {
             None => (2 * n).max(16).next_power_of_two(),
         };
         self.mask = buckets as u64 - 1;
+        if self.dense.is_none() {
+            self.bits = wrap_bits(buckets.trailing_zeros(), w, h, d, three_d);
+        }
         self.bucket_of.clear();
         self.start.clear();
         self.start.resize(buckets + 1, 0);
@@ -146,7 +180,7 @@ impl Grid {
                 let [cx, cy, cz] = self.cells[i];
                 match &self.dense {
                     Some(g) => g.bucket(cx, cy, cz),
-                    None => hash_cell(cx, cy, cz, self.mask),
+                    None => wrap_cell(cx, cy, cz, self.bits),
                 }
             } else {
                 u32::MAX
@@ -219,7 +253,7 @@ impl Grid {
         for dz in zr {
             for dy in -1..=1 {
                 for dx in -1..=1 {
-                    let b = hash_cell(cx + dx, cy + dy, cz + dz, self.mask);
+                    let b = wrap_cell(cx + dx, cy + dy, cz + dz, self.bits);
                     if seen[..n_seen].contains(&b) {
                         continue;
                     }
@@ -414,7 +448,7 @@ impl Grid {
                     });
                     inside.then(|| g.bucket(c[0], c[1], c[2]) as usize)
                 }
-                None => Some(hash_cell(c[0], c[1], c[2], self.mask) as usize),
+                None => Some(wrap_cell(c[0], c[1], c[2], self.bits) as usize),
             }
         };
         #[inline(always)]
