@@ -482,8 +482,30 @@ def write_report(path, report):
     tmp.replace(path)
 
 
+class StopFlag:
+    """What the signal handlers set: a plain attribute, no lock. (A ``threading.Event`` set from
+    a handler can deadlock: the handler runs in the main thread, and if the signal lands while
+    that thread holds the Event's condition lock inside ``Event.wait`` — the lockstep loop waits
+    0.2 ms at a time, thousands of times a second — ``set`` blocks on that lock for ever. Seen
+    once in CI: the node never exited after SIGTERM.)"""
+
+    def __init__(self):
+        self.flag = False
+
+    def set(self):
+        self.flag = True
+
+    def is_set(self):
+        return self.flag
+
+    def wait(self, timeout):
+        if not self.flag and timeout > 0:
+            time.sleep(timeout)
+        return self.flag
+
+
 def main(argv=None) -> int:
-    stop = threading.Event()
+    stop = StopFlag()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
 

@@ -12,7 +12,7 @@ import argparse
 import json
 import signal
 import sys
-import threading
+import time
 
 import zenoh
 
@@ -58,10 +58,12 @@ def main(argv=None) -> int:
                         help="zenoh log level unless RUST_LOG is set (default error)")
     args = parser.parse_args(argv)
 
-    stop = threading.Event()
+    # a plain flag, not a threading.Event: Event.set from a signal handler can deadlock on the
+    # Event's lock if the signal lands while the main thread holds it inside Event.wait
+    stop = {"now": False}
 
     def on_signal(signum, _frame):
-        stop.set()
+        stop["now"] = True
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -81,8 +83,8 @@ def main(argv=None) -> int:
             if actual:
                 endpoint = actual[0]
         print(f"READY {endpoint}", flush=True)
-        while not stop.wait(0.2):
-            pass
+        while not stop["now"]:
+            time.sleep(0.2)
     finally:
         session.close()
     return 0
