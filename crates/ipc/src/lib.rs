@@ -86,7 +86,9 @@ pub struct ProcessWatch {
     procs: Vec<(u32, i32)>,
     /// Indices known to have ended (sticky).
     ended: Vec<bool>,
-    scratch: Vec<(usize, libc::pollfd)>,
+    /// Scratch of [`ProcessWatch::poll`]: the indices asked by pidfd, and their pollfds.
+    asked: Vec<usize>,
+    fds: Vec<libc::pollfd>,
 }
 
 impl ProcessWatch {
@@ -115,7 +117,8 @@ impl ProcessWatch {
         Self {
             procs,
             ended,
-            scratch: Vec::new(),
+            asked: Vec::new(),
+            fds: Vec::new(),
         }
     }
 
@@ -127,7 +130,8 @@ impl ProcessWatch {
     /// Ask about the processes of `indices` at once (one `poll`, no waiting); afterwards
     /// [`ProcessWatch::ended`] answers for them.
     pub fn poll(&mut self, indices: impl IntoIterator<Item = usize>) {
-        self.scratch.clear();
+        self.asked.clear();
+        self.fds.clear();
         for i in indices {
             let (pid, fd) = self.procs[i];
             if pid == 0 || self.ended[i] {
@@ -137,24 +141,23 @@ impl ProcessWatch {
                 self.ended[i] = !pid_alive(pid);
                 continue;
             }
-            let pfd = libc::pollfd {
+            self.asked.push(i);
+            self.fds.push(libc::pollfd {
                 fd,
                 events: libc::POLLIN,
                 revents: 0,
-            };
-            self.scratch.push((i, pfd));
+            });
         }
-        if self.scratch.is_empty() {
+        if self.fds.is_empty() {
             return;
         }
-        let mut fds: Vec<libc::pollfd> = self.scratch.iter().map(|&(_, p)| p).collect();
         // SAFETY: `fds` is a live array of `fds.len()` pollfds; timeout 0 never blocks.
-        let r = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, 0) };
-        for (k, &(i, _)) in self.scratch.iter().enumerate() {
+        let r = unsafe { libc::poll(self.fds.as_mut_ptr(), self.fds.len() as libc::nfds_t, 0) };
+        for (&i, pfd) in self.asked.iter().zip(&self.fds) {
             if r < 0 {
                 // poll itself failed (EINTR, ENOMEM): ask /proc as before
                 self.ended[i] = !pid_alive(self.procs[i].0);
-            } else if fds[k].revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0 {
+            } else if pfd.revents & (libc::POLLIN | libc::POLLHUP | libc::POLLERR) != 0 {
                 self.ended[i] = true;
             }
         }

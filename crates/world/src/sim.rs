@@ -84,22 +84,24 @@ pub fn step_brains<C: Controller>(
     let parallel = engine.parallel().applies(brains.len());
     for r in 0..rounds {
         let (senses, outs, active) = engine.round_senses(r);
-        each_robot(parallel, brains, outs, |i, brain, out| {
-            if active[i] {
-                brain.round(dt, r, &senses.observation(i), out);
-            }
-        });
+        each_robot(
+            parallel,
+            brains,
+            outs,
+            |_| {},
+            |i, brain, out| {
+                if active[i] {
+                    brain.round(dt, r, &senses.observation(i), out);
+                }
+            },
+        );
         if r + 1 < rounds {
             engine.route_round();
         }
     }
-    let prefetch = brains.len() >= PREFETCH_FROM;
     let (senses, actions, alive) = engine.sense_and_actions();
-    each_robot(parallel, brains, actions, |i, brain, out| {
-        // the messages of a robot a few ahead, fetched while this one steps
-        if prefetch {
-            senses.prefetch(i + PREFETCH_AHEAD);
-        }
+    let inbox_ahead = |i: usize| senses.prefetch(i);
+    each_robot(parallel, brains, actions, inbox_ahead, |i, brain, out| {
         if alive[i] {
             brain.step(dt, &senses.observation(i), out);
         }
@@ -107,7 +109,7 @@ pub fn step_brains<C: Controller>(
     engine.finish_tick(recorder)
 }
 
-/// How many robots ahead [`step_brains`] asks for the messages of the inbox it will read.
+/// How many robots ahead [`each_robot`] asks for the brain, action and inbox it will read.
 const PREFETCH_AHEAD: usize = 2;
 /// From how many robots on it asks: below, the messages (272 bytes each for the radial
 /// controller) stay in the caches and the hint only costs (0.97× at 100 robots, 1.25× at
@@ -128,11 +130,14 @@ fn prefetch_all<T>(x: &T) {
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
 /// rayon's threads. Each call reads only shared state and writes only robot i's brain and
-/// action, so both ways give the same bits (tested: `tests/parallel.rs`).
+/// action, so both ways give the same bits (tested: `tests/parallel.rs`). In id order from
+/// [`PREFETCH_FROM`] robots on, robot i + [`PREFETCH_AHEAD`]'s brain and action are fetched
+/// while robot i steps, and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
 fn each_robot<B: Send, A: Send>(
     parallel: bool,
     brains: &mut [B],
     actions: &mut [A],
+    ahead: impl Fn(usize),
     f: impl Fn(usize, &mut B, &mut A) + Sync,
 ) {
     if parallel {
@@ -144,11 +149,13 @@ fn each_robot<B: Send, A: Send>(
             .with_min_len(64)
             .for_each(|(i, (b, a))| f(i, b, a));
     } else {
-        let ahead = brains.len() >= PREFETCH_FROM;
+        let prefetch = brains.len() >= PREFETCH_FROM;
         for i in 0..brains.len() {
-            if ahead && i + PREFETCH_AHEAD < brains.len() {
-                prefetch_all(&brains[i + PREFETCH_AHEAD]);
-                prefetch_all(&actions[i + PREFETCH_AHEAD]);
+            let j = i + PREFETCH_AHEAD;
+            if prefetch && j < brains.len() {
+                prefetch_all(&brains[j]);
+                prefetch_all(&actions[j]);
+                ahead(j);
             }
             f(i, &mut brains[i], &mut actions[i]);
         }

@@ -635,16 +635,16 @@ impl WorldDriver {
     /// A robot without its action of tick `k` failed if its process is gone (its body by
     /// `--failed-body`); otherwise it is late, and its last action holds (zero-order hold).
     fn settle_missing_actions(&mut self, k: u64) {
-        // one poll over the pidfds of every robot without its action (not /proc, robot by robot)
+        // one poll over the pidfds of every robot without its action (not /proc, robot by
+        // robot); a robot without a local pid (0) never ends
         let got = &self.got;
-        self.watch
-            .poll((0..got.len()).filter(|&i| !got[i] && self.pids[i] != 0));
+        self.watch.poll((0..got.len()).filter(|&i| !got[i]));
         for i in 0..self.got.len() {
             if self.got[i] {
                 continue;
             }
             let pid = self.pids[i];
-            if pid != 0 && self.watch.ended(i) {
+            if self.watch.ended(i) {
                 tracing::warn!("robot {i} (pid {pid}) died at tick {k}");
                 self.engine.fail(i, self.opts.failed_body);
             } else {
