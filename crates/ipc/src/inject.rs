@@ -1,5 +1,5 @@
-//! What any process of the machine's user can do to a running run: open its action service
-//! (the one service with spare publishers, for bridges and tools) and publish samples with any
+//! What any process of the machine's user can do to a running run: open one of its action
+//! services (shard 0, whose spare publishers are for tools) and publish samples with any
 //! header. The robustness tests play the rogue process with it (tests/runtime.rs); see
 //! docs/protocol.md, "Trust", for what the world refuses and what it cannot.
 
@@ -25,9 +25,9 @@ pub struct Injector {
 impl Injector {
     /// Open the run that `info` (its registry entry, readable by any local process) names.
     pub fn open(info: &RunInfo) -> Result<Self, IpcError> {
-        let n = info.robots as usize;
         let node = services::node(&info.prefix, "swarmseg-injector")?;
-        let actions = services::action_service(&node, n)?;
+        // shard 0 has spare publishers for tools; the world drains every shard alike
+        let actions = services::action_service(&node, 0)?;
         let publisher = services::action_publisher(&actions, 1024)?;
         let bell = Bell::open(&info.prefix, info.robots)?;
         Ok(Self {

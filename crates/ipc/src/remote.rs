@@ -245,9 +245,10 @@ impl GatewayDown {
 
 /// A robot host's side of a multi-host run, towards the world: its robots' samples.
 pub struct GatewayUp {
-    act_sub: Subscriber<ipc::Service, [u8], Header>,
+    /// One per action service, as the world's.
+    act_subs: Vec<Subscriber<ipc::Service, [u8], Header>>,
     bell: Bell,
-    _services: PubSub,
+    _services: Vec<PubSub>,
     _node: Node<ipc::Service>,
     tag: u64,
 }
@@ -256,13 +257,12 @@ impl GatewayUp {
     pub fn create(info: &RunInfo) -> Result<Self, IpcError> {
         let n = info.robots as usize;
         let node = services::node(&info.prefix, "swarmseg-gateway-up")?;
-        let actions = services::action_service(&node, n)?;
-        let act_sub = services::action_subscriber(&actions)?;
+        let (actions, act_subs) = services::action_subscribers(&node, n)?;
         // made by this host's `GatewayDown`, which is created first
         let bell = Bell::open(&info.prefix, info.robots)?;
         services::restrict_to_owner(&info.prefix);
         Ok(Self {
-            act_sub,
+            act_subs,
             bell,
             _services: actions,
             _node: node,
@@ -275,20 +275,20 @@ impl GatewayUp {
         Ok(self.bell.wait(timeout))
     }
 
-    /// Drain the action service: every sample of this run, unchanged.
+    /// Drain the action services: every sample of this run, unchanged.
     pub fn receive(&mut self, mut f: impl FnMut(Frame)) -> Result<(), IpcError> {
-        loop {
-            let Some(s) = ice!(self.act_sub.receive(), "receive action")? else {
-                return Ok(());
-            };
-            let h = *s.user_header();
-            if h.run != self.tag || h.body_len as usize != s.payload().len() {
-                continue;
+        for sub in &self.act_subs {
+            while let Some(s) = ice!(sub.receive(), "receive action")? {
+                let h = *s.user_header();
+                if h.run != self.tag || h.body_len as usize != s.payload().len() {
+                    continue;
+                }
+                f(Frame {
+                    header: h,
+                    body: s.payload().to_vec(),
+                });
             }
-            f(Frame {
-                header: h,
-                body: s.payload().to_vec(),
-            });
         }
+        Ok(())
     }
 }

@@ -74,14 +74,14 @@ impl RobotLink {
                 info.robots, info.robots
             )));
         }
-        let n = info.robots as usize;
         let node = services::node(&info.prefix, &format!("swarmseg-robot-{robot}"))?;
         let obs = services::observation_service(&node, robot as usize).map_err(built_elsewhere)?;
         let obs_sub = ice!(
             obs.subscriber_builder().buffer_size(4).create(),
             "observation subscriber"
         )?;
-        let actions = services::action_service(&node, n).map_err(built_elsewhere)?;
+        let actions = services::action_service(&node, services::action_shard_of(robot))
+            .map_err(built_elsewhere)?;
         let act_pub = services::action_publisher(&actions, 1024)?;
         let bell = Bell::open(&info.prefix, info.robots)?;
         let seen = bell.robot_word(robot);
@@ -338,14 +338,14 @@ fn publish_action<M: serde::Serialize>(
 mod tests {
     use super::*;
 
-    /// A world of another build made `swarmseg/act` with a smaller queue than this robot asks
+    /// A world of another build made `swarmseg/act/0` with a smaller queue than this robot asks
     /// for: the error says to rebuild, not only iceoryx2's variant name.
     #[test]
     fn a_service_of_another_build_is_named_as_such() {
         let prefix = format!("sgt{}x", std::process::id());
         let node = services::node(&prefix, "other-build-world").expect("node");
         let _old = node
-            .service_builder(&"swarmseg/act".try_into().expect("name"))
+            .service_builder(&"swarmseg/act/0".try_into().expect("name"))
             .publish_subscribe::<[u8]>()
             .user_header::<crate::wire::Header>()
             .max_publishers(8)
@@ -356,7 +356,7 @@ mod tests {
             .create()
             .expect("the other build's service");
         let robot = services::node(&prefix, "this-build-robot").expect("node");
-        let e = services::action_service(&robot, 4)
+        let e = services::action_service(&robot, 0)
             .map(|_| ())
             .map_err(built_elsewhere)
             .expect_err("queue 16 > 2");

@@ -88,7 +88,7 @@ pub fn node(prefix: &str, name: &str) -> Result<Node<ipc::Service>, IpcError> {
     )
 }
 
-/// A publisher on an action service (robots and tools on `swarmseg/act`, bridges and the
+/// A publisher on an action service (robots and tools on `swarmseg/act/<s>`, bridges and the
 /// uplink on `swarmseg/act-bulk`), its samples starting at
 /// `initial_len` bytes and growing by powers of two, already connected to the world.
 pub fn action_publisher(
@@ -171,15 +171,35 @@ pub fn action_subscriber(
     )
 }
 
-/// The action service of `n` robots, one publisher each (plus spare publishers for tools).
-pub fn action_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, IpcError> {
+/// Robots per action service. The world drains `swarmseg/act/<s>` for s = 0 … ⌈N / 16⌉ − 1,
+/// robot i publishing on shard i / 16. One service for all N robots (protocol ≤ 7) made the
+/// world's drain O(N²) per tick: iceoryx2 0.10's `Subscriber::receive` scans its connections
+/// from the first for one with data, so draining M samples from N publishers tested ~N·M/2
+/// connections (16 % of the world's time in a profile of 300 robots in lockstep, 21 % at 500
+/// in real time). With shards of 16 a drain tests at most 16 connections per sample.
+pub const ACTION_SHARD: usize = 16;
+
+/// The number of action services of a run of `n` robots (at least one, for tools).
+pub fn action_shards(n: usize) -> usize {
+    n.div_ceil(ACTION_SHARD).max(1)
+}
+
+/// The action service robot `robot` publishes on.
+pub fn action_shard_of(robot: u32) -> usize {
+    robot as usize / ACTION_SHARD
+}
+
+/// Action service `shard` of a run: the robots of that shard, one publisher each, plus spare
+/// publishers for tools ([`crate::inject`] uses shard 0). Every shard has the same limits, so
+/// that a robot and the world ask for the same service whatever N is.
+pub fn action_service(node: &Node<ipc::Service>, shard: usize) -> Result<PubSub, IpcError> {
     ice!(
-        node.service_builder(&name("swarmseg/act")?)
+        node.service_builder(&name(&format!("swarmseg/act/{shard}"))?)
             .publish_subscribe::<[u8]>()
             .user_header::<Header>()
-            .max_publishers(n + 4)
+            .max_publishers(ACTION_SHARD + 4)
             .max_subscribers(1)
-            .max_nodes(n + 5)
+            .max_nodes(ACTION_SHARD + 5)
             .subscriber_max_buffer_size(ROBOT_QUEUE)
             .subscriber_max_borrowed_samples(2)
             .history_size(0)
@@ -188,12 +208,36 @@ pub fn action_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, Ipc
     )
 }
 
+/// Every action service of a run of `n` robots, with one subscriber on each (the world's, or
+/// a host gateway's).
+#[allow(clippy::type_complexity)]
+pub fn action_subscribers(
+    node: &Node<ipc::Service>,
+    n: usize,
+) -> Result<
+    (
+        Vec<PubSub>,
+        Vec<iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], Header>>,
+    ),
+    IpcError,
+> {
+    let shards = action_shards(n);
+    let mut services = Vec::with_capacity(shards);
+    let mut subs = Vec::with_capacity(shards);
+    for s in 0..shards {
+        let service = action_service(node, s)?;
+        subs.push(action_subscriber(&service)?);
+        services.push(service);
+    }
+    Ok((services, subs))
+}
+
 /// Publishers that speak for many robots at once: the bridges (a report per robot they own)
 /// and the uplink (every remote robot's answers of a tick in one go).
 pub const BULK_PUBLISHERS: usize = MAX_BRIDGES + 1;
 
 /// The action service of the publishers that speak for many robots ([`BULK_PUBLISHERS`]):
-/// the same samples as `swarmseg/act`, a queue of 4N + 16 per publisher.
+/// the same samples as `swarmseg/act/<s>`, a queue of 4N + 16 per publisher.
 pub fn bulk_service(node: &Node<ipc::Service>, n: usize) -> Result<PubSub, IpcError> {
     ice!(
         node.service_builder(&name("swarmseg/act-bulk")?)

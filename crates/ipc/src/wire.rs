@@ -81,7 +81,7 @@ pub fn bincode_config() -> bincode::config::Configuration {
 
 /// Version of the tick protocol (services, bodies). A robot binary built from another version
 /// is refused at hello, with an error that says so, instead of half-working.
-pub const PROTOCOL_VERSION: u32 = 7;
+pub const PROTOCOL_VERSION: u32 = 8;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Hello {

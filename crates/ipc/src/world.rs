@@ -248,7 +248,8 @@ impl Gate {
 
 pub struct WorldLink {
     obs_pubs: Vec<Publisher<ipc::Service, [u8], Header>>,
-    act_sub: Subscriber<ipc::Service, [u8], Header>,
+    /// One per action service (`swarmseg/act/<s>`, [`services::ACTION_SHARD`] robots each).
+    act_subs: Vec<Subscriber<ipc::Service, [u8], Header>>,
     /// The bridges' and the uplink's samples (`swarmseg/act-bulk`).
     bulk_sub: Subscriber<ipc::Service, [u8], Header>,
     bell: Bell,
@@ -256,7 +257,7 @@ pub struct WorldLink {
     sent_local: u32,
     bridge_pub: Publisher<ipc::Service, [u8], Header>,
     bridge_wake: Notifier<ipc::Service>,
-    _services: (Vec<PubSub>, PubSub, PubSub, PubSub, Event),
+    _services: (Vec<PubSub>, Vec<PubSub>, PubSub, PubSub, Event),
     _node: Node<ipc::Service>,
     seq: u64,
     buf: Vec<u8>,
@@ -292,8 +293,7 @@ impl WorldLink {
             obs_pubs.push(services::observation_publisher(&s)?);
             obs_services.push(s);
         }
-        let actions = services::action_service(&node, n)?;
-        let act_sub = services::action_subscriber(&actions)?;
+        let (actions, act_subs) = services::action_subscribers(&node, n)?;
         let bulk = services::bulk_service(&node, n)?;
         let bulk_sub = services::bulk_subscriber(&bulk, n)?;
         let bell = Bell::create(&info.prefix, info.robots)?;
@@ -336,7 +336,7 @@ impl WorldLink {
         services::restrict_to_owner(&info.prefix);
         Ok(Self {
             obs_pubs,
-            act_sub,
+            act_subs,
             bulk_sub,
             bell,
             sent_local: 0,
@@ -536,39 +536,37 @@ impl WorldLink {
         Ok(self.bell.wait(timeout))
     }
 
-    /// Drain the action services (the robots', then the bulk one): valid samples go to `f`,
-    /// invalid ones are counted.
+    /// Drain the action services (the robots', shard by shard, then the bulk one): valid
+    /// samples go to `f`, invalid ones are counted.
     pub fn receive(&mut self, mut f: impl FnMut(Incoming)) -> Result<(), IpcError> {
-        let mut bulk = false;
-        loop {
-            let sub = if bulk { &self.bulk_sub } else { &self.act_sub };
-            let sample = match sub.receive() {
-                Ok(Some(s)) => s,
-                Ok(None) if bulk => return Ok(()),
-                Ok(None) => {
-                    bulk = true;
-                    continue;
+        for s in 0..=self.act_subs.len() {
+            let sub = self.act_subs.get(s).unwrap_or(&self.bulk_sub);
+            loop {
+                let sample = match sub.receive() {
+                    Ok(Some(s)) => s,
+                    Ok(None) => break,
+                    Err(e) => {
+                        return Err(IpcError::Iceoryx {
+                            what: "receive action",
+                            detail: format!("{e:?}"),
+                        });
+                    }
+                };
+                let h = *sample.user_header();
+                let body: &[u8] = sample.payload();
+                let from = sample.header().publisher_id();
+                let lost = &mut self.lost;
+                // a lost host is kept here, whichever drain finds it (bridges', rounds', ticks')
+                let mut route = |inc: Incoming| match inc {
+                    Incoming::RobotsLost(l) => lost.push(l),
+                    other => f(other),
+                };
+                if let Err(why) = self.gate.accept(&h, body, from, &mut route) {
+                    self.rejected.add(why);
                 }
-                Err(e) => {
-                    return Err(IpcError::Iceoryx {
-                        what: "receive action",
-                        detail: format!("{e:?}"),
-                    });
-                }
-            };
-            let h = *sample.user_header();
-            let body: &[u8] = sample.payload();
-            let from = sample.header().publisher_id();
-            let lost = &mut self.lost;
-            // a lost host is kept here, whichever drain finds it (bridges', rounds', ticks')
-            let mut route = |inc: Incoming| match inc {
-                Incoming::RobotsLost(l) => lost.push(l),
-                other => f(other),
-            };
-            if let Err(why) = self.gate.accept(&h, body, from, &mut route) {
-                self.rejected.add(why);
             }
         }
+        Ok(())
     }
 
     /// Wait until every robot said hello, then connect the observation publishers.
@@ -589,8 +587,16 @@ impl WorldLink {
                 return Err(IpcError::Interrupted);
             }
             if t0.elapsed() > timeout {
+                // a robot binary of another protocol may open services this world never
+                // made (protocol 8 split `swarmseg/act` into shards) and say hello unheard
+                let hint = if ready == 0 {
+                    " (none said hello: if the robot binary is from another swarmseg build, \
+                     rebuild every binary from one commit)"
+                } else {
+                    ""
+                };
                 return Err(IpcError::Timeout {
-                    what: format!("{} of {n} robots to connect", n - ready),
+                    what: format!("{} of {n} robots to connect{hint}", n - ready),
                     seconds: timeout.as_secs_f64(),
                 });
             }
