@@ -297,7 +297,7 @@ pub struct Engine<M> {
     barrier_tick: Option<u64>,
 }
 
-impl<M: Clone> Engine<M> {
+impl<M: Clone + Send> Engine<M> {
     pub fn new(scenario: Scenario) -> Self {
         let n = scenario.groups.len();
         let groups: Vec<u16> = scenario.groups.iter().map(|g| g.0).collect();
@@ -720,8 +720,8 @@ impl<M: Clone> Engine<M> {
         recorder: Option<&mut Recorder>,
     ) -> Result<TickMetrics, crate::WorldError> {
         self.apply_barrier();
-        self.route();
-        let m = self.measure();
+        let gross = self.route_and_measure_order();
+        let m = self.measure(gross);
         self.record(recorder, &m)?;
         self.act();
         self.tick += 1;
@@ -739,9 +739,36 @@ impl<M: Clone> Engine<M> {
         );
     }
 
+    /// Step 3, and in a parallel tick the radial order of step 4 beside it: the Groß error
+    /// reads only the tick-k positions, groups and virtual points, none of which routing
+    /// changes, so the two run as a `rayon::join` (the error's sort and count were ~7 % of a
+    /// 10,000-robot tick, on one thread while the other waited). The same numbers either way.
+    fn route_and_measure_order(&mut self) -> Option<metrics::RadialError> {
+        let n = self.positions.len();
+        match self.measure {
+            Measure::RadialOrder { reference } if self.parallel.applies(n) => {
+                let centre = self.centre(reference);
+                let (medium, actions, scratch) =
+                    (&mut self.medium, &mut self.actions, &mut self.scratch);
+                let (positions, groups, alive, tick) =
+                    (&self.positions, &self.groups, &self.roster.alive, self.tick);
+                let ((), e) = rayon::join(
+                    || medium.route(tick, positions, alive, actions),
+                    || metrics::radial_error(positions, groups, alive, &centre, scratch),
+                );
+                Some(e)
+            }
+            _ => {
+                self.route();
+                None
+            }
+        }
+    }
+
     /// Step 4: the segregation measure, collisions and information of tick k, and the
-    /// run's bookkeeping of them.
-    fn measure(&mut self) -> TickMetrics {
+    /// run's bookkeeping of them. `gross`: the radial error when the tick measured it beside
+    /// routing ([`Engine::route_and_measure_order`]).
+    fn measure(&mut self, gross: Option<metrics::RadialError>) -> TickMetrics {
         let k = self.tick;
         let (segregation, collisions) = match self.measure {
             Measure::CrossPairsWithinRange { robot_radius } => {
@@ -749,14 +776,19 @@ impl<M: Clone> Engine<M> {
                 (SegregationError::from_pairs(e), c)
             }
             Measure::RadialOrder { reference } => {
-                let centre = self.centre(reference);
-                let e = metrics::radial_error(
-                    &self.positions,
-                    &self.groups,
-                    &self.roster.alive,
-                    &centre,
-                    &mut self.scratch,
-                );
+                let e = match gross {
+                    Some(e) => e,
+                    None => {
+                        let centre = self.centre(reference);
+                        metrics::radial_error(
+                            &self.positions,
+                            &self.groups,
+                            &self.roster.alive,
+                            &centre,
+                            &mut self.scratch,
+                        )
+                    }
+                };
                 (SegregationError::gross(e), 0)
             }
             Measure::DiscIntersection { dims, robot_radius } => {

@@ -473,7 +473,7 @@ pub struct Summary {
 }
 
 impl Summary {
-    pub fn from_engine<M: Clone>(
+    pub fn from_engine<M: Clone + Send>(
         engine: &Engine<M>,
         mode: &str,
         wall_seconds: f64,
