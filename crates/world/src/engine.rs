@@ -35,6 +35,10 @@ pub fn initial_heading(seed: u64, robot: u32) -> f64 {
 /// scenario of the thesis spans more than kilometres, and the range grid cannot index it.
 pub const DIVERGED_BEYOND: f64 = 1e9;
 
+/// From this many robots a parallel tick integrates the bodies on rayon's threads too (below,
+/// a chunk of bodies is less work than handing it over).
+const PARALLEL_ACT_FROM: usize = 4096;
+
 /// What happens to the body of a failed robot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -212,15 +216,64 @@ impl Bodies {
         match self {
             Bodies::DoubleIntegrator(integ) => integ.step(state, u),
             Bodies::VelocityCommand(cmd) => cmd.step(state, u),
-            Bodies::Unicycle { body, dt, poses } => {
-                let d = body.projection_distance;
-                let pose = &mut poses[i];
-                *pose = unicycle::drive(pose, d, u, body.mode, &body.limits, *dt);
-                let (p, v) = pose.projection(d);
-                *state = BodyState {
-                    position: p,
-                    velocity: v,
-                };
+            Bodies::Unicycle { body, dt, poses } => drive(body, *dt, &mut poses[i], state, u),
+        }
+    }
+
+    /// Every alive simulated body one tick on rayon's threads, chunks of robots (each body
+    /// depends only on its own state and action: the same numbers as the loop of
+    /// [`Engine::act`]); true if any state stopped being finite.
+    fn step_parallel(
+        &mut self,
+        moving: &[bool],
+        states: &mut [BodyState],
+        positions: &mut [Vec3],
+        actions: &[Action<impl Send + Sync>],
+    ) -> bool {
+        use rayon::prelude::*;
+        const CHUNK: usize = 1024;
+        let bodies = states
+            .par_chunks_mut(CHUNK)
+            .zip(positions.par_chunks_mut(CHUNK))
+            .enumerate();
+        match self {
+            Bodies::Unicycle { body, dt, poses } => bodies
+                .zip(poses.par_chunks_mut(CHUNK))
+                .map(|((c, (st, pos)), poses)| {
+                    let mut bad = false;
+                    for (k, ((st, p), pose)) in st.iter_mut().zip(pos).zip(poses).enumerate() {
+                        let i = c * CHUNK + k;
+                        if moving[i] {
+                            drive(body, *dt, pose, st, &actions[i].accel);
+                            *p = st.position;
+                            bad |= diverged(st);
+                        }
+                    }
+                    bad
+                })
+                .reduce(|| false, |a, b| a || b),
+            same => {
+                let same = &*same;
+                bodies
+                    .map(|(c, (st, pos))| {
+                        let mut bad = false;
+                        for (k, (st, p)) in st.iter_mut().zip(pos).enumerate() {
+                            let i = c * CHUNK + k;
+                            if moving[i] {
+                                match same {
+                                    Bodies::DoubleIntegrator(integ) => {
+                                        integ.step(st, &actions[i].accel)
+                                    }
+                                    Bodies::VelocityCommand(cmd) => cmd.step(st, &actions[i].accel),
+                                    Bodies::Unicycle { .. } => unreachable!("matched above"),
+                                }
+                                *p = st.position;
+                                bad |= diverged(st);
+                            }
+                        }
+                        bad
+                    })
+                    .reduce(|| false, |a, b| a || b)
             }
         }
     }
@@ -239,6 +292,31 @@ impl Bodies {
             Bodies::DoubleIntegrator(_) | Bodies::VelocityCommand(_) => &[],
         }
     }
+}
+
+/// A unicycle's pose one tick on under the controlled point's acceleration `u`, and the
+/// controlled point's state from it.
+fn drive(
+    body: &crate::scenario::UnicycleBody,
+    dt: f64,
+    pose: &mut UnicycleState,
+    state: &mut BodyState,
+    u: &Vec3,
+) {
+    let d = body.projection_distance;
+    *pose = unicycle::drive(pose, d, u, body.mode, &body.limits, dt);
+    let (p, v) = pose.projection(d);
+    *state = BodyState {
+        position: p,
+        velocity: v,
+    };
+}
+
+/// A state that ends the run: one sum per body, so any NaN or infinity makes it non-finite
+/// (bridged bodies come from reports the link already checked), or a position past
+/// [`DIVERGED_BEYOND`].
+fn diverged(st: &BodyState) -> bool {
+    !(st.position.sum() + st.velocity.sum()).is_finite() || st.position.amax() > DIVERGED_BEYOND
 }
 
 /// Per-robot life-cycle flags, indexed by robot id.
@@ -289,6 +367,8 @@ pub struct Engine<M> {
     fault_cursor: usize,
     events: Vec<(u32, RobotFault)>,
     cand: Vec<u32>,
+    /// Scratch of a parallel [`Engine::act`]: which bodies the tick steps.
+    moving: Vec<bool>,
     group_counts: Vec<u64>,
     /// Whether an in-process driver spreads the tick's per-robot work over threads.
     parallel: crate::parallel::Parallel,
@@ -297,7 +377,7 @@ pub struct Engine<M> {
     barrier_tick: Option<u64>,
 }
 
-impl<M: Clone + Send> Engine<M> {
+impl<M: Clone + Send + Sync> Engine<M> {
     pub fn new(scenario: Scenario) -> Self {
         let n = scenario.groups.len();
         let groups: Vec<u16> = scenario.groups.iter().map(|g| g.0).collect();
@@ -363,6 +443,7 @@ impl<M: Clone + Send> Engine<M> {
             fault_cursor: 0,
             events: Vec::new(),
             cand: Vec::new(),
+            moving: Vec::new(),
             group_counts: Vec::new(),
             failed: Vec::new(),
             actions: (0..n).map(|_| Action::default()).collect(),
@@ -927,20 +1008,29 @@ impl<M: Clone + Send> Engine<M> {
     /// Step 6: every alive simulated body advances one tick; a state that stops being finite
     /// ends the run (DIVERGED).
     fn act(&mut self) {
-        let mut diverged = false;
-        for i in 0..self.states.len() {
-            if self.roster.alive[i] && !self.roster.external[i] {
-                self.bodies
-                    .step(i, &mut self.states[i], &self.actions[i].accel);
-                self.positions[i] = self.states[i].position;
-                // one sum per body: any NaN or infinity makes it non-finite (bridged bodies
-                // come from reports the link already checked)
-                let st = &self.states[i];
-                diverged |= !(st.position.sum() + st.velocity.sum()).is_finite()
-                    || st.position.amax() > DIVERGED_BEYOND;
+        let n = self.states.len();
+        let mut bad = false;
+        if self.parallel.applies(n) && n >= PARALLEL_ACT_FROM {
+            let moving = &mut self.moving;
+            moving.clear();
+            moving.extend((0..n).map(|i| self.roster.alive[i] && !self.roster.external[i]));
+            bad = self.bodies.step_parallel(
+                moving,
+                &mut self.states,
+                &mut self.positions,
+                &self.actions,
+            );
+        } else {
+            for i in 0..n {
+                if self.roster.alive[i] && !self.roster.external[i] {
+                    self.bodies
+                        .step(i, &mut self.states[i], &self.actions[i].accel);
+                    self.positions[i] = self.states[i].position;
+                    bad |= diverged(&self.states[i]);
+                }
             }
         }
-        if diverged {
+        if bad {
             // a run whose numbers blew up proves nothing: stop it and say so
             self.progress.diverged_tick = Some(self.tick);
             self.progress.settled_tick = None;

@@ -51,7 +51,7 @@ pub const TRAFFIC_NAMES: [&str; 8] = [
 
 impl LiveFrame {
     /// The frame of the tick the engine just finished (None before the first tick).
-    pub fn of_engine<M: Clone + Send>(engine: &Engine<M>) -> Option<Self> {
+    pub fn of_engine<M: Clone + Send + Sync>(engine: &Engine<M>) -> Option<Self> {
         let m = engine.last_metrics()?;
         let n = engine.len();
         let ncols = engine.scenario().controller.info().columns.len();

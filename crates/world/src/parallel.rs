@@ -5,10 +5,11 @@
 //! pair search, in chunks of grid buckets) and, when a tick has only range broadcasts and no
 //! link faults, the inboxes (chunks of receivers, joined in receiver order). Beside routing
 //! as a whole, on the other thread, the radial Groß error of the tick (it reads only
-//! positions, groups and virtual points, which routing does not touch). Everything else — the
-//! lists' transpose, inboxes with faults or other channels, the other metrics, integration —
-//! stays on one thread in robot-id order, so a parallel tick gives the same bits as a serial
-//! one (`tests/parallel.rs`).
+//! positions, groups and virtual points, which routing does not touch). From 4,096 robots the
+//! bodies' integration too (chunks of robots; each body reads only its own state and action).
+//! Everything else — the lists' transpose, inboxes with faults or other channels, the other
+//! metrics — stays on one thread in robot-id order, so a parallel tick gives the same bits as
+//! a serial one (`tests/parallel.rs`).
 //!
 //! Off unless asked for (`swarmseg sim --threads N`): on the 2-core development machine two
 //! threads measured 1.0–1.15× one at 1,000 robots and 0.87–1.26× at 10,000, with the host's

@@ -473,7 +473,7 @@ pub struct Summary {
 }
 
 impl Summary {
-    pub fn from_engine<M: Clone + Send>(
+    pub fn from_engine<M: Clone + Send + Sync>(
         engine: &Engine<M>,
         mode: &str,
         wall_seconds: f64,

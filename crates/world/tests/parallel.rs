@@ -65,3 +65,18 @@ fn faults_and_rounds_and_3d_are_bit_identical_in_parallel() {
     let f = example("curve-helicoid.toml");
     same_bits(&f, 150);
 }
+
+/// From `PARALLEL_ACT_FROM` (4,096) robots the bodies are integrated on the threads too: a
+/// double integrator, the author's velocity commands and unicycles, 5,000 robots each.
+#[test]
+fn bodies_of_5000_robots_integrate_bit_identically_in_parallel() {
+    for name in [
+        "radial-s2.toml",
+        "radial-robotarium-gamma8.toml",
+        "radial-robotarium-unicycle.toml",
+    ] {
+        let mut f = example(name);
+        f.groups.sizes = vec![500; 10];
+        same_bits(&f, 12);
+    }
+}
