@@ -15,16 +15,22 @@ pub struct SimCmd {
     #[command(flatten)]
     pub common: RunArgs,
     /// Threads for a tick's per-robot work (sense → control, the range lists, the inboxes of a
-    /// range-only tick). Default 1: on a 2-core machine two threads measured 0.9–1.3× one at
-    /// 1,000–10,000 robots (docs/benchmarks.md, "Parallel tick"). A run's bits never depend
-    /// on it.
+    /// range-only tick, the radial error beside routing, the bodies). Default: every core from
+    /// 1,000 robots on, else 1 (on a 2-core machine two threads measured 1.6× one at 1,000
+    /// robots and 1.4× at 10,000: docs/benchmarks.md, "Parallel tick"). A run's bits never
+    /// depend on it.
     #[arg(long, value_name = "N")]
     pub threads: Option<usize>,
 }
 
+/// From this many robots `swarmseg sim` without `--threads` uses every core.
+pub const AUTO_THREADS_FROM: usize = 1000;
+
 pub fn run(cmd: SimCmd) -> anyhow::Result<ExitCode> {
     let parallel = match cmd.threads {
-        None | Some(1) => Parallel::Off,
+        // decided below, once the swarm's size is known (rayon's default pool: every core)
+        None => None,
+        Some(1) => Some(Parallel::Off),
         Some(0) => {
             return Err(
                 swarmseg_world::WorldError::invalid("--threads", 0, "must be at least 1").into(),
@@ -35,11 +41,25 @@ pub fn run(cmd: SimCmd) -> anyhow::Result<ExitCode> {
                 .num_threads(n)
                 .build_global()
                 .map_err(|e| anyhow::anyhow!("--threads {n}: {e}"))?;
-            Parallel::On
+            Some(Parallel::On)
         }
     };
     let a = cmd.common;
     let scenario = common::load_scenario(&a)?;
+    let parallel = parallel.unwrap_or(
+        if scenario
+            .group_sizes
+            .iter()
+            .map(|&s| s as usize)
+            .sum::<usize>()
+            >= AUTO_THREADS_FROM
+            && rayon::current_num_threads() > 1
+        {
+            Parallel::On
+        } else {
+            Parallel::Off
+        },
+    );
     let dir = common::run_dir(&a, &scenario)?;
     // before the recorder: a port in use leaves nothing but the claimed, empty directory
     let live = crate::live::start("--live", &a.live, &scenario, &dir, "sim")?;
