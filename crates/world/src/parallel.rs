@@ -1,6 +1,6 @@
 //! Whether the in-process tick spreads its per-robot work over threads (issue 17, item 2).
 //!
-//! Three parts of a tick can run in parallel: sense → control (each robot reads shared state
+//! These parts of a tick can run in parallel: sense → control (each robot reads shared state
 //! and writes only its own brain and action), the medium's range lists (the half stencil's
 //! pair search, in chunks of grid buckets) and, when a tick has only range broadcasts and no
 //! link faults, the inboxes (chunks of receivers, joined in receiver order). Beside routing
@@ -11,9 +11,10 @@
 //! metrics — stays on one thread in robot-id order, so a parallel tick gives the same bits as
 //! a serial one (`tests/parallel.rs`).
 //!
-//! Off unless asked for (`swarmseg sim --threads N`): on the 2-core development machine two
-//! threads measured 1.0–1.15× one at 1,000 robots and 0.87–1.26× at 10,000, with the host's
-//! moments deciding (`docs/benchmarks.md`, "Parallel tick"), so the default stays one thread.
+//! Off unless the driver turns it on: `swarmseg sim` does from 1,000 robots on (or with
+//! `--threads N`, N ≥ 2), where on the 2-core development machine two threads measured 1.6×
+//! one at 1,000 robots and 1.4× at 10,000 (`docs/benchmarks.md`, session 10); `batch` runs
+//! its simulations side by side instead, one thread each.
 
 /// Whether a `Sim` and its engine spread a tick's per-robot work over rayon's threads.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
