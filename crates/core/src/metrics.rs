@@ -65,6 +65,8 @@ pub struct Scratch {
     order: Vec<(f64, u16)>,
     fenwick: Vec<u64>,
     angles: Vec<f64>,
+    /// Robots per group, when there are too many groups for the stack's array.
+    sizes: Vec<u64>,
 }
 
 /// Groß radial error of robots at `positions` with groups `groups` around `centre`.
@@ -142,15 +144,16 @@ pub fn radial_error(
     fw.clear();
     fw.resize(m + 1, 0);
     // cross pairs = (n² − Σ n_g²) / 2
-    let mut sizes_big: Vec<u64> = Vec::new();
     let counts: &[u64] = if m <= 64 {
         &per_group[..m]
     } else {
-        sizes_big.resize(m, 0);
+        let sizes = &mut scratch.sizes;
+        sizes.clear();
+        sizes.resize(m, 0);
         for &(_, g) in order.iter() {
-            sizes_big[g as usize] += 1;
+            sizes[g as usize] += 1;
         }
-        &mut sizes_big
+        sizes
     };
     let sq: u64 = counts.iter().map(|c| c * c).sum();
     let cross = (n * n - sq) / 2;

@@ -541,17 +541,7 @@ impl WorldLink {
     pub fn receive(&mut self, mut f: impl FnMut(Incoming)) -> Result<(), IpcError> {
         for s in 0..=self.act_subs.len() {
             let sub = self.act_subs.get(s).unwrap_or(&self.bulk_sub);
-            loop {
-                let sample = match sub.receive() {
-                    Ok(Some(s)) => s,
-                    Ok(None) => break,
-                    Err(e) => {
-                        return Err(IpcError::Iceoryx {
-                            what: "receive action",
-                            detail: format!("{e:?}"),
-                        });
-                    }
-                };
+            while let Some(sample) = ice!(sub.receive(), "receive action")? {
                 let h = *sample.user_header();
                 let body: &[u8] = sample.payload();
                 let from = sample.header().publisher_id();

@@ -82,3 +82,24 @@ fn steady_state_curve_ticks_allocate_nothing() {
         "{during} allocations in 1,000 steady-state ticks"
     );
 }
+
+/// 80 groups (more than the Groß error's stack array of 64 counts): its unsegregated ticks
+/// count the groups in a reused buffer, not a fresh vector each tick.
+#[test]
+fn steady_state_ticks_of_many_groups_allocate_nothing() {
+    let mut f = swarmseg_world::scenario::ScenarioFile::default_scenario();
+    f.groups.sizes = vec![2; 80];
+    f.steps = 10_000;
+    let mut sim =
+        swarmseg_world::sim::Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
+    let mut unsegregated = 0;
+    let during = steady_allocations(|| {
+        let m = sim.step(None).unwrap();
+        unsegregated += u32::from(!m.segregation.segregated());
+    });
+    assert!(unsegregated > 0, "the test needs unsegregated ticks");
+    assert_eq!(
+        during, 0,
+        "{during} allocations in 1,000 steady-state ticks"
+    );
+}
