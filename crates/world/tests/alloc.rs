@@ -50,13 +50,17 @@ fn steady_allocations(mut step: impl FnMut()) -> u64 {
     allocs() - before
 }
 
+/// The default (radial) scenario with groups of `sizes`, long enough for the warm-up.
+fn radial(sizes: Vec<u32>) -> swarmseg_world::sim::Sim<swarmseg_control::radial::Radial> {
+    let mut f = swarmseg_world::scenario::ScenarioFile::default_scenario();
+    f.groups.sizes = sizes;
+    f.steps = 10_000;
+    swarmseg_world::sim::Sim::new(f.validate().unwrap())
+}
+
 #[test]
 fn steady_state_ticks_allocate_nothing() {
-    let mut f = swarmseg_world::scenario::ScenarioFile::default_scenario();
-    f.groups.sizes = vec![10; 5];
-    f.steps = 10_000;
-    let mut sim =
-        swarmseg_world::sim::Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
+    let mut sim = radial(vec![10; 5]);
     let during = steady_allocations(|| {
         sim.step(None).unwrap();
     });
@@ -87,11 +91,7 @@ fn steady_state_curve_ticks_allocate_nothing() {
 /// count the groups in a reused buffer, not a fresh vector each tick.
 #[test]
 fn steady_state_ticks_of_many_groups_allocate_nothing() {
-    let mut f = swarmseg_world::scenario::ScenarioFile::default_scenario();
-    f.groups.sizes = vec![2; 80];
-    f.steps = 10_000;
-    let mut sim =
-        swarmseg_world::sim::Sim::<swarmseg_control::radial::Radial>::new(f.validate().unwrap());
+    let mut sim = radial(vec![2; 80]);
     let mut unsegregated = 0;
     let during = steady_allocations(|| {
         let m = sim.step(None).unwrap();
