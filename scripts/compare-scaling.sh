@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Two builds of the in-process `scaling` example alternated (docs/benchmarks.md, "Large swarms
 # and late robots, session 9"): old new old new …, ROUNDS rounds per N, then the median, max and
-# min ticks/s of each. Build each with `cargo build --release -p swarmseg-world --example
+# min ticks/s of each and the ratio of the medians. Build each with `cargo build --release -p swarmseg-world --example
 # scaling` (a git worktree of the old commit for the old one) and copy the binary aside.
 #
 #   ROUNDS=5 scripts/compare-scaling.sh OLD_BIN NEW_BIN 10000 [N …]
@@ -20,8 +20,13 @@ for n in "$@"; do
       runs[$which]+="$("$bin" "$n" | tail -1 | awk '{print $3}') "
     done
   done
+  declare -A median=()
   for which in old new; do
-    echo "${runs[$which]}" | tr ' ' '\n' | grep . | sort -n | awk -v n="$n" -v w="$which" \
-      '{a[NR]=$1} END {printf "N %7d %s  median %10.1f  max %10.1f  min %10.1f ticks/s\n", n, w, a[int((NR+1)/2)], a[NR], a[1]}'
+    line=$(echo "${runs[$which]}" | tr ' ' '\n' | grep . | sort -n | awk -v n="$n" -v w="$which" \
+      '{a[NR]=$1} END {printf "N %7d %s  median %10.1f  max %10.1f  min %10.1f ticks/s\n", n, w, a[int((NR+1)/2)], a[NR], a[1]}')
+    echo "$line"
+    median[$which]=$(echo "$line" | awk '{print $5}')
   done
+  awk -v n="$n" -v o="${median[old]}" -v w="${median[new]}" \
+    'BEGIN {printf "N %7d speed-up (median new / median old) %.2fx\n", n, w / o}'
 done
