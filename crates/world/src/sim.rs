@@ -129,19 +129,30 @@ fn prefetch_all<T>(x: &T) {
 }
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
-/// rayon's threads. Each call reads only shared state and writes only robot i's brain and
-/// action, so both ways give the same bits (tested: `tests/parallel.rs`). In id order from
-/// [`PREFETCH_FROM`] robots on, robot i + [`PREFETCH_AHEAD`]'s brain and action are fetched
-/// while robot i steps, and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
+/// rayon's threads (from [`PREFETCH_FROM`] robots in chunks of [`PARALLEL_CHUNK`], each chunk in
+/// id order). Each call
+/// reads only shared state and writes only robot i's brain and action, so both ways give the
+/// same bits (tested: `tests/parallel.rs`). From [`PREFETCH_FROM`] robots on, robot
+/// i + [`PREFETCH_AHEAD`]'s brain and action are fetched while robot i steps (within its
+/// chunk), and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
 fn each_robot<B: Send, A: Send>(
     parallel: bool,
     brains: &mut [B],
     actions: &mut [A],
-    ahead: impl Fn(usize),
+    ahead: impl Fn(usize) + Sync,
     f: impl Fn(usize, &mut B, &mut A) + Sync,
 ) {
-    if parallel {
-        use rayon::prelude::*;
+    use rayon::prelude::*;
+    let prefetch = brains.len() >= PREFETCH_FROM;
+    if parallel && prefetch {
+        brains
+            .par_chunks_mut(PARALLEL_CHUNK)
+            .zip(actions.par_chunks_mut(PARALLEL_CHUNK))
+            .enumerate()
+            .for_each(|(c, (b, a))| in_order(c * PARALLEL_CHUNK, b, a, prefetch, &ahead, &f));
+    } else if parallel {
+        // below the prefetch's size, finer tasks balance the two threads better (1,000
+        // robots: 0.95x with tasks of 256)
         brains
             .par_iter_mut()
             .zip(actions.par_iter_mut())
@@ -149,16 +160,30 @@ fn each_robot<B: Send, A: Send>(
             .with_min_len(64)
             .for_each(|(i, (b, a))| f(i, b, a));
     } else {
-        let prefetch = brains.len() >= PREFETCH_FROM;
-        for i in 0..brains.len() {
-            let j = i + PREFETCH_AHEAD;
-            if prefetch && j < brains.len() {
-                prefetch_all(&brains[j]);
-                prefetch_all(&actions[j]);
-                ahead(j);
-            }
-            f(i, &mut brains[i], &mut actions[i]);
+        in_order(0, brains, actions, prefetch, &ahead, &f);
+    }
+}
+
+/// Robots per task of a parallel [`each_robot`]: enough for the prefetch to run ahead.
+const PARALLEL_CHUNK: usize = 256;
+
+/// [`each_robot`] over one run of robots whose first id is `base`, in id order.
+fn in_order<B, A>(
+    base: usize,
+    brains: &mut [B],
+    actions: &mut [A],
+    prefetch: bool,
+    ahead: &impl Fn(usize),
+    f: &impl Fn(usize, &mut B, &mut A),
+) {
+    for i in 0..brains.len() {
+        let j = i + PREFETCH_AHEAD;
+        if prefetch && j < brains.len() {
+            prefetch_all(&brains[j]);
+            prefetch_all(&actions[j]);
+            ahead(base + j);
         }
+        f(base + i, &mut brains[i], &mut actions[i]);
     }
 }
 
