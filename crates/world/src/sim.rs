@@ -129,12 +129,11 @@ fn prefetch_all<T>(x: &T) {
 }
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
-/// rayon's threads (from [`PREFETCH_FROM`] robots in chunks of [`PARALLEL_CHUNK`], each chunk in
-/// id order). Each call
-/// reads only shared state and writes only robot i's brain and action, so both ways give the
-/// same bits (tested: `tests/parallel.rs`). From [`PREFETCH_FROM`] robots on, robot
-/// i + [`PREFETCH_AHEAD`]'s brain and action are fetched while robot i steps (within its
-/// chunk), and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
+/// rayon's threads (from [`PREFETCH_FROM`] robots in chunks of [`PARALLEL_CHUNK`], each chunk
+/// in id order). Each call reads only shared state and writes only robot i's brain and action,
+/// so both ways give the same bits (tested: `tests/parallel.rs`). From [`PREFETCH_FROM`]
+/// robots on, robot i + [`PREFETCH_AHEAD`]'s brain and action are fetched while robot i steps
+/// (within its chunk), and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
 fn each_robot<B: Send, A: Send>(
     parallel: bool,
     brains: &mut [B],
