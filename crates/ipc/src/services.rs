@@ -158,8 +158,8 @@ pub fn observation_publisher(
 /// preallocated 4N + 20 chunks (O(N²) memory and start-up; 2 MB per robot at N = 500).
 pub const ROBOT_QUEUE: usize = 16;
 
-/// The one subscriber of the action service (the world's, or a host gateway's).
-pub fn action_subscriber(
+/// The one subscriber of an action service (the world's, or a host gateway's).
+fn action_subscriber(
     actions: &PubSub,
 ) -> Result<iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], Header>, IpcError> {
     ice!(

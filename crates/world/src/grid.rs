@@ -22,7 +22,6 @@ use swarmseg_core::Vec3;
 #[derive(Debug, Default, Clone)]
 pub struct Grid {
     cell: f64,
-    mask: u64,
     three_d: bool,
     bucket_of: Vec<u32>,
     start: Vec<u32>,
@@ -168,7 +167,6 @@ impl Grid {
             Some(_) => dense_cells as usize,
             None => (2 * n).max(16).next_power_of_two(),
         };
-        self.mask = buckets as u64 - 1;
         if self.dense.is_none() {
             self.bits = wrap_bits(buckets.trailing_zeros(), w, h, d, three_d);
         }
