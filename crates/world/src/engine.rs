@@ -220,18 +220,19 @@ impl Bodies {
         }
     }
 
-    /// Every alive simulated body one tick on rayon's threads, chunks of robots (each body
-    /// depends only on its own state and action: the same numbers as the loop of
-    /// [`Engine::act`]); true if any state stopped being finite.
+    /// Every moving body (`moves(i)`: alive and simulated) one tick on rayon's threads, in
+    /// chunks of robots (each body depends only on its own state and action: the same numbers
+    /// as the loop of [`Engine::act`]); true if any state stopped being finite.
     fn step_parallel(
         &mut self,
-        moving: &[bool],
+        moves: impl Fn(usize) -> bool + Sync,
         states: &mut [BodyState],
         positions: &mut [Vec3],
         actions: &[Action<impl Send + Sync>],
     ) -> bool {
         use rayon::prelude::*;
         const CHUNK: usize = 1024;
+        let accel = |c: usize, k: usize| &actions[c * CHUNK + k].accel;
         let bodies = states
             .par_chunks_mut(CHUNK)
             .zip(positions.par_chunks_mut(CHUNK))
@@ -240,41 +241,24 @@ impl Bodies {
             Bodies::Unicycle { body, dt, poses } => bodies
                 .zip(poses.par_chunks_mut(CHUNK))
                 .map(|((c, (st, pos)), poses)| {
-                    let mut bad = false;
-                    for (k, ((st, p), pose)) in st.iter_mut().zip(pos).zip(poses).enumerate() {
-                        let i = c * CHUNK + k;
-                        if moving[i] {
-                            drive(body, *dt, pose, st, &actions[i].accel);
-                            *p = st.position;
-                            bad |= diverged(st);
-                        }
-                    }
-                    bad
+                    let advance = |k: usize, s: &mut BodyState| {
+                        drive(body, *dt, &mut poses[k], s, accel(c, k))
+                    };
+                    step_chunk(c * CHUNK, st, pos, &moves, advance)
                 })
                 .reduce(|| false, |a, b| a || b),
-            same => {
-                let same = &*same;
-                bodies
-                    .map(|(c, (st, pos))| {
-                        let mut bad = false;
-                        for (k, (st, p)) in st.iter_mut().zip(pos).enumerate() {
-                            let i = c * CHUNK + k;
-                            if moving[i] {
-                                match same {
-                                    Bodies::DoubleIntegrator(integ) => {
-                                        integ.step(st, &actions[i].accel)
-                                    }
-                                    Bodies::VelocityCommand(cmd) => cmd.step(st, &actions[i].accel),
-                                    Bodies::Unicycle { .. } => unreachable!("matched above"),
-                                }
-                                *p = st.position;
-                                bad |= diverged(st);
-                            }
-                        }
-                        bad
+            Bodies::DoubleIntegrator(integ) => bodies
+                .map(|(c, (st, pos))| {
+                    step_chunk(c * CHUNK, st, pos, &moves, |k, s| {
+                        integ.step(s, accel(c, k))
                     })
-                    .reduce(|| false, |a, b| a || b)
-            }
+                })
+                .reduce(|| false, |a, b| a || b),
+            Bodies::VelocityCommand(cmd) => bodies
+                .map(|(c, (st, pos))| {
+                    step_chunk(c * CHUNK, st, pos, &moves, |k, s| cmd.step(s, accel(c, k)))
+                })
+                .reduce(|| false, |a, b| a || b),
         }
     }
 
@@ -292,6 +276,26 @@ impl Bodies {
             Bodies::DoubleIntegrator(_) | Bodies::VelocityCommand(_) => &[],
         }
     }
+}
+
+/// One chunk of [`Bodies::step_parallel`], its first robot `base`: `advance(k, state)` steps
+/// the chunk's k-th body if it moves; true if a stepped state diverged.
+fn step_chunk(
+    base: usize,
+    states: &mut [BodyState],
+    positions: &mut [Vec3],
+    moves: &impl Fn(usize) -> bool,
+    mut advance: impl FnMut(usize, &mut BodyState),
+) -> bool {
+    let mut bad = false;
+    for (k, (st, p)) in states.iter_mut().zip(positions).enumerate() {
+        if moves(base + k) {
+            advance(k, st);
+            *p = st.position;
+            bad |= diverged(st);
+        }
+    }
+    bad
 }
 
 /// A unicycle's pose one tick on under the controlled point's acceleration `u`, and the
@@ -367,8 +371,6 @@ pub struct Engine<M> {
     fault_cursor: usize,
     events: Vec<(u32, RobotFault)>,
     cand: Vec<u32>,
-    /// Scratch of a parallel [`Engine::act`]: which bodies the tick steps.
-    moving: Vec<bool>,
     group_counts: Vec<u64>,
     /// Whether an in-process driver spreads the tick's per-robot work over threads.
     parallel: crate::parallel::Parallel,
@@ -443,7 +445,6 @@ impl<M: Clone + Send + Sync> Engine<M> {
             fault_cursor: 0,
             events: Vec::new(),
             cand: Vec::new(),
-            moving: Vec::new(),
             group_counts: Vec::new(),
             failed: Vec::new(),
             actions: (0..n).map(|_| Action::default()).collect(),
@@ -1011,11 +1012,9 @@ impl<M: Clone + Send + Sync> Engine<M> {
         let n = self.states.len();
         let mut bad = false;
         if self.parallel.applies(n) && n >= PARALLEL_ACT_FROM {
-            let moving = &mut self.moving;
-            moving.clear();
-            moving.extend((0..n).map(|i| self.roster.alive[i] && !self.roster.external[i]));
+            let (alive, external) = (&self.roster.alive, &self.roster.external);
             bad = self.bodies.step_parallel(
-                moving,
+                |i| alive[i] && !external[i],
                 &mut self.states,
                 &mut self.positions,
                 &self.actions,
