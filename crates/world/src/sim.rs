@@ -129,8 +129,8 @@ fn prefetch_all<T>(x: &T) {
 }
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
-/// rayon's threads (from [`PREFETCH_FROM`] robots in chunks of [`PARALLEL_CHUNK`], each chunk
-/// in id order). Each call reads only shared state and writes only robot i's brain and action,
+/// rayon's threads in chunks (of [`PARALLEL_CHUNK`] from [`PREFETCH_FROM`] robots on, else
+/// 64), each chunk in id order. Each call reads only shared state and writes only robot i's brain and action,
 /// so both ways give the same bits (tested: `tests/parallel.rs`). From [`PREFETCH_FROM`]
 /// robots on, robot i + [`PREFETCH_AHEAD`]'s brain and action are fetched while robot i steps
 /// (within its chunk), and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
@@ -143,21 +143,15 @@ fn each_robot<B: Send, A: Send>(
 ) {
     use rayon::prelude::*;
     let prefetch = brains.len() >= PREFETCH_FROM;
-    if parallel && prefetch {
-        brains
-            .par_chunks_mut(PARALLEL_CHUNK)
-            .zip(actions.par_chunks_mut(PARALLEL_CHUNK))
-            .enumerate()
-            .for_each(|(c, (b, a))| in_order(c * PARALLEL_CHUNK, b, a, prefetch, &ahead, &f));
-    } else if parallel {
-        // below the prefetch's size, finer tasks balance the two threads better (1,000
+    if parallel {
+        // tasks long enough for the prefetch to run ahead, and finer below its size (1,000
         // robots: 0.95x with tasks of 256)
+        let chunk = if prefetch { PARALLEL_CHUNK } else { 64 };
         brains
-            .par_iter_mut()
-            .zip(actions.par_iter_mut())
+            .par_chunks_mut(chunk)
+            .zip(actions.par_chunks_mut(chunk))
             .enumerate()
-            .with_min_len(64)
-            .for_each(|(i, (b, a))| f(i, b, a));
+            .for_each(|(c, (b, a))| in_order(c * chunk, b, a, prefetch, &ahead, &f));
     } else {
         in_order(0, brains, actions, prefetch, &ahead, &f);
     }
