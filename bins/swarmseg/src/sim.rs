@@ -46,20 +46,9 @@ pub fn run(cmd: SimCmd) -> anyhow::Result<ExitCode> {
     };
     let a = cmd.common;
     let scenario = common::load_scenario(&a)?;
-    let parallel = parallel.unwrap_or(
-        if scenario
-            .group_sizes
-            .iter()
-            .map(|&s| s as usize)
-            .sum::<usize>()
-            >= AUTO_THREADS_FROM
-            && rayon::current_num_threads() > 1
-        {
-            Parallel::On
-        } else {
-            Parallel::Off
-        },
-    );
+    // `groups`: one entry per robot
+    let auto = scenario.groups.len() >= AUTO_THREADS_FROM && rayon::current_num_threads() > 1;
+    let parallel = parallel.unwrap_or(if auto { Parallel::On } else { Parallel::Off });
     let dir = common::run_dir(&a, &scenario)?;
     // before the recorder: a port in use leaves nothing but the claimed, empty directory
     let live = crate::live::start("--live", &a.live, &scenario, &dir, "sim")?;

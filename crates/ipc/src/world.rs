@@ -539,8 +539,7 @@ impl WorldLink {
     /// Drain the action services (the robots', shard by shard, then the bulk one): valid
     /// samples go to `f`, invalid ones are counted.
     pub fn receive(&mut self, mut f: impl FnMut(Incoming)) -> Result<(), IpcError> {
-        for s in 0..=self.act_subs.len() {
-            let sub = self.act_subs.get(s).unwrap_or(&self.bulk_sub);
+        for sub in self.act_subs.iter().chain([&self.bulk_sub]) {
             while let Some(sample) = ice!(sub.receive(), "receive action")? {
                 let h = *sample.user_header();
                 let body: &[u8] = sample.payload();
