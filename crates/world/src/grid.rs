@@ -5,7 +5,7 @@
 //! (2^k ≥ 2N), filled by a counting sort, so memory is O(N) however far robots wander and a
 //! rebuild allocates nothing once the buffers have grown. The "hash" wraps the cells onto a
 //! torus of 2^k buckets shaped like the swarm's box (the low bits of each cell coordinate side
-//! by side, [`wrap_cell`]), so neighbouring cells are neighbouring buckets: since session 9,
+//! by side, `wrap_cell`), so neighbouring cells are neighbouring buckets: since session 9,
 //! when a mixing hash made every cell of a query a cache miss (cachegrind of 10,000 spread-out
 //! robots: the range lists' D1 read misses 14.1 M → 2.2 M). A query visits the 3×3 (2D) or
 //! 3×3×3 (3D) cells around the receiver; two cells that share a bucket are visited once, and

@@ -12,6 +12,7 @@
 //! instantiates it with opaque bytes, which it routes without decoding. The medium treats
 //! messages as values it moves, never inspects.
 
+pub mod bodies;
 pub mod columnar;
 pub mod engine;
 pub mod error;
