@@ -5,7 +5,9 @@
 # scaling` (a git worktree of the old commit for the old one) and copy the binary aside.
 #
 #   ROUNDS=5 scripts/compare-scaling.sh OLD_BIN NEW_BIN 10000 [N …]
-#   ROBOT_STEPS=3000000 (default) robot-steps timed per run; THREADS=2 for the parallel tick
+#   ROBOT_STEPS=3000000 (default) robot-steps timed per run; THREADS=2 for the parallel tick;
+#   OLD_THREADS / NEW_THREADS for one side each (one binary against itself on 1 and 2 threads:
+#   OLD_THREADS=1 NEW_THREADS=2 scripts/compare-scaling.sh BIN BIN 1000)
 set -euo pipefail
 [ $# -ge 3 ] || { echo "usage: $0 OLD_BIN NEW_BIN N [N ...]" >&2; exit 2; }
 old=$1; new=$2; shift 2
@@ -16,8 +18,10 @@ for n in "$@"; do
   declare -A runs=([old]="" [new]="")
   for _ in $(seq "$rounds"); do
     for which in old new; do
-      bin=$old; [ "$which" = new ] && bin=$new
-      runs[$which]+="$("$bin" "$n" | tail -1 | awk '{print $3}') "
+      bin=$old; threads=${OLD_THREADS:-${THREADS:-}}
+      [ "$which" = new ] && { bin=$new; threads=${NEW_THREADS:-${THREADS:-}}; }
+      if [ -n "$threads" ]; then out=$(THREADS=$threads "$bin" "$n"); else out=$(env -u THREADS "$bin" "$n"); fi
+      runs[$which]+="$(echo "$out" | tail -1 | awk '{print $3}') "
     done
   done
   declare -A median=()

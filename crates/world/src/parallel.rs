@@ -12,8 +12,8 @@
 //! a serial one (`tests/parallel.rs`).
 //!
 //! Off unless the driver turns it on: `swarmseg sim` does from 1,000 robots on (or with
-//! `--threads N`, N ≥ 2), where on the 2-core development machine two threads measured 1.6×
-//! one at 1,000 robots and 1.4× at 10,000 (`docs/benchmarks.md`, session 10); `batch` runs
+//! `--threads N`, N ≥ 2), where on the 2-core development machine two threads measured 1.34×
+//! one at 1,000 robots and 1.54× at 10,000 (`docs/benchmarks.md`, session 10); `batch` runs
 //! its simulations side by side instead, one thread each.
 
 /// Whether a `Sim` and its engine spread a tick's per-robot work over rayon's threads.
