@@ -1044,8 +1044,7 @@ impl Controller for AbstractionController {
             v: meas_v.into(),
             u: u.into(),
         };
-        out.broadcast(Channel::Group, msg);
-        out.broadcast(Channel::Global, msg);
+        out.broadcast_on(&[Channel::Group, Channel::Global], msg);
         self.last_sent = Some(msg);
     }
 

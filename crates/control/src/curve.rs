@@ -349,8 +349,8 @@ impl Controller for CurveController {
             b: self.b,
             degree,
         };
-        out.broadcast(Channel::Range, msg); // line 3
-        out.broadcast(Channel::Topology, msg); // line 3 (e_i, b_i to topology neighbours)
+        // line 3: to the robots in range, and e_i, b_i to the topology neighbours
+        out.broadcast_on(&[Channel::Range, Channel::Topology], msg);
     }
 
     /// A robot that changes group starts over as a new member would (Alg. 4.1 line 1):
@@ -661,8 +661,8 @@ mod tests {
         assert!((out.accel.y - uy).abs() < 1e-12, "{}", out.accel.y);
         assert_eq!(out.accel.z, 0.0);
         assert_eq!(out.columns[..3], [1.0, b, 0.0]);
-        let sent = out.outbox[Channel::Topology.index()].unwrap();
-        assert_eq!(sent, out.outbox[Channel::Range.index()].unwrap());
+        let sent = *out.outbox.get(Channel::Topology).unwrap();
+        assert_eq!(sent, *out.outbox.get(Channel::Range).unwrap());
         assert!((sent.e[0] - e[0]).abs() < 1e-15 && (sent.e[1] - e[1]).abs() < 1e-15);
         assert_eq!((sent.rank, sent.degree, sent.group), (1, 2, 1));
         assert!(out.virtual_point.is_none());
@@ -824,7 +824,7 @@ mod tests {
                 ctl[i].step(&mut ctx, &obs, &mut outs[i]);
             }
             for i in 0..n {
-                sent[i] = outs[i].outbox[Channel::Range.index()];
+                sent[i] = outs[i].outbox.get(Channel::Range).copied();
                 sent_at[i] = st[i].position;
                 let b = &mut st[i];
                 b.velocity += outs[i].accel * dt;

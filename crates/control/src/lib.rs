@@ -20,7 +20,8 @@ pub mod radial;
 pub mod registry;
 
 pub use contract::{
-    Action, Channel, Controller, Delivery, Inbox, MAX_COLUMNS, Observation, RobotBrain, StepCtx,
+    Action, Channel, ChannelMask, Controller, Delivery, Inbox, MAX_COLUMNS, Observation, Outbox,
+    RobotBrain, StepCtx,
 };
 pub use registry::{
     ControllerFile, ControllerKind, ControllerSpec, Invalid, KindInfo, KindVisitor, Measure,

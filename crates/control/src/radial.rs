@@ -490,9 +490,10 @@ impl Controller for Radial {
             z_dot,
             u_hat,
         };
-        out.broadcast(Channel::Range, msg);
         if matches!(p.scenario, RadialScenario::Topology) {
-            out.broadcast(Channel::Topology, msg);
+            out.broadcast_on(&[Channel::Range, Channel::Topology], msg);
+        } else {
+            out.broadcast(Channel::Range, msg);
         }
 
         // θ̈_i = ũ_i, integrated like the body (semi-implicit Euler over the tick).
@@ -888,9 +889,9 @@ mod tests {
             out.accel.y
         );
         assert_eq!(out.columns[0], 2.4);
-        let sent = out.outbox[Channel::Range.index()].unwrap();
+        let sent = *out.outbox.get(Channel::Range).unwrap();
         assert_eq!(sent.z, [3.4, 2.0]);
-        assert!(out.outbox[Channel::Topology.index()].is_none());
+        assert!(out.outbox.get(Channel::Topology).is_none());
         // θ̇ ← ũ dt (semi-implicit), θ ← θ̇ dt
         assert!((i.theta_dot - ut * 0.02).abs() < 1e-15);
         assert!((i.theta - ut * 0.02 * 0.02).abs() < 1e-15);
@@ -949,7 +950,7 @@ mod tests {
         let ut = 10.0 * 0.1 / 2.4;
         assert!((out.accel.x - 0.0).abs() < 1e-12);
         assert!((out.accel.y - (9.0 - 2.4 * ut)).abs() < 1e-12);
-        assert!(out.outbox[Channel::Topology.index()].is_some());
+        assert!(out.outbox.get(Channel::Topology).is_some());
     }
 
     #[test]

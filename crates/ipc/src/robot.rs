@@ -311,18 +311,23 @@ fn publish_action<M: serde::Serialize>(
     tick: u64,
     round: Option<u32>,
 ) -> Result<(), IpcError> {
-    let mut sent = [false; Channel::COUNT];
-    for (c, slot) in action.outbox.iter_mut().enumerate() {
-        if let Some(m) = slot.take() {
-            wire::encode(&m, &mut bodies[c]);
-            sent[c] = true;
+    // each distinct body encoded once, into the buffer of its first channel; every channel it
+    // goes out on points at those bytes (the wire still carries one body per channel)
+    let mut from = [None; Channel::COUNT];
+    action.outbox.drain(|on, m| {
+        let first = on.trailing_zeros() as usize;
+        wire::encode(&m, &mut bodies[first]);
+        for (c, f) in from.iter_mut().enumerate() {
+            if on & (1 << c) != 0 {
+                *f = Some(first);
+            }
         }
-    }
+    });
     let a = ActionRef {
         accel: action.accel.into(),
         columns: action.columns,
         virtual_point: action.virtual_point.map(Into::into),
-        outbox: std::array::from_fn(|c| sent[c].then(|| Bytes(&bodies[c]))),
+        outbox: std::array::from_fn(|c| from[c].map(|f| Bytes(&bodies[f]))),
         sent_ns: crate::monotonic_ns(),
     };
     wire::encode(&a, &mut link.buf);

@@ -7,7 +7,7 @@
 //!
 //! Each receiver's deliveries are ordered by channel, then sender id, then send tick. Message
 //! bodies are moved (not copied) out of the senders' actions into one arena that every inbox
-//! indexes; the arena and the delivery lists keep their capacity from tick to tick, so routing
+//! indexes, once per body whatever the number of channels it goes out on; the arena and the delivery lists keep their capacity from tick to tick, so routing
 //! without faults allocates nothing in the steady state.
 //!
 //! With a `[faults]` table ([`Faults`]) every directed link (sender, receiver, channel) may
@@ -202,24 +202,29 @@ impl<M: Clone> Medium<M> {
         let mut range_senders = 0u64;
         for i in 0..n {
             let slots = &mut self.slot[i];
-            for c in 0..Channel::COUNT {
-                slots[c] = NO_MSG;
-                // `is_some` first: taking an empty outbox still moves the whole (large) slot
-                if actions[i].outbox[c].is_none() {
-                    continue;
-                }
-                if let Some(m) = actions[i].outbox[c].take()
-                    && alive[i]
-                {
-                    slots[c] = self.messages.len() as u32;
-                    self.messages.push(m);
-                    t.sent += 1;
-                    used[c] = true;
-                    if c == Channel::Range.index() {
-                        range_senders += 1;
+            *slots = [NO_MSG; Channel::COUNT];
+            let outbox = &mut actions[i].outbox;
+            // `is_empty` first: draining an empty outbox still moves the whole (large) slot
+            if outbox.is_empty() {
+                continue;
+            }
+            if !alive[i] {
+                outbox.clear();
+                continue;
+            }
+            // one copy in the arena for every channel the body goes out on
+            outbox.drain_into(&mut self.messages, |on, idx| {
+                for c in 0..Channel::COUNT {
+                    if on & (1 << c) != 0 {
+                        slots[c] = idx;
+                        t.sent += 1;
+                        used[c] = true;
                     }
                 }
-            }
+                if on & (1 << Channel::Range.index()) != 0 {
+                    range_senders += 1;
+                }
+            });
         }
         let faulty = self.faults.any_link_fault();
         // only range broadcasts, delivered as they are: nothing else can reach an inbox

@@ -21,7 +21,7 @@ fn broadcasts(n: usize, on: &[Channel], from: &[usize]) -> Vec<Action<u32>> {
     let mut a: Vec<Action<u32>> = (0..n).map(|_| Action::default()).collect();
     for &i in from {
         for &c in on {
-            a[i].outbox[c.index()] = Some(100 * i as u32 + c.index() as u32);
+            a[i].broadcast(c, 100 * i as u32 + c.index() as u32);
         }
     }
     a
@@ -53,7 +53,7 @@ fn deliveries_are_ordered_by_channel_then_sender() {
     assert_eq!(got, want);
     assert_eq!(m.heard()[0], 4);
     // the outboxes were emptied: a message is routed once
-    assert!(a.iter().all(|x| x.outbox.iter().all(Option::is_none)));
+    assert!(a.iter().all(|x| x.outbox.is_empty()));
 }
 
 #[test]

@@ -128,8 +128,8 @@ impl Driver {
             let a = &mut self.actions[i];
             assert!(a.accel.iter().all(|x| x.is_finite()), "non-finite accel");
             self.sent[i] = (
-                a.outbox[Channel::Group.index()].take(),
-                a.outbox[Channel::Global.index()].take(),
+                a.outbox.take(Channel::Group),
+                a.outbox.take(Channel::Global),
             );
             let u = a.accel;
             self.integ.step(&mut self.states[i], &u);

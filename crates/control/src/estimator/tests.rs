@@ -140,7 +140,7 @@ impl Driver {
                 self.ctrls[i].round(&mut ctx, r, &obs, &mut self.actions[i]);
             }
             for i in 0..n {
-                prev[i] = self.actions[i].outbox[Channel::Range.index()].take();
+                prev[i] = self.actions[i].outbox.take(Channel::Range);
             }
         }
         // step
@@ -205,8 +205,8 @@ impl Driver {
                 self.max_sigma_err = self.max_sigma_err.max(a.columns[1]);
             }
             self.sent[i] = (
-                a.outbox[Channel::Range.index()].take(),
-                a.outbox[Channel::Group.index()].take(),
+                a.outbox.take(Channel::Range),
+                a.outbox.take(Channel::Group),
                 self.states[i].position,
             );
             let u = a.accel;

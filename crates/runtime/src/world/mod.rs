@@ -593,7 +593,9 @@ impl WorldDriver {
                 let i = robot as usize;
                 if tick == k && round == Some(r) && !got[i] {
                     got[i] = true;
-                    engine.round_actions_mut()[i].outbox = action.outbox;
+                    engine.round_actions_mut()[i]
+                        .outbox
+                        .set_channels(action.outbox);
                 }
             }
             Incoming::Action {
@@ -812,5 +814,5 @@ fn apply(slot: &mut Action<Raw>, a: ActionWire) {
     slot.accel = a.accel.into();
     slot.columns = a.columns;
     slot.virtual_point = a.virtual_point.map(Into::into);
-    slot.outbox = a.outbox;
+    slot.outbox.set_channels(a.outbox);
 }
