@@ -208,6 +208,7 @@ fn wait_metrics(out: &Path, bytes: u64) {
 fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
     let Some(py) = python() else { return };
     let _one = serial();
+    let t0 = std::time::SystemTime::now();
     let rid = run_id("bridge-e2e");
     let dir = unique_dir("e2e");
     let bridged = [2u32, 5, 8, 11, 14];
@@ -424,6 +425,12 @@ fn a_bridged_swarm_segregates_with_the_robotarium_and_garbage_is_counted() {
             row[5]
         );
     }
+    // every peer ended (router, Robotarium node, bridge, run): none left shared memory behind
+    // (the router's shared-memory transport is off: with it on, eclipse-zenoh leaves a
+    // `/dev/shm/<id>.zenoh` segment after a clean exit)
+    drop(peers);
+    let left = zenoh_segments_since(t0);
+    assert!(left.is_empty(), "Zenoh shared memory left behind: {left:?}");
 }
 
 #[test]

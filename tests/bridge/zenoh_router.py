@@ -18,7 +18,8 @@ import zenoh
 
 
 def router_config(listen: str) -> "zenoh.Config":
-    """The router's configuration: one listener, no scouting, read-only admin space."""
+    """The router's configuration: one listener, no scouting, read-only admin space, no shared
+    memory."""
     conf = zenoh.Config()
     settings = {
         "mode": '"router"',
@@ -31,6 +32,10 @@ def router_config(listen: str) -> "zenoh.Config":
         "adminspace/enabled": "true",
         "adminspace/permissions/read": "true",
         "adminspace/permissions/write": "false",
+        # No shared-memory transport (loopback TCP is all the tests need): with it on, the
+        # Python binding leaves a `/dev/shm/<id>.zenoh` segment behind even after a clean
+        # close, which only the next shared-memory zenoh process sweeps away.
+        "transport/shared_memory/enabled": "false",
     }
     for key, value in settings.items():
         conf.insert_json5(key, value)

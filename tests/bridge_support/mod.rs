@@ -176,3 +176,20 @@ pub fn json(p: &Path) -> serde_json::Value {
     let t = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
     serde_json::from_str(&t).unwrap()
 }
+
+/// Zenoh's shared-memory segments (`/dev/shm/<id>.zenoh`) changed at or after `t0`. The bridge
+/// tests run one at a time (`serial`), so a segment from since a test began is that test's.
+pub fn zenoh_segments_since(t0: std::time::SystemTime) -> Vec<PathBuf> {
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return Vec::new();
+    };
+    dir.flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "zenoh"))
+        .filter(|p| {
+            std::fs::metadata(p)
+                .and_then(|m| m.modified())
+                .is_ok_and(|t| t >= t0)
+        })
+        .collect()
+}
