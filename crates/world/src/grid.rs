@@ -289,6 +289,8 @@ pub struct NeighbourLists {
     bits: Vec<u64>,
     /// Scratch of [`Grid::neighbour_lists_parallel`]: each chunk's pairs.
     chunk_pairs: Vec<Vec<(u32, u32)>>,
+    /// Scratch of [`NeighbourLists::filter_parallel`]: each chunk's lists and their lengths.
+    chunk_lists: Vec<(Vec<u32>, Vec<u32>)>,
 }
 
 /// Up to this many robots, [`NeighbourLists::all_pairs`] (every pair tested once, no grid)
@@ -536,6 +538,63 @@ impl Grid {
 }
 
 impl NeighbourLists {
+    /// Robot i's list: the entries j of `from`'s list of i with `keep(i, j)`, in its order.
+    pub(crate) fn filter(&mut self, from: &NeighbourLists, keep: impl Fn(usize, u32) -> bool) {
+        let n = from.start.len().saturating_sub(1);
+        self.start.clear();
+        self.ids.clear();
+        self.start.push(0);
+        for i in 0..n {
+            for &j in from.of(i) {
+                if keep(i, j) {
+                    self.ids.push(j);
+                }
+            }
+            self.start.push(self.ids.len() as u32);
+        }
+    }
+
+    /// [`NeighbourLists::filter`] in chunks of robots on rayon's threads, joined in robot
+    /// order: the same lists.
+    pub(crate) fn filter_parallel(
+        &mut self,
+        from: &NeighbourLists,
+        keep: impl Fn(usize, u32) -> bool + Sync,
+    ) {
+        use rayon::prelude::*;
+        let n = from.start.len().saturating_sub(1);
+        let chunk = n.div_ceil(4 * rayon::current_num_threads()).max(256);
+        self.chunk_lists
+            .resize_with(n.div_ceil(chunk), Default::default);
+        self.chunk_lists
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(k, (ids, lens))| {
+                ids.clear();
+                lens.clear();
+                for i in k * chunk..((k + 1) * chunk).min(n) {
+                    let before = ids.len();
+                    for &j in from.of(i) {
+                        if keep(i, j) {
+                            ids.push(j);
+                        }
+                    }
+                    lens.push((ids.len() - before) as u32);
+                }
+            });
+        self.start.clear();
+        self.ids.clear();
+        self.start.push(0);
+        let mut at = 0u32;
+        for (ids, lens) in &self.chunk_lists {
+            self.ids.extend_from_slice(ids);
+            for &l in lens {
+                at += l;
+                self.start.push(at);
+            }
+        }
+    }
+
     /// The lists of `n` robots from `pairs` (each pair once, any order), ascending.
     fn transpose(&mut self, n: usize) {
         let out = self;

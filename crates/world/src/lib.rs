@@ -24,6 +24,7 @@ pub mod parallel;
 pub mod recorder;
 pub mod scenario;
 pub mod sim;
+pub mod verlet;
 
 pub use error::WorldError;
 pub use scenario::Scenario;

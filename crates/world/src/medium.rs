@@ -88,8 +88,10 @@ pub struct Medium<M> {
     heard: Vec<u32>,
     stamp: Vec<u64>,
     generation: u64,
-    /// Range neighbour lists of the serial path ([`Grid::neighbour_lists`]).
+    /// Range neighbour lists of the tick ([`NeighbourLists::all_pairs`] or `verlet`'s).
     lists: NeighbourLists,
+    /// Candidate lists within R_com plus a skin, from which the range lists are filtered.
+    verlet: crate::verlet::Verlet,
     faults: Faults,
     seed: u64,
     pending: BTreeMap<u64, Vec<Pending<M>>>,
@@ -131,6 +133,7 @@ impl<M: Clone> Medium<M> {
             stamp: vec![0; n],
             generation: 0,
             lists: NeighbourLists::default(),
+            verlet: crate::verlet::Verlet::default(),
             faults,
             seed,
             pending: BTreeMap::new(),
@@ -242,20 +245,21 @@ impl<M: Clone> Medium<M> {
         let ahead = used[Channel::Range.index()] && self.parallel.applies(n);
         let mut lists = std::mem::take(&mut self.lists);
         self.grid_fresh = false;
-        if ahead && n > ALL_PAIRS_UP_TO {
-            // the half stencil's pair search in chunks of buckets over the threads (the same
-            // lists)
-            self.ensure_grid(positions, alive);
-            self.grid
-                .neighbour_lists_parallel(self.comm_radius, &mut lists);
-        } else if used[Channel::Range.index()] {
-            // every receiver's list at once, each pair tested once (the same lists); a small
-            // swarm without the grid at all
+        if used[Channel::Range.index()] {
+            // every receiver's list at once, each pair tested once (the same lists): a small
+            // swarm without a grid at all, a larger one from candidate lists the grid's
+            // half-stencil search refreshes now and then (on the threads in a parallel tick)
             if n <= ALL_PAIRS_UP_TO {
                 lists.all_pairs(positions, alive, self.comm_radius);
             } else {
-                self.ensure_grid(positions, alive);
-                self.grid.neighbour_lists(self.comm_radius, &mut lists);
+                self.verlet.lists(
+                    positions,
+                    alive,
+                    self.comm_radius,
+                    self.three_d,
+                    ahead,
+                    &mut lists,
+                );
             }
         }
         self.offsets[0] = 0;
