@@ -2,8 +2,9 @@
 //!
 //! A message broadcast at tick k is routed on the senders' tick-k positions and is in its
 //! receivers' inboxes at tick k + 1 (a robot senses before it acts, so one tick is the smallest
-//! possible latency). Channels: `Range` (‖q_i − q_j‖ ≤ R_com, eq. 4.35, found with the
-//! [`Grid`]), `Topology` (the scenario's fixed graph), `Group` and `Global`.
+//! possible latency). Channels: `Range` (‖q_i − q_j‖ ≤ R_com, eq. 4.35, found from the
+//! candidate lists of [`crate::verlet`], which the [`Grid`] refreshes), `Topology` (the
+//! scenario's fixed graph), `Group` and `Global`.
 //!
 //! Each receiver's deliveries are ordered by channel, then sender id, then send tick. Message
 //! bodies are moved (not copied) out of the senders' actions into one arena that every inbox

@@ -1,7 +1,7 @@
 //! The in-process driver: every controller is called directly, in robot-id order.
 //!
 //! [`Sim<K>`] is typed by the controller kind; [`AnySim`] is the one a scenario names, built
-//! through the registry ([`ControllerSpec::visit`]) without naming any kind here.
+//! through the registry ([`ControllerSpec::visit`](swarmseg_control::ControllerSpec::visit)) without naming any kind here.
 
 use crate::WorldError;
 use crate::engine::{Engine, Progress, TickMetrics};
