@@ -69,21 +69,24 @@ impl Verlet {
         out: &mut NeighbourLists,
     ) {
         self.calls += 1;
-        if self.calls < self.direct_until {
-            return self.direct(positions, alive, radius, three_d, parallel, out);
-        }
-        if !self.still_valid(positions, alive, radius, three_d) {
+        let mut direct = self.calls < self.direct_until;
+        if !direct && !self.still_valid(positions, alive, radius, three_d) {
             if self.valid && self.calls - self.searched_at <= 1 {
                 // the candidates of the last tick's search are spent already: the search with
                 // a skin does not pay here for a while
                 self.backoff = (2 * self.backoff).clamp(BACKOFF.0, BACKOFF.1);
                 self.direct_until = self.calls + self.backoff;
                 self.valid = false;
-                return self.direct(positions, alive, radius, three_d, parallel, out);
+                direct = true;
+            } else {
+                self.search(positions, alive, radius, three_d, parallel);
             }
-            self.search(positions, alive, radius, three_d, parallel);
-        } else if self.calls - self.searched_at >= BACKOFF.0 {
+        } else if !direct && self.calls - self.searched_at >= BACKOFF.0 {
             self.backoff = 0;
+        }
+        if direct {
+            let grid = &mut self.grid;
+            return grid_lists(grid, positions, alive, radius, three_d, parallel, out);
         }
         let r2 = radius * radius;
         let keep = |i: usize, j: u32| {
@@ -119,24 +122,6 @@ impl Verlet {
             .all(|((p, a), &on)| !on || (p - a).norm_squared() <= limit2)
     }
 
-    /// The lists straight from the grid's search at `radius` (what the candidates give).
-    fn direct(
-        &mut self,
-        positions: &[Vec3],
-        alive: &[bool],
-        radius: f64,
-        three_d: bool,
-        parallel: bool,
-        out: &mut NeighbourLists,
-    ) {
-        self.grid.rebuild(positions, alive, radius, three_d);
-        if parallel {
-            self.grid.neighbour_lists_parallel(radius, out);
-        } else {
-            self.grid.neighbour_lists(radius, out);
-        }
-    }
-
     fn search(
         &mut self,
         positions: &[Vec3],
@@ -146,13 +131,8 @@ impl Verlet {
         parallel: bool,
     ) {
         let wide = radius * (1.0 + SKIN);
-        self.grid.rebuild(positions, alive, wide, three_d);
-        if parallel {
-            self.grid
-                .neighbour_lists_parallel(wide, &mut self.candidates);
-        } else {
-            self.grid.neighbour_lists(wide, &mut self.candidates);
-        }
+        let (grid, candidates) = (&mut self.grid, &mut self.candidates);
+        grid_lists(grid, positions, alive, wide, three_d, parallel, candidates);
         self.anchor.clear();
         self.anchor.extend_from_slice(positions);
         self.alive.clear();
@@ -163,6 +143,25 @@ impl Verlet {
         self.valid = wide.is_finite() && wide > radius;
         self.searched_at = self.calls;
         self.searches += 1;
+    }
+}
+
+/// The lists within `radius` from `grid` rebuilt on `positions` (cells of `radius`): the
+/// candidates at R_com × (1 + [`SKIN`]), or the lists themselves straight from the search.
+fn grid_lists(
+    grid: &mut Grid,
+    positions: &[Vec3],
+    alive: &[bool],
+    radius: f64,
+    three_d: bool,
+    parallel: bool,
+    out: &mut NeighbourLists,
+) {
+    grid.rebuild(positions, alive, radius, three_d);
+    if parallel {
+        grid.neighbour_lists_parallel(radius, out);
+    } else {
+        grid.neighbour_lists(radius, out);
     }
 }
 
