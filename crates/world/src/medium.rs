@@ -8,8 +8,9 @@
 //!
 //! Each receiver's deliveries are ordered by channel, then sender id, then send tick. Message
 //! bodies are moved (not copied) out of the senders' actions into one arena that every inbox
-//! indexes, once per body whatever the number of channels it goes out on; the arena and the delivery lists keep their capacity from tick to tick, so routing
-//! without faults allocates nothing in the steady state.
+//! indexes, once per body whatever the number of channels it goes out on; the arena and the
+//! delivery lists keep their capacity from tick to tick, so routing without faults allocates
+//! nothing in the steady state.
 //!
 //! With a `[faults]` table ([`Faults`]) every directed link (sender, receiver, channel) may
 //! lose (Bernoulli, Gilbert–Elliott, distance-dependent), delay (fixed, uniform, exponential:
@@ -208,7 +209,7 @@ impl<M: Clone> Medium<M> {
             let slots = &mut self.slot[i];
             *slots = [NO_MSG; Channel::COUNT];
             let outbox = &mut actions[i].outbox;
-            // `is_empty` first: draining an empty outbox still moves the whole (large) slot
+            // most robots of a tick that broadcasts little send nothing: one test each
             if outbox.is_empty() {
                 continue;
             }
@@ -247,9 +248,10 @@ impl<M: Clone> Medium<M> {
         let mut lists = std::mem::take(&mut self.lists);
         self.grid_fresh = false;
         if used[Channel::Range.index()] {
-            // every receiver's list at once, each pair tested once (the same lists): a small
-            // swarm without a grid at all, a larger one from candidate lists the grid's
-            // half-stencil search refreshes now and then (on the threads in a parallel tick)
+            // every receiver's list at once (the same lists every way): a small swarm tests
+            // each pair once without a grid, a larger one filters candidate lists that the
+            // grid's half-stencil search refreshes now and then (on the threads in a parallel
+            // tick)
             if n <= ALL_PAIRS_UP_TO {
                 lists.all_pairs(positions, alive, self.comm_radius);
             } else {
