@@ -304,23 +304,10 @@ impl<M> Outbox<M> {
             .chain(self.rest.iter().map(|(m, b)| (*m, b)))
     }
 
-    /// Empty the outbox, calling `f(channels, body)` for each distinct body in the order of
-    /// [`Outbox::bodies`] (the further bodies' vector keeps its capacity).
-    #[inline]
-    pub fn drain(&mut self, mut f: impl FnMut(ChannelMask, M)) {
-        let on = std::mem::take(&mut self.first_on);
-        if let Some(b) = self.first.take() {
-            f(on, b);
-        }
-        for (m, b) in self.rest.drain(..) {
-            f(m, b);
-        }
-    }
-
     /// Empty the outbox into `arena`: each distinct body moved to its end, in the order of
-    /// [`Outbox::bodies`], then `f(channels, its index in arena)`. What a medium does with a
-    /// tick's broadcasts: the body moves once, straight into place (through a closure that
-    /// takes the body it took one more copy).
+    /// [`Outbox::bodies`], then `f(channels, its index in arena)` (the further bodies' vector
+    /// keeps its capacity). What a medium does with a tick's broadcasts: the body moves once,
+    /// straight into place (through a closure that takes the body it took one more copy).
     #[inline]
     pub fn drain_into(&mut self, arena: &mut Vec<M>, mut f: impl FnMut(ChannelMask, u32)) {
         let on = std::mem::take(&mut self.first_on);
@@ -346,18 +333,8 @@ impl<M: Clone> Outbox<M> {
         b
     }
 
-    /// The outbox of one body per channel (`None`: nothing on it), bodies equal to an earlier
-    /// channel's stored once.
-    pub fn from_channels(per_channel: [Option<M>; Channel::COUNT]) -> Self
-    where
-        M: PartialEq,
-    {
-        let mut o = Self::default();
-        o.set_channels(per_channel);
-        o
-    }
-
-    /// [`Outbox::from_channels`] into this outbox, reusing its storage.
+    /// This outbox made one body per channel (`None`: nothing on it), bodies equal to an
+    /// earlier channel's stored once, reusing its storage.
     pub fn set_channels(&mut self, per_channel: [Option<M>; Channel::COUNT])
     where
         M: PartialEq,
@@ -512,9 +489,14 @@ mod tests {
         o.broadcast(Channel::Group, 2);
         o.broadcast(Channel::Global, 3);
         let cap = o.rest.capacity();
-        let mut got = Vec::new();
-        o.drain(|m, b| got.push((m, b)));
+        let (mut arena, mut got) = (vec![0u32], Vec::new());
+        o.drain_into(&mut arena, |m, idx| got.push((m, idx)));
+        let got: Vec<_> = got
+            .iter()
+            .map(|&(m, idx)| (m, arena[idx as usize]))
+            .collect();
         assert_eq!(got, [(0b1000, 3), (0b0001, 1), (0b0100, 2)]);
+        assert_eq!(arena, [0, 3, 1, 2]);
         assert!(o.is_empty());
         assert_eq!(o.rest.capacity(), cap);
         assert!(cap >= 2);
@@ -522,11 +504,11 @@ mod tests {
 
     #[test]
     fn per_channel_bodies_that_are_equal_are_stored_once() {
-        let o = Outbox::from_channels([Some(5u32), Some(5), None, Some(6)]);
+        let mut o = Outbox::default();
+        o.set_channels([Some(5u32), Some(5), None, Some(6)]);
         assert_eq!(on(&o), [(0b0011, 5), (0b1000, 6)]);
-        let o = Outbox::from_channels([None, Some(6), Some(5), Some(6)]);
+        o.set_channels([None, Some(6), Some(5), Some(6)]);
         assert_eq!(on(&o), [(0b1010, 6), (0b0100, 5)]);
-        let mut o = o;
         o.set_channels([None; Channel::COUNT]);
         assert!(o.is_empty());
     }

@@ -314,15 +314,16 @@ fn publish_action<M: serde::Serialize>(
     // each distinct body encoded once, into the buffer of its first channel; every channel it
     // goes out on points at those bytes (the wire still carries one body per channel)
     let mut from = [None; Channel::COUNT];
-    action.outbox.drain(|on, m| {
+    for (on, m) in action.outbox.bodies() {
         let first = on.trailing_zeros() as usize;
-        wire::encode(&m, &mut bodies[first]);
+        wire::encode(m, &mut bodies[first]);
         for (c, f) in from.iter_mut().enumerate() {
             if on & (1 << c) != 0 {
                 *f = Some(first);
             }
         }
-    });
+    }
+    action.outbox.clear();
     let a = ActionRef {
         accel: action.accel.into(),
         columns: action.columns,

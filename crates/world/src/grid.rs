@@ -289,7 +289,8 @@ pub struct NeighbourLists {
     bits: Vec<u64>,
     /// Scratch of [`Grid::neighbour_lists_parallel`]: each chunk's pairs.
     chunk_pairs: Vec<Vec<(u32, u32)>>,
-    /// Scratch of [`NeighbourLists::filter_parallel`]: each chunk's lists and their lengths.
+    /// Scratch of [`NeighbourLists::filter_parallel`]: each chunk's lists and where each
+    /// robot's ends in them.
     chunk_lists: Vec<(Vec<u32>, Vec<u32>)>,
 }
 
@@ -540,18 +541,11 @@ impl Grid {
 impl NeighbourLists {
     /// Robot i's list: the entries j of `from`'s list of i with `keep(i, j)`, in its order.
     pub(crate) fn filter(&mut self, from: &NeighbourLists, keep: impl Fn(usize, u32) -> bool) {
-        let n = from.start.len().saturating_sub(1);
-        self.start.clear();
         self.ids.clear();
+        self.start.clear();
         self.start.push(0);
-        for i in 0..n {
-            for &j in from.of(i) {
-                if keep(i, j) {
-                    self.ids.push(j);
-                }
-            }
-            self.start.push(self.ids.len() as u32);
-        }
+        let n = from.start.len().saturating_sub(1);
+        from.kept(0..n, &keep, &mut self.ids, &mut self.start);
     }
 
     /// [`NeighbourLists::filter`] in chunks of robots on rayon's threads, joined in robot
@@ -569,29 +563,39 @@ impl NeighbourLists {
         self.chunk_lists
             .par_iter_mut()
             .enumerate()
-            .for_each(|(k, (ids, lens))| {
+            .for_each(|(k, (ids, ends))| {
                 ids.clear();
-                lens.clear();
-                for i in k * chunk..((k + 1) * chunk).min(n) {
-                    let before = ids.len();
-                    for &j in from.of(i) {
-                        if keep(i, j) {
-                            ids.push(j);
-                        }
-                    }
-                    lens.push((ids.len() - before) as u32);
-                }
+                ends.clear();
+                from.kept(k * chunk..((k + 1) * chunk).min(n), &keep, ids, ends);
             });
-        self.start.clear();
         self.ids.clear();
+        self.start.clear();
         self.start.push(0);
-        let mut at = 0u32;
-        for (ids, lens) in &self.chunk_lists {
+        for (ids, ends) in &self.chunk_lists {
+            let at = self.ids.len() as u32;
             self.ids.extend_from_slice(ids);
-            for &l in lens {
-                at += l;
-                self.start.push(at);
+            self.start.extend(ends.iter().map(|e| at + e));
+        }
+    }
+
+    /// For each robot i of `robots`, the entries j of its list with `keep(i, j)` appended to
+    /// `ids`, then `ids.len()` to `ends` (a plain loop: `extend` over a `filter` measured 3 %
+    /// more instructions per tick at 100 robots).
+    #[inline]
+    fn kept(
+        &self,
+        robots: std::ops::Range<usize>,
+        keep: &impl Fn(usize, u32) -> bool,
+        ids: &mut Vec<u32>,
+        ends: &mut Vec<u32>,
+    ) {
+        for i in robots {
+            for &j in self.of(i) {
+                if keep(i, j) {
+                    ids.push(j);
+                }
             }
+            ends.push(ids.len() as u32);
         }
     }
 

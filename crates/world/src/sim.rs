@@ -1,7 +1,8 @@
 //! The in-process driver: every controller is called directly, in robot-id order.
 //!
 //! [`Sim<K>`] is typed by the controller kind; [`AnySim`] is the one a scenario names, built
-//! through the registry ([`ControllerSpec::visit`](swarmseg_control::ControllerSpec::visit)) without naming any kind here.
+//! through the registry ([`ControllerSpec::visit`](swarmseg_control::ControllerSpec::visit))
+//! without naming any kind here.
 
 use crate::WorldError;
 use crate::engine::{Engine, Progress, TickMetrics};
@@ -130,10 +131,11 @@ fn prefetch_all<T>(x: &T) {
 
 /// Call `f(i, brain_i, action_i)` for every robot: in id order on this thread, or spread over
 /// rayon's threads in chunks (of [`PARALLEL_CHUNK`] from [`PREFETCH_FROM`] robots on, else
-/// 64), each chunk in id order. Each call reads only shared state and writes only robot i's brain and action,
-/// so both ways give the same bits (tested: `tests/parallel.rs`). From [`PREFETCH_FROM`]
-/// robots on, robot i + [`PREFETCH_AHEAD`]'s brain and action are fetched while robot i steps
-/// (within its chunk), and `ahead(i + PREFETCH_AHEAD)` may fetch what else it will read.
+/// 64), each chunk in id order. Each call reads only shared state and writes only robot i's
+/// brain and action, so both ways give the same bits (tested: `tests/parallel.rs`). From
+/// [`PREFETCH_FROM`] robots on, robot i + [`PREFETCH_AHEAD`]'s brain and action are fetched
+/// while robot i steps (within its chunk), and `ahead(i + PREFETCH_AHEAD)` may fetch what else
+/// it will read.
 fn each_robot<B: Send, A: Send>(
     parallel: bool,
     brains: &mut [B],
