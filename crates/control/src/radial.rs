@@ -72,10 +72,18 @@ pub const MEMORY_CAPACITY: usize = 32;
 /// capacity, so a message is plain data and costs no allocation. The groups and the levels are
 /// kept in two arrays (196 bytes, not the 260 of (u16, u32) pairs with their padding): every
 /// message carries a whole memory, copied and read by every receiver each tick.
+///
+/// Beside the entries, the lowest group among them (`u16::MAX` when empty), kept by every
+/// way a memory is made (`insert`, `clear`, deserialising): lines 23–26 of Alg. 4.2 look in a
+/// neighbour's memory only for groups below the receiver's, so a receiver whose group is at or
+/// below that lowest one skips the scan (the usual case: a robot remembers only higher groups
+/// than its own, and most neighbours share the receiver's group). It fills the byte of padding
+/// after `len`: still 196 bytes, not on the wire.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(C)]
 pub struct Memory {
     len: u8,
+    lowest: u16,
     groups: [u16; MEMORY_CAPACITY],
     levels: [u32; MEMORY_CAPACITY],
 }
@@ -84,6 +92,7 @@ impl Default for Memory {
     fn default() -> Self {
         Self {
             len: 0,
+            lowest: u16::MAX,
             groups: [0; MEMORY_CAPACITY],
             levels: [0; MEMORY_CAPACITY],
         }
@@ -103,6 +112,14 @@ impl Memory {
 
     pub fn clear(&mut self) {
         self.len = 0;
+        self.lowest = u16::MAX;
+    }
+
+    /// Whether some entry is of a group below `group` (the entries lines 23–26 of Alg. 4.2
+    /// act on), from the lowest group kept beside them: no scan.
+    #[inline]
+    pub fn has_group_below(&self, group: u16) -> bool {
+        self.lowest < group
     }
 
     pub fn is_empty(&self) -> bool {
@@ -121,6 +138,7 @@ impl Memory {
             self.groups[n] = group;
             self.levels[n] = level;
             self.len += 1;
+            self.lowest = self.lowest.min(group);
             true
         } else {
             false
@@ -159,6 +177,7 @@ impl<'de> Deserialize<'de> for Memory {
                     m.groups[m.len as usize] = e.0;
                     m.levels[m.len as usize] = e.1;
                     m.len += 1;
+                    m.lowest = m.lowest.min(e.0);
                 }
                 Ok(m)
             }
@@ -327,6 +346,10 @@ impl Radial {
             self.memory.insert(j.group, j.level);
         }
         // lines 23–26: j remembers a robot k of a group lower than mine at or beyond my radius
+        // (only entries of a group below mine can act: none, and the scan is skipped)
+        if !j.memory.has_group_below(hi) {
+            return;
+        }
         if author {
             for (hk, lk) in j.memory.entries() {
                 if hi > hk && self.level <= lk {
@@ -812,6 +835,62 @@ mod tests {
             m.insert(100 + g, 1);
         }
         assert_eq!(m.entries().len(), MEMORY_CAPACITY);
+    }
+
+    /// The lowest group kept beside the entries is the lowest of the entries, however the
+    /// memory was made (inserts, a clear, a full memory, a decoded message), and with it the
+    /// author's rule skips no scan that would have acted: random robots against the rule's
+    /// loop over every entry.
+    #[test]
+    fn the_lowest_group_beside_the_memory_is_kept_and_skips_only_idle_scans() {
+        use rand::Rng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        let cfg = bincode::config::standard();
+        let lowest_by_scan = |m: &Memory| m.entries().map(|(g, _)| g).min();
+        for _ in 0..20_000 {
+            let mut m = Memory::default();
+            for _ in 0..rng.random_range(0..40) {
+                if rng.random_range(0..10) == 0 {
+                    m.clear();
+                }
+                m.insert(rng.random_range(0..40), rng.random_range(0..9));
+            }
+            let mut j = msg(rng.random_range(0..6), rng.random_range(1..8));
+            j.memory = m;
+            let bytes = bincode::serde::encode_to_vec(j, cfg).unwrap();
+            let (back, _): (RadialMsg, usize) =
+                bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+            for mem in [&m, &back.memory] {
+                for g in 0..42 {
+                    let want = lowest_by_scan(mem).is_some_and(|l| l < g);
+                    assert_eq!(mem.has_group_below(g), want, "{mem:?}, group {g}");
+                }
+            }
+            // the author's rule, entry by entry, with no skip
+            let mut me = robot(rng.random_range(0..6), rng.random_range(1..8), 0.0);
+            me.params.memory_rule = MemoryRule::AuthorScript;
+            let mut want = me.clone();
+            let hi = want.group;
+            if hi > j.group && j.level >= want.level {
+                want.memory.clear();
+                want.level = j.level + 1;
+            }
+            if hi == j.group && j.level >= want.level {
+                want.memory.clear();
+                want.level = j.level;
+            }
+            if j.group > hi && j.level == want.level + 1 {
+                want.memory.insert(j.group, j.level);
+            }
+            for (hk, lk) in j.memory.entries() {
+                if hi > hk && want.level <= lk {
+                    want.memory.clear();
+                    want.level += 1;
+                }
+            }
+            me.heuristic_step(&j);
+            assert_eq!((me.level, me.memory), (want.level, want.memory));
+        }
     }
 
     #[test]
