@@ -175,7 +175,63 @@ fn drive(
 
 /// A state that ends the run: one sum per body, so any NaN or infinity makes it non-finite
 /// (bridged bodies come from reports the link already checked), or a position past
-/// [`DIVERGED_BEYOND`].
+/// [`DIVERGED_BEYOND`]. The sums in nalgebra's order ((x + y) + z), the bound tested per
+/// coordinate: for a finite position, what `amax() > DIVERGED_BEYOND` says, without its
+/// generic fold (~40 instructions a robot and tick).
+#[inline]
 pub(crate) fn diverged(st: &BodyState) -> bool {
-    !(st.position.sum() + st.velocity.sum()).is_finite() || st.position.amax() > DIVERGED_BEYOND
+    let (p, v) = (&st.position, &st.velocity);
+    let sum = (p.x + p.y + p.z) + (v.x + v.y + v.z);
+    !sum.is_finite()
+        || p.x.abs() > DIVERGED_BEYOND
+        || p.y.abs() > DIVERGED_BEYOND
+        || p.z.abs() > DIVERGED_BEYOND
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// [`diverged`] says what nalgebra's sums and `amax` said, on finite, huge, overflowing,
+    /// infinite and NaN coordinates.
+    #[test]
+    fn diverged_equals_the_sums_and_amax() {
+        let by_nalgebra = |st: &BodyState| {
+            !(st.position.sum() + st.velocity.sum()).is_finite()
+                || st.position.amax() > DIVERGED_BEYOND
+        };
+        let special = [
+            0.0,
+            -0.0,
+            1.0,
+            -3.5,
+            DIVERGED_BEYOND,
+            -DIVERGED_BEYOND,
+            DIVERGED_BEYOND * (1.0 + f64::EPSILON),
+            -2e9,
+            1e308,
+            -1e308,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..200_000 {
+            let mut c = [0.0; 6];
+            for x in &mut c {
+                *x = if rng.random_bool(0.5) {
+                    special[rng.random_range(0..special.len())]
+                } else {
+                    rng.random_range(-2e9..2e9)
+                };
+            }
+            let st = BodyState {
+                position: Vec3::new(c[0], c[1], c[2]),
+                velocity: Vec3::new(c[3], c[4], c[5]),
+            };
+            assert_eq!(diverged(&st), by_nalgebra(&st), "{st:?}");
+        }
+    }
 }
