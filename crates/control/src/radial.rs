@@ -587,6 +587,7 @@ mod tests {
         let ctx = |robots, lam| WarnCtx {
             dt: 0.02,
             robots,
+            groups: 3,
             topology_lambda_max: lam,
             command_gain: None,
         };
@@ -598,6 +599,7 @@ mod tests {
         let vc = |robots| WarnCtx {
             dt: 0.033,
             robots,
+            groups: 3,
             topology_lambda_max: None,
             command_gain: Some(0.75),
         };
@@ -620,6 +622,17 @@ mod tests {
         );
         let w = s1.warnings(&ctx(100, Some(25.0)));
         assert!(w.len() == 1 && w[0].contains("λ_max(L) = 25.000"), "{w:?}");
+        // 33 groups fit the memory (32 higher groups at most), 34 may not
+        let groups = |g| WarnCtx {
+            groups: g,
+            ..ctx(10, None)
+        };
+        assert!(p.warnings(&groups(MEMORY_CAPACITY + 1)).is_empty());
+        let w = p.warnings(&groups(MEMORY_CAPACITY + 2));
+        assert!(
+            w.len() == 1 && w[0].contains("34 groups") && w[0].contains("at most 32"),
+            "{w:?}"
+        );
     }
 
     fn robot(group: u16, level: u32, theta: f64) -> Radial {
@@ -1119,10 +1132,30 @@ impl RadialParams {
         4.0 / (2.0 * dt * self.gamma + dt * dt)
     }
 
+    /// Warnings: the gains unstable at the scenario's step ([`RadialParams::stability_warnings`]),
+    /// and more groups than the memory h_i^d can hold: a robot of the lowest group may meet
+    /// every higher group on outer circles, G − 1 of them, and from the 33rd on their pairs
+    /// are dropped ([`MEMORY_CAPACITY`]), which Alg. 4.2 (an unbounded set) never does.
+    pub fn warnings(&self, ctx: &crate::registry::WarnCtx) -> Vec<String> {
+        let mut w = self.stability_warnings(ctx);
+        if ctx.groups > MEMORY_CAPACITY + 1 {
+            w.push(format!(
+                "{} groups: a radial robot's memory h_i^d holds at most {MEMORY_CAPACITY} \
+                 (group, level) pairs, so a robot that has seen more than {MEMORY_CAPACITY} \
+                 higher groups on outer circles drops the pairs beyond (Alg. 4.2 keeps them \
+                 all), and the run may part from the algorithm's from then on; up to {} groups \
+                 it never fills (docs/controllers.md, \"Memory representation\")",
+                ctx.groups,
+                MEMORY_CAPACITY + 1
+            ));
+        }
+        w
+    }
+
     /// A warning when the gains are unstable at the scenario's step: for Scenario 1 from the
     /// fixed topology's λ_max(L), for Scenario 2 from the worst case of the range graph, every
     /// robot within R_com of every other (λ_max(L + I) = N + 1).
-    pub fn warnings(&self, ctx: &crate::registry::WarnCtx) -> Vec<String> {
+    fn stability_warnings(&self, ctx: &crate::registry::WarnCtx) -> Vec<String> {
         let (limit, rule) = match ctx.command_gain {
             None => {
                 let limit = self.consensus_lambda_limit(ctx.dt);

@@ -64,6 +64,8 @@ pub struct ScenarioCtx<'a> {
 pub struct WarnCtx {
     pub dt: f64,
     pub robots: usize,
+    /// Groups of the scenario (`[groups] sizes`, empty ones included).
+    pub groups: usize,
     /// λ_max of the fixed topology's Laplacian, when the scenario has a topology.
     pub topology_lambda_max: Option<f64>,
     /// Some(g): the bodies are stepped as velocity commands with gain g (`[physics] integrator

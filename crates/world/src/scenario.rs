@@ -436,6 +436,7 @@ impl Scenario {
             .warnings(&swarmseg_control::registry::WarnCtx {
                 dt: self.dt,
                 robots: self.groups.len(),
+                groups: self.group_sizes.len(),
                 topology_lambda_max: self.topology.as_ref().map(Graph::laplacian_lambda_max),
                 command_gain: self.velocity_command.map(|c| c.gain),
             })
