@@ -247,30 +247,49 @@ impl<M: Clone> Medium<M> {
         let ahead = used[Channel::Range.index()] && self.parallel.applies(n);
         let mut lists = std::mem::take(&mut self.lists);
         self.grid_fresh = false;
+        // a range-only tick whose lists would be the candidates filtered by distance takes
+        // the candidates as they are, and the inboxes test the distance (one pass, no lists)
+        let mut from_candidates = false;
         if used[Channel::Range.index()] {
             // every receiver's list at once (the same lists every way): a small swarm tests
             // each pair once without a grid, a larger one filters candidate lists that the
             // grid's half-stencil search refreshes now and then (on the threads in a parallel
             // tick)
+            let (r, three_d) = (self.comm_radius, self.three_d);
             if n <= ALL_PAIRS_UP_TO {
-                lists.all_pairs(positions, alive, self.comm_radius);
+                lists.all_pairs(positions, alive, r);
+            } else if range_only {
+                from_candidates = self.verlet.prepare(positions, alive, r, three_d, ahead);
+                if !from_candidates {
+                    self.verlet
+                        .direct_lists(positions, alive, r, three_d, ahead, &mut lists);
+                }
             } else {
-                self.verlet.lists(
-                    positions,
-                    alive,
-                    self.comm_radius,
-                    self.three_d,
-                    ahead,
-                    &mut lists,
-                );
+                self.verlet
+                    .lists(positions, alive, r, three_d, ahead, &mut lists);
             }
         }
         self.offsets[0] = 0;
-        if range_only && ahead && n > ALL_PAIRS_UP_TO {
-            // a receiver's inbox is its list filtered by who sent: chunks of receivers over the
-            // threads, joined in receiver order (the same inboxes as the loop below builds)
+        if range_only {
+            // a receiver's inbox is its list filtered by who sent (and, from the candidates,
+            // by distance), on the threads in chunks of receivers in a parallel tick
             self.generation += n as u64;
-            self.deliver_range_parallel(alive, range_senders, &lists, &mut t);
+            let parallel = ahead && n > ALL_PAIRS_UP_TO;
+            let inboxes = RangeInboxes {
+                deliveries: &mut self.deliveries,
+                heard: &mut self.heard,
+                offsets: &mut self.offsets,
+                chunks: &mut self.range_chunks,
+            };
+            let slot = &self.slot;
+            if from_candidates {
+                let keep = crate::verlet::within(positions, self.comm_radius);
+                let cand = self.verlet.candidates();
+                inboxes.fill(slot, alive, range_senders, cand, keep, parallel, &mut t);
+            } else {
+                let keep = |_: usize, _: u32| true;
+                inboxes.fill(slot, alive, range_senders, &lists, keep, parallel, &mut t);
+            }
         } else {
             for i in 0..n {
                 self.generation += 1;
@@ -295,21 +314,6 @@ impl<M: Clone> Medium<M> {
                                             );
                                         }
                                     }
-                                } else if range_only {
-                                    // no link faults and no other channel: every sender in the
-                                    // list is a distinct robot heard, no stamps needed
-                                    for &j in list {
-                                        let idx = self.slot[j as usize][c];
-                                        if idx != NO_MSG {
-                                            reached += 1;
-                                            self.deliveries.push(Delivery {
-                                                from: RobotId(j),
-                                                channel: ch,
-                                                index: idx,
-                                            });
-                                        }
-                                    }
-                                    heard += reached as u32;
                                 } else {
                                     // no link faults: straight into the inbox (Range is the first
                                     // channel, so the later channels' segment follows it, as the
@@ -404,61 +408,6 @@ impl<M: Clone> Medium<M> {
         self.total += t;
     }
 
-    /// The range-only, fault-free receiver loop of [`Medium::route`] on rayon's threads:
-    /// chunks of consecutive receivers each fill a buffer of their own (deliveries in list
-    /// order, one count per receiver), joined in receiver order into the inboxes.
-    fn deliver_range_parallel(
-        &mut self,
-        alive: &[bool],
-        range_senders: u64,
-        lists: &NeighbourLists,
-        t: &mut Traffic,
-    ) {
-        use rayon::prelude::*;
-        let n = alive.len();
-        let c = Channel::Range.index();
-        let chunk = n.div_ceil(4 * rayon::current_num_threads()).max(256);
-        self.range_chunks
-            .resize_with(n.div_ceil(chunk), RangeChunk::default);
-        let slot = &self.slot;
-        self.range_chunks
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(k, buf)| {
-                buf.deliveries.clear();
-                buf.counts.clear();
-                buf.dropped = 0;
-                for i in k * chunk..((k + 1) * chunk).min(n) {
-                    let mut reached = 0u32;
-                    if alive[i] {
-                        for &j in lists.of(i) {
-                            let idx = slot[j as usize][c];
-                            if idx != NO_MSG {
-                                reached += 1;
-                                buf.deliveries.push(Delivery {
-                                    from: RobotId(j),
-                                    channel: Channel::Range,
-                                    index: idx,
-                                });
-                            }
-                        }
-                        let own = u64::from(slot[i][c] != NO_MSG);
-                        buf.dropped += range_senders - own - u64::from(reached);
-                    }
-                    buf.counts.push(reached);
-                }
-            });
-        for (k, buf) in self.range_chunks.iter().enumerate() {
-            self.deliveries.extend_from_slice(&buf.deliveries);
-            for (o, &count) in buf.counts.iter().enumerate() {
-                let i = k * chunk + o;
-                self.heard[i] = count;
-                self.offsets[i + 1] = self.offsets[i] + count;
-            }
-            t.dropped_range += buf.dropped;
-        }
-    }
-
     /// Offer j's broadcast on `ch` to i: deliver it now, hold it for later, or drop it.
     #[inline]
     fn offer(
@@ -540,4 +489,86 @@ struct RangeChunk {
     deliveries: Vec<Delivery>,
     counts: Vec<u32>,
     dropped: u64,
+}
+
+/// The inboxes of a range-only, fault-free tick, being filled ([`RangeInboxes::fill`]).
+struct RangeInboxes<'a> {
+    deliveries: &'a mut Vec<Delivery>,
+    heard: &'a mut [u32],
+    offsets: &'a mut [u32],
+    chunks: &'a mut Vec<RangeChunk>,
+}
+
+impl RangeInboxes<'_> {
+    /// Receiver i's inbox: the senders j of its list (ascending) with `keep(i, j)` that
+    /// broadcast on `Range` (`slot`), each a distinct robot heard (no stamps), and the
+    /// range senders it missed counted as dropped. `parallel`: chunks of consecutive
+    /// receivers on rayon's threads, each into a buffer of its own, joined in receiver order
+    /// (the same inboxes).
+    #[allow(clippy::too_many_arguments)]
+    fn fill(
+        self,
+        slot: &[[u32; Channel::COUNT]],
+        alive: &[bool],
+        range_senders: u64,
+        lists: &NeighbourLists,
+        keep: impl Fn(usize, u32) -> bool + Sync,
+        parallel: bool,
+        t: &mut Traffic,
+    ) {
+        let n = alive.len();
+        let c = Channel::Range.index();
+        // one receiver's deliveries into `out`: (heard, dropped)
+        let receive = |i: usize, out: &mut Vec<Delivery>| -> (u32, u64) {
+            if !alive[i] {
+                return (0, 0);
+            }
+            let mut reached = 0u32;
+            for &j in lists.of(i) {
+                let idx = slot[j as usize][c];
+                if idx != NO_MSG && keep(i, j) {
+                    reached += 1;
+                    out.push(Delivery {
+                        from: RobotId(j),
+                        channel: Channel::Range,
+                        index: idx,
+                    });
+                }
+            }
+            let own = u64::from(slot[i][c] != NO_MSG);
+            (reached, range_senders - own - u64::from(reached))
+        };
+        if !parallel {
+            for i in 0..n {
+                let (heard, dropped) = receive(i, self.deliveries);
+                self.heard[i] = heard;
+                self.offsets[i + 1] = self.deliveries.len() as u32;
+                t.dropped_range += dropped;
+            }
+            return;
+        }
+        use rayon::prelude::*;
+        let chunk = n.div_ceil(4 * rayon::current_num_threads()).max(256);
+        self.chunks
+            .resize_with(n.div_ceil(chunk), RangeChunk::default);
+        self.chunks.par_iter_mut().enumerate().for_each(|(k, buf)| {
+            buf.deliveries.clear();
+            buf.counts.clear();
+            buf.dropped = 0;
+            for i in k * chunk..((k + 1) * chunk).min(n) {
+                let (heard, dropped) = receive(i, &mut buf.deliveries);
+                buf.counts.push(heard);
+                buf.dropped += dropped;
+            }
+        });
+        for (k, buf) in self.chunks.iter().enumerate() {
+            self.deliveries.extend_from_slice(&buf.deliveries);
+            for (o, &count) in buf.counts.iter().enumerate() {
+                let i = k * chunk + o;
+                self.heard[i] = count;
+                self.offsets[i + 1] = self.offsets[i] + count;
+            }
+            t.dropped_range += buf.dropped;
+        }
+    }
 }

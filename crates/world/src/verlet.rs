@@ -11,6 +11,12 @@
 //! - the test of a candidate is the grid's own (‖q − p‖² as dx² + dy² + dz² ≤ R², symmetric
 //!   in p and q), and filtering an ascending list leaves it ascending.
 //!
+//! A range-only, fault-free tick (the usual radial one) does not build the filtered lists: the
+//! medium takes the candidates ([`Verlet::prepare`], [`Verlet::candidates`]) and tests each
+//! candidate's distance ([`within`]) while it fills the inboxes, one pass instead of two
+//! (session 12: −2.4 % instructions at 100 robots, `tests/medium.rs` checks the inboxes
+//! against brute force).
+//!
 //! What it saves: at 10,000 robots the grid's rebuild, its half-stencil search and the
 //! transpose that orders the lists were half of routing (docs/benchmarks.md, session 11); the
 //! filter is one pass over each robot's candidates ((1 + skin)² ≈ 1.6 times its neighbours in
@@ -68,6 +74,31 @@ impl Verlet {
         parallel: bool,
         out: &mut NeighbourLists,
     ) {
+        if !self.prepare(positions, alive, radius, three_d, parallel) {
+            return self.direct_lists(positions, alive, radius, three_d, parallel, out);
+        }
+        let keep = within(positions, radius);
+        let cand = &self.candidates;
+        if parallel {
+            out.filter_parallel(cand, keep);
+        } else {
+            out.filter(cand, keep);
+        }
+    }
+
+    /// The first half of [`Verlet::lists`]: true when this call's lists are the
+    /// [`Verlet::candidates`] kept by [`within`] (searched again first if they no longer hold
+    /// every pair), false when they come straight from a search at the radius
+    /// ([`Verlet::direct_lists`]). A caller may then filter the candidates itself (the
+    /// medium does, while it fills the inboxes).
+    pub(crate) fn prepare(
+        &mut self,
+        positions: &[Vec3],
+        alive: &[bool],
+        radius: f64,
+        three_d: bool,
+        parallel: bool,
+    ) -> bool {
         self.calls += 1;
         let mut direct = self.calls < self.direct_until;
         if !direct && !self.still_valid(positions, alive, radius, three_d) {
@@ -84,22 +115,26 @@ impl Verlet {
         } else if !direct && self.calls - self.searched_at >= BACKOFF.0 {
             self.backoff = 0;
         }
-        if direct {
-            let grid = &mut self.grid;
-            return grid_lists(grid, positions, alive, radius, three_d, parallel, out);
-        }
-        let r2 = radius * radius;
-        let keep = |i: usize, j: u32| {
-            let (p, q) = (positions[i], positions[j as usize]);
-            let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
-            dx * dx + dy * dy + dz * dz <= r2
-        };
-        let cand = &self.candidates;
-        if parallel {
-            out.filter_parallel(cand, keep);
-        } else {
-            out.filter(cand, keep);
-        }
+        !direct
+    }
+
+    /// The candidate lists of the last search (see [`Verlet::prepare`]).
+    pub(crate) fn candidates(&self) -> &NeighbourLists {
+        &self.candidates
+    }
+
+    /// The lists within `radius` straight from the grid's search (no candidates).
+    pub(crate) fn direct_lists(
+        &mut self,
+        positions: &[Vec3],
+        alive: &[bool],
+        radius: f64,
+        three_d: bool,
+        parallel: bool,
+        out: &mut NeighbourLists,
+    ) {
+        let grid = &mut self.grid;
+        grid_lists(grid, positions, alive, radius, three_d, parallel, out);
     }
 
     /// Whether the candidates still hold every pair within `radius` (see the module docs).
@@ -143,6 +178,18 @@ impl Verlet {
         self.valid = wide.is_finite() && wide > radius;
         self.searched_at = self.calls;
         self.searches += 1;
+    }
+}
+
+/// Whether candidate j is in robot i's list within `radius`: the grid's own test
+/// (‖q − p‖² as dx² + dy² + dz² ≤ R², symmetric in p and q).
+#[inline]
+pub(crate) fn within(positions: &[Vec3], radius: f64) -> impl Fn(usize, u32) -> bool + Sync + '_ {
+    let r2 = radius * radius;
+    move |i: usize, j: u32| {
+        let (p, q) = (positions[i], positions[j as usize]);
+        let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+        dx * dx + dy * dy + dz * dz <= r2
     }
 }
 

@@ -130,3 +130,68 @@ fn a_full_queue_drops_what_would_wait_behind_it() {
     assert_eq!(m.last.delayed, 1);
     assert_eq!(m.last.dropped_overflow, 0);
 }
+
+/// A range-only swarm of 300 robots (range lists from candidate lists, so the inboxes filter
+/// the candidates by distance as they fill) that drifts, jumps, falls silent and dies: every
+/// tick each inbox is the brute-force set of alive senders within R (the grid's test, dx² +
+/// dy² + dz² ≤ R²) in sender order, with the heard and dropped counts, one thread and on
+/// rayon's threads.
+#[test]
+fn range_inboxes_of_a_drifting_swarm_equal_brute_force() {
+    use rand::{Rng, SeedableRng};
+    use swarmseg_world::parallel::Parallel;
+    for parallel in [Parallel::Off, Parallel::On] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let n = 300;
+        let mut pos: Vec<Vec3> = (0..n)
+            .map(|_| {
+                Vec3::new(
+                    rng.random_range(0.0..30.0),
+                    rng.random_range(0.0..30.0),
+                    0.0,
+                )
+            })
+            .collect();
+        let mut alive = vec![true; n];
+        let mut m = medium(n, Faults::default());
+        m.parallel = parallel;
+        for tick in 0..120u64 {
+            for p in &mut pos {
+                p.x += rng.random_range(-0.03..0.03);
+                p.y += rng.random_range(-0.03..0.03);
+            }
+            if tick % 25 == 7 {
+                pos[rng.random_range(0..n)] = Vec3::new(rng.random_range(0.0..30.0), 15.0, 0.0);
+            }
+            if tick % 40 == 20 {
+                alive[rng.random_range(0..n)] = false;
+            }
+            let from: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.9)).collect();
+            let mut a = broadcasts(n, &[Channel::Range], &from);
+            m.route(tick, &pos, &alive, &mut a);
+            let (mut dropped, mut delivered) = (0u64, 0u64);
+            let senders = from.iter().filter(|&&j| alive[j]).count() as u64;
+            for i in 0..n {
+                let mut want = Vec::new();
+                if alive[i] {
+                    for &j in &from {
+                        let (p, q) = (pos[i], pos[j]);
+                        let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                        if j != i && alive[j] && dx * dx + dy * dy + dz * dz <= R * R {
+                            want.push((Channel::Range, j as u32, 100 * j as u32));
+                        }
+                    }
+                    let own = u64::from(from.contains(&i));
+                    dropped += senders - own - want.len() as u64;
+                }
+                assert_eq!(inbox(&m, i), want, "{parallel:?}, tick {tick}, robot {i}");
+                assert_eq!(m.heard()[i] as usize, want.len());
+                delivered += want.len() as u64;
+            }
+            assert_eq!(
+                (m.last.delivered, m.last.dropped_range),
+                (delivered, dropped)
+            );
+        }
+    }
+}
