@@ -404,7 +404,137 @@ impl Grid {
     fn pairs_of(&self, radius: f64, buckets: std::ops::Range<usize>, pairs: &mut Vec<(u32, u32)>) {
         match self.dense {
             Some(g) if !self.three_d => self.dense_2d_pairs(g, radius, buckets, pairs),
+            None if !self.three_d => self.hashed_2d_pairs(radius, buckets, pairs),
             _ => self.stencil_pairs(radius, buckets, pairs),
+        }
+    }
+
+    /// The pairs within `radius` of a hashed 2D grid, each once: [`Grid::stencil_pairs`]'s
+    /// half stencil as two contiguous runs where the torus does not wrap between the cells —
+    /// the robots after a in its bucket and the whole next bucket (cells x and x + 1 of row
+    /// y), then the three buckets of cells x − 1 … x + 1 of row y + 1 — each robot kept only if
+    /// its cell is one of those asked for (a bucket also holds cells a period away, which
+    /// never match: a period is ≥ 4 cells). Where the row wraps on the torus, the cells one by
+    /// one as `stencil_pairs` does. The same pairs: the transpose orders them anyway. A
+    /// 10,000-robot swarm spread over far more cells than 4N (hashed) spent 16 % of its
+    /// two-thread tick here (session 12).
+    fn hashed_2d_pairs(
+        &self,
+        radius: f64,
+        buckets: std::ops::Range<usize>,
+        pairs: &mut Vec<(u32, u32)>,
+    ) {
+        let r2 = radius * radius;
+        let [bx, _, _] = self.bits;
+        let mx = (1i64 << bx) - 1;
+        let (start, ids, pts, bcells) = (
+            &self.start[..],
+            &self.ids[..],
+            &self.pts[..],
+            &self.bcells[..],
+        );
+        let bucket = |x: i64, y: i64| wrap_cell(x, y, 0, self.bits) as usize;
+        // robots of `run` whose cell is in row y at x0 ..= x0 + span
+        #[inline(always)]
+        #[allow(clippy::too_many_arguments)]
+        fn scan(
+            p: Vec3,
+            i: u32,
+            (x0, y, span): (i64, i64, u64),
+            r2: f64,
+            ids: &[u32],
+            pts: &[Vec3],
+            cells: &[[i64; 3]],
+            pairs: &mut Vec<(u32, u32)>,
+        ) {
+            for ((&j, q), c) in ids.iter().zip(pts).zip(cells) {
+                let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+                if c[1] == y
+                    && (c[0].wrapping_sub(x0) as u64) <= span
+                    && dx * dx + dy * dy + dz * dz <= r2
+                {
+                    pairs.push((i, j));
+                }
+            }
+        }
+        for b in buckets {
+            let (s, e) = (start[b] as usize, start[b + 1] as usize);
+            for a in s..e {
+                let (p, i, c) = (pts[a], ids[a], bcells[a]);
+                let (x, y) = (c[0], c[1]);
+                let xb = x & mx;
+                // row y: the rest of a's cell, then cell x + 1
+                if xb != mx {
+                    let e2 = start[bucket(x + 1, y) + 1] as usize;
+                    let r = a + 1..e2;
+                    scan(
+                        p,
+                        i,
+                        (x, y, 1),
+                        r2,
+                        &ids[r.clone()],
+                        &pts[r.clone()],
+                        &bcells[r],
+                        pairs,
+                    );
+                } else {
+                    let r = a + 1..e;
+                    scan(
+                        p,
+                        i,
+                        (x, y, 0),
+                        r2,
+                        &ids[r.clone()],
+                        &pts[r.clone()],
+                        &bcells[r],
+                        pairs,
+                    );
+                    let b2 = bucket(x + 1, y);
+                    let r = start[b2] as usize..start[b2 + 1] as usize;
+                    scan(
+                        p,
+                        i,
+                        (x + 1, y, 0),
+                        r2,
+                        &ids[r.clone()],
+                        &pts[r.clone()],
+                        &bcells[r],
+                        pairs,
+                    );
+                }
+                // row y + 1: cells x − 1 ..= x + 1
+                if xb != 0 && xb != mx {
+                    let (b1, b3) = (bucket(x - 1, y + 1), bucket(x + 1, y + 1));
+                    let r = start[b1] as usize..start[b3 + 1] as usize;
+                    let row = (x - 1, y + 1, 2);
+                    scan(
+                        p,
+                        i,
+                        row,
+                        r2,
+                        &ids[r.clone()],
+                        &pts[r.clone()],
+                        &bcells[r],
+                        pairs,
+                    );
+                } else {
+                    for dx in -1..=1 {
+                        let b2 = bucket(x + dx, y + 1);
+                        let r = start[b2] as usize..start[b2 + 1] as usize;
+                        let cell = (x + dx, y + 1, 0);
+                        scan(
+                            p,
+                            i,
+                            cell,
+                            r2,
+                            &ids[r.clone()],
+                            &pts[r.clone()],
+                            &bcells[r],
+                            pairs,
+                        );
+                    }
+                }
+            }
         }
     }
 
