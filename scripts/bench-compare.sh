@@ -44,6 +44,12 @@ checkout() { # rev -> directory holding that commit (a worktree removed again at
 }
 remember() { [ "$1" = "$ROOT" ] || CREATED+=("$1"); }
 build() { # dir -> path of the bench executable
+  # Both sides' units have the same hash, so cargo keeps one fingerprint for them, whose
+  # dep-info names the sources relative to the package: a side whose files are older than the
+  # other side's last build looks fresh, and cargo hands back the other side's executable
+  # (session 12: 97aa176 against HEAD ran one binary twice). Touching this side's sources
+  # first makes cargo rebuild the workspace's crates for it (not the dependencies).
+  (cd "$1" && git ls-files -z -- '*.rs' '*.toml' | xargs -0 touch)
   (cd "$1" && cargo bench -q -p "$PKG" --bench "$BENCH" --no-run --message-format=json 2>/dev/null) |
     python3 -c '
 import json, sys
