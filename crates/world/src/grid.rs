@@ -427,26 +427,18 @@ impl Grid {
         let r2 = radius * radius;
         let [bx, _, _] = self.bits;
         let mx = (1i64 << bx) - 1;
-        let (start, ids, pts, bcells) = (
-            &self.start[..],
-            &self.ids[..],
-            &self.pts[..],
-            &self.bcells[..],
-        );
+        let start = &self.start[..];
         let bucket = |x: i64, y: i64| wrap_cell(x, y, 0, self.bits) as usize;
-        // robots of `run` whose cell is in row y at x0 ..= x0 + span
+        // the robots at `run` (bucket order) whose cell is in row y at x0 ..= x0 + span
         #[inline(always)]
-        #[allow(clippy::too_many_arguments)]
         fn scan(
-            p: Vec3,
-            i: u32,
+            (p, i, r2): (Vec3, u32, f64),
+            grid: (&[u32], &[Vec3], &[[i64; 3]]),
+            run: std::ops::Range<usize>,
             (x0, y, span): (i64, i64, u64),
-            r2: f64,
-            ids: &[u32],
-            pts: &[Vec3],
-            cells: &[[i64; 3]],
             pairs: &mut Vec<(u32, u32)>,
         ) {
+            let (ids, pts, cells) = (&grid.0[run.clone()], &grid.1[run.clone()], &grid.2[run]);
             for ((&j, q), c) in ids.iter().zip(pts).zip(cells) {
                 let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
                 if c[1] == y
@@ -457,81 +449,29 @@ impl Grid {
                 }
             }
         }
+        let grid = (&self.ids[..], &self.pts[..], &self.bcells[..]);
+        let cells = |b: usize| start[b] as usize..start[b + 1] as usize;
         for b in buckets {
-            let (s, e) = (start[b] as usize, start[b + 1] as usize);
-            for a in s..e {
-                let (p, i, c) = (pts[a], ids[a], bcells[a]);
-                let (x, y) = (c[0], c[1]);
+            for a in cells(b) {
+                let me = (self.pts[a], self.ids[a], r2);
+                let [x, y, _] = self.bcells[a];
                 let xb = x & mx;
                 // row y: the rest of a's cell, then cell x + 1
                 if xb != mx {
-                    let e2 = start[bucket(x + 1, y) + 1] as usize;
-                    let r = a + 1..e2;
-                    scan(
-                        p,
-                        i,
-                        (x, y, 1),
-                        r2,
-                        &ids[r.clone()],
-                        &pts[r.clone()],
-                        &bcells[r],
-                        pairs,
-                    );
+                    let run = a + 1..cells(bucket(x + 1, y)).end;
+                    scan(me, grid, run, (x, y, 1), pairs);
                 } else {
-                    let r = a + 1..e;
-                    scan(
-                        p,
-                        i,
-                        (x, y, 0),
-                        r2,
-                        &ids[r.clone()],
-                        &pts[r.clone()],
-                        &bcells[r],
-                        pairs,
-                    );
-                    let b2 = bucket(x + 1, y);
-                    let r = start[b2] as usize..start[b2 + 1] as usize;
-                    scan(
-                        p,
-                        i,
-                        (x + 1, y, 0),
-                        r2,
-                        &ids[r.clone()],
-                        &pts[r.clone()],
-                        &bcells[r],
-                        pairs,
-                    );
+                    scan(me, grid, a + 1..cells(b).end, (x, y, 0), pairs);
+                    scan(me, grid, cells(bucket(x + 1, y)), (x + 1, y, 0), pairs);
                 }
                 // row y + 1: cells x − 1 ..= x + 1
                 if xb != 0 && xb != mx {
-                    let (b1, b3) = (bucket(x - 1, y + 1), bucket(x + 1, y + 1));
-                    let r = start[b1] as usize..start[b3 + 1] as usize;
-                    let row = (x - 1, y + 1, 2);
-                    scan(
-                        p,
-                        i,
-                        row,
-                        r2,
-                        &ids[r.clone()],
-                        &pts[r.clone()],
-                        &bcells[r],
-                        pairs,
-                    );
+                    let run = cells(bucket(x - 1, y + 1)).start..cells(bucket(x + 1, y + 1)).end;
+                    scan(me, grid, run, (x - 1, y + 1, 2), pairs);
                 } else {
                     for dx in -1..=1 {
-                        let b2 = bucket(x + dx, y + 1);
-                        let r = start[b2] as usize..start[b2 + 1] as usize;
-                        let cell = (x + dx, y + 1, 0);
-                        scan(
-                            p,
-                            i,
-                            cell,
-                            r2,
-                            &ids[r.clone()],
-                            &pts[r.clone()],
-                            &bcells[r],
-                            pairs,
-                        );
+                        let run = cells(bucket(x + dx, y + 1));
+                        scan(me, grid, run, (x + dx, y + 1, 0), pairs);
                     }
                 }
             }
