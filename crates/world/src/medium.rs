@@ -259,11 +259,9 @@ impl<M: Clone> Medium<M> {
             if n <= ALL_PAIRS_UP_TO {
                 lists.all_pairs(positions, alive, r);
             } else if range_only {
-                from_candidates = self.verlet.prepare(positions, alive, r, three_d, ahead);
-                if !from_candidates {
-                    self.verlet
-                        .direct_lists(positions, alive, r, three_d, ahead, &mut lists);
-                }
+                from_candidates = self
+                    .verlet
+                    .lists_or_candidates(positions, alive, r, three_d, ahead, &mut lists);
             } else {
                 self.verlet
                     .lists(positions, alive, r, three_d, ahead, &mut lists);

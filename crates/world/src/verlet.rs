@@ -12,7 +12,7 @@
 //!   in p and q), and filtering an ascending list leaves it ascending.
 //!
 //! A range-only, fault-free tick (the usual radial one) does not build the filtered lists: the
-//! medium takes the candidates ([`Verlet::prepare`], [`Verlet::candidates`]) and tests each
+//! medium takes the candidates ([`Verlet::lists_or_candidates`], [`Verlet::candidates`]) and tests each
 //! candidate's distance ([`within`]) while it fills the inboxes, one pass instead of two
 //! (session 12: −2.4 % instructions at 100 robots, `tests/medium.rs` checks the inboxes
 //! against brute force).
@@ -74,8 +74,8 @@ impl Verlet {
         parallel: bool,
         out: &mut NeighbourLists,
     ) {
-        if !self.prepare(positions, alive, radius, three_d, parallel) {
-            return self.direct_lists(positions, alive, radius, three_d, parallel, out);
+        if !self.lists_or_candidates(positions, alive, radius, three_d, parallel, out) {
+            return;
         }
         let keep = within(positions, radius);
         let cand = &self.candidates;
@@ -86,18 +86,19 @@ impl Verlet {
         }
     }
 
-    /// The first half of [`Verlet::lists`]: true when this call's lists are the
+    /// The first half of [`Verlet::lists`]: false when this call's lists come straight from a
+    /// search at the radius (then they are in `out`), true when they are the
     /// [`Verlet::candidates`] kept by [`within`] (searched again first if they no longer hold
-    /// every pair), false when they come straight from a search at the radius
-    /// ([`Verlet::direct_lists`]). A caller may then filter the candidates itself (the
+    /// every pair; `out` untouched). A caller may then filter the candidates itself (the
     /// medium does, while it fills the inboxes).
-    pub(crate) fn prepare(
+    pub(crate) fn lists_or_candidates(
         &mut self,
         positions: &[Vec3],
         alive: &[bool],
         radius: f64,
         three_d: bool,
         parallel: bool,
+        out: &mut NeighbourLists,
     ) -> bool {
         self.calls += 1;
         let mut direct = self.calls < self.direct_until;
@@ -115,26 +116,16 @@ impl Verlet {
         } else if !direct && self.calls - self.searched_at >= BACKOFF.0 {
             self.backoff = 0;
         }
+        if direct {
+            let grid = &mut self.grid;
+            grid_lists(grid, positions, alive, radius, three_d, parallel, out);
+        }
         !direct
     }
 
-    /// The candidate lists of the last search (see [`Verlet::prepare`]).
+    /// The candidate lists of the last search (see [`Verlet::lists_or_candidates`]).
     pub(crate) fn candidates(&self) -> &NeighbourLists {
         &self.candidates
-    }
-
-    /// The lists within `radius` straight from the grid's search (no candidates).
-    pub(crate) fn direct_lists(
-        &mut self,
-        positions: &[Vec3],
-        alive: &[bool],
-        radius: f64,
-        three_d: bool,
-        parallel: bool,
-        out: &mut NeighbourLists,
-    ) {
-        let grid = &mut self.grid;
-        grid_lists(grid, positions, alive, radius, three_d, parallel, out);
     }
 
     /// Whether the candidates still hold every pair within `radius` (see the module docs).
