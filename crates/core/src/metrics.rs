@@ -65,6 +65,9 @@ pub struct Scratch {
     order: Vec<(f64, u16)>,
     fenwick: Vec<u64>,
     angles: Vec<f64>,
+    /// [`uniformity_error`]'s start of each group in `angles`, and its cursors.
+    group_start: Vec<u32>,
+    group_cursor: Vec<u32>,
     /// Robots per group, when there are too many groups for the stack's array.
     sizes: Vec<u64>,
 }
@@ -211,17 +214,38 @@ pub fn uniformity_error(
     n_groups: usize,
     scratch: &mut Scratch,
 ) -> f64 {
+    // each group's polar angles, robots in id order, by one counting pass over the swarm
+    // (not one pass per group: a swarm of 10,000 robots in 1,000 groups spent a third of a
+    // recorded tick there, session 13)
+    let (start, cursor) = (&mut scratch.group_start, &mut scratch.group_cursor);
+    start.clear();
+    start.resize(n_groups + 1, 0);
+    let counted = |i: usize| alive[i] && (groups[i] as usize) < n_groups;
+    for i in 0..positions.len() {
+        if counted(i) {
+            start[groups[i] as usize + 1] += 1;
+        }
+    }
+    for g in 0..n_groups {
+        start[g + 1] += start[g];
+    }
+    let all = &mut scratch.angles;
+    all.clear();
+    all.resize(start[n_groups] as usize, 0.0);
+    cursor.clear();
+    cursor.extend_from_slice(&start[..n_groups]);
+    for i in 0..positions.len() {
+        if counted(i) {
+            let d = positions[i] - centre;
+            let c = &mut cursor[groups[i] as usize];
+            all[*c as usize] = d.y.atan2(d.x);
+            *c += 1;
+        }
+    }
     let mut weighted = 0.0;
     let mut weight = 0usize;
     for g in 0..n_groups {
-        let angles = &mut scratch.angles;
-        angles.clear();
-        for i in 0..positions.len() {
-            if alive[i] && groups[i] as usize == g {
-                let d = positions[i] - centre;
-                angles.push(d.y.atan2(d.x));
-            }
-        }
+        let angles = &mut all[start[g] as usize..start[g + 1] as usize];
         let n = angles.len();
         if n < 2 {
             continue;
@@ -523,5 +547,51 @@ mod tests {
         assert_eq!(percentile(&mut v, 0.99), 5.0);
         assert_eq!(percentile(&mut v, 0.0), 1.0);
         assert_eq!(percentile(&mut [], 0.5), 0.0);
+    }
+
+    /// The uniformity error from one counting pass equals, bit for bit, a pass over the swarm
+    /// per group (its former form): dead robots, groups past `n_groups`, empty and
+    /// one-robot groups, many groups.
+    #[test]
+    fn uniformity_error_equals_a_pass_per_group() {
+        use rand::{Rng, SeedableRng};
+        fn per_group(p: &[Vec3], g: &[u16], alive: &[bool], c: &Vec3, groups: usize) -> f64 {
+            let (mut weighted, mut weight) = (0.0, 0usize);
+            for h in 0..groups {
+                let mut a: Vec<f64> = (0..p.len())
+                    .filter(|&i| alive[i] && g[i] as usize == h)
+                    .map(|i| (p[i] - c).y.atan2((p[i] - c).x))
+                    .collect();
+                let n = a.len();
+                if n < 2 {
+                    continue;
+                }
+                a.sort_unstable_by(f64::total_cmp);
+                let ideal = TAU / n as f64;
+                let mut sum = 0.0;
+                for k in 0..n {
+                    let gap = if k + 1 < n { a[k + 1] - a[k] } else { a[0] + TAU - a[k] };
+                    sum += (gap - ideal).abs();
+                }
+                weighted += sum / (2.0 * (TAU - ideal)) * n as f64;
+                weight += n;
+            }
+            if weight == 0 { 0.0 } else { weighted / weight as f64 }
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        let mut s = Scratch::default();
+        for round in 0..200 {
+            let n = rng.random_range(0..600);
+            let groups = [1, 3, 40, 300][round % 4];
+            let g: Vec<u16> = (0..n).map(|_| rng.random_range(0..groups as u16 + 2)).collect();
+            let p: Vec<Vec3> = (0..n)
+                .map(|_| Vec3::new(rng.random_range(-9.0..9.0), rng.random_range(-9.0..9.0), 0.0))
+                .collect();
+            let alive: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
+            let c = Vec3::new(0.3, -0.1, 0.0);
+            let want = per_group(&p, &g, &alive, &c, groups);
+            let got = uniformity_error(&p, &g, &alive, &c, groups, &mut s);
+            assert_eq!(got.to_bits(), want.to_bits(), "round {round}");
+        }
     }
 }

@@ -197,6 +197,8 @@ pub struct Engine<M> {
     round_actions: Vec<Action<M>>,
     round_clock: u64,
     scratch: Scratch,
+    /// Pairs of [`Engine::min_distance`]'s search (kept: a recorded tick allocates nothing).
+    pair_scratch: Vec<(u32, u32)>,
     progress: Progress,
     last_metrics: Option<TickMetrics>,
     fault_cursor: usize,
@@ -289,6 +291,7 @@ impl<M: Clone + Send + Sync> Engine<M> {
             },
             round_clock: 0,
             scratch: Scratch::default(),
+            pair_scratch: Vec::new(),
             parallel: crate::parallel::Parallel::Off,
             progress: Progress {
                 min_distance: f64::INFINITY,
@@ -963,20 +966,12 @@ impl<M: Clone + Send + Sync> Engine<M> {
     /// Smallest distance between two alive robots: from the grid when some pair is within
     /// R_com, else by brute force.
     fn min_distance(&mut self) -> f64 {
-        let mut best = f64::INFINITY;
-        let mut cand = Vec::new();
         self.medium.ensure_grid(&self.positions, &self.roster.alive);
-        for i in 0..self.positions.len() {
-            if !self.roster.alive[i] {
-                continue;
-            }
-            self.medium
-                .grid()
-                .within(&self.positions, i, self.scenario.comm_radius, &mut cand);
-            for &j in &cand {
-                best = best.min((self.positions[j as usize] - self.positions[i]).norm());
-            }
-        }
+        let best = self.medium.grid().least_pair_distance(
+            &self.positions,
+            self.scenario.comm_radius,
+            &mut self.pair_scratch,
+        );
         if best.is_finite() {
             best
         } else {

@@ -400,6 +400,24 @@ impl Grid {
         out.transpose(n);
     }
 
+    /// The least distance ‖p_j − p_i‖ between two indexed robots within `radius` (≤ the
+    /// cell) of each other on `positions` (those of the last [`Grid::rebuild`]), or infinity
+    /// when no two are: each pair once, by the half stencil of [`Grid::neighbour_lists`]
+    /// (`pairs` is scratch). The value a scan of every robot's [`Grid::within`] gives: the same
+    /// pairs, and ‖p_j − p_i‖ = ‖p_i − p_j‖ bit for bit.
+    pub fn least_pair_distance(
+        &self,
+        positions: &[Vec3],
+        radius: f64,
+        pairs: &mut Vec<(u32, u32)>,
+    ) -> f64 {
+        pairs.clear();
+        self.pairs_of(radius, 0..self.start.len().saturating_sub(1), pairs);
+        pairs.iter().fold(f64::INFINITY, |best, &(a, b)| {
+            best.min((positions[b as usize] - positions[a as usize]).norm())
+        })
+    }
+
     /// The pairs whose first robot (in the half stencil's sense) lies in `buckets`.
     fn pairs_of(&self, radius: f64, buckets: std::ops::Range<usize>, pairs: &mut Vec<(u32, u32)>) {
         match self.dense {
