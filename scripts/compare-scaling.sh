@@ -6,6 +6,8 @@
 #
 #   ROUNDS=5 scripts/compare-scaling.sh OLD_BIN NEW_BIN 10000 [N …]
 #   ROBOT_STEPS=3000000 (default) robot-steps timed per run; THREADS=2 for the parallel tick;
+#   COLUMN=8: the inverse of the median tick instead of the run's ticks/s (less moved by a
+#   moment of stolen CPU; both builds' `scaling` must print it);
 #   OLD_THREADS / NEW_THREADS for one side each (one binary against itself on 1 and 2 threads:
 #   OLD_THREADS=1 NEW_THREADS=2 scripts/compare-scaling.sh BIN BIN 1000)
 set -euo pipefail
@@ -21,7 +23,7 @@ for n in "$@"; do
       bin=$old; threads=${OLD_THREADS:-${THREADS:-}}
       [ "$which" = new ] && { bin=$new; threads=${NEW_THREADS:-${THREADS:-}}; }
       if [ -n "$threads" ]; then out=$(THREADS=$threads "$bin" "$n"); else out=$(env -u THREADS "$bin" "$n"); fi
-      runs[$which]+="$(echo "$out" | tail -1 | awk '{print $3}') "
+      runs[$which]+="$(echo "$out" | tail -1 | awk -v c="${COLUMN:-3}" '{print $c}') "
     done
   done
   declare -A median=()

@@ -48,8 +48,8 @@ fn main() {
     )
     .expect("radial-s2.toml");
     println!(
-        "{:>8} {:>7} {:>10} {:>13} {:>8} {:>12} {:>16}",
-        "N", "ticks", "ticks/s", "robot-steps/s", "k", "ns/robot-st", "ns/(r-st·(1+k))"
+        "{:>8} {:>7} {:>10} {:>13} {:>8} {:>12} {:>16} {:>10}",
+        "N", "ticks", "ticks/s", "robot-steps/s", "k", "ns/robot-st", "ns/(r-st·(1+k))", "1/median"
     );
     for n in ns {
         let groups = (n / 10).max(1) as usize;
@@ -70,20 +70,26 @@ fn main() {
         }
         let ticks = (robot_steps / n).max(5);
         let (mut sent, mut delivered) = (0u64, 0u64);
+        let mut each = Vec::with_capacity(ticks as usize);
         let t = Instant::now();
         for _ in 0..ticks {
+            let a = Instant::now();
             let m = sim.step(None).expect("step");
+            each.push(a.elapsed().as_secs_f64());
             sent += m.traffic.sent;
             delivered += m.traffic.delivered;
         }
         let s = t.elapsed().as_secs_f64();
+        each.sort_by(f64::total_cmp);
+        let p50 = each[each.len() / 2];
         let k = delivered as f64 / sent.max(1) as f64;
         let per = s / (ticks * n) as f64 * 1e9;
         println!(
-            "{n:>8} {ticks:>7} {:>10.1} {:>13.3e} {k:>8.2} {per:>12.1} {:>16.2}",
+            "{n:>8} {ticks:>7} {:>10.1} {:>13.3e} {k:>8.2} {per:>12.1} {:>16.2} {:>10.1}",
             ticks as f64 / s,
             (ticks * n) as f64 / s,
-            per / (1.0 + k)
+            per / (1.0 + k),
+            1.0 / p50
         );
     }
 }

@@ -808,6 +808,7 @@ impl<M: Clone + Send + Sync> Engine<M> {
                 &self.groups,
                 &self.roster.visible,
                 &self.actions,
+                self.parallel.applies(self.states.len()),
             )?;
             // the Santos et al. hull overlap of cluster segregation along curves
             let hull_radius = match self.measure {

@@ -22,6 +22,10 @@ use std::path::{Path, PathBuf};
 use swarmseg_control::Action;
 use swarmseg_core::dynamics::BodyState;
 
+/// Robots per chunk of a tick's CSV trajectory rows ([`Recorder::trajectory_rows`]): ~100 KB
+/// of text, one write each.
+const ROW_CHUNK: usize = 1024;
+
 /// The fixed leading columns of `trajectory.csv`.
 pub const TRAJECTORY_HEADER: &str = "tick,time,robot,group,x,y,z,vx,vy,vz";
 /// The columns of `metrics.csv`.
@@ -90,6 +94,9 @@ enum Tables {
         trajectory: BufWriter<File>,
         metrics: BufWriter<File>,
         line: String,
+        /// A tick's trajectory rows in chunks of [`ROW_CHUNK`] robots (formatted on the
+        /// threads in a parallel tick), kept from tick to tick.
+        chunks: Vec<String>,
     },
     /// Boxed: a writer is large, and there is one recorder per run.
     Parquet {
@@ -165,6 +172,7 @@ impl Recorder {
                     trajectory,
                     metrics,
                     line: String::new(),
+                    chunks: Vec::new(),
                 }
             }
             RecordFormat::Parquet => {
@@ -200,7 +208,11 @@ impl Recorder {
         &self.dir
     }
 
-    pub fn trajectory_rows<M>(
+    /// The trajectory rows of tick `tick`, one per visible robot in id order. `parallel`:
+    /// the CSV rows formatted in chunks of robots on rayon's threads (the same bytes; a
+    /// recorded tick of 10,000 robots spent more time formatting floats than stepping).
+    #[allow(clippy::too_many_arguments)]
+    pub fn trajectory_rows<M: Sync>(
         &mut self,
         tick: u64,
         time: f64,
@@ -208,30 +220,57 @@ impl Recorder {
         groups: &[u16],
         visible: &[bool],
         actions: &[Action<M>],
+        parallel: bool,
     ) -> Result<(), WorldError> {
         let path = &self.trajectory_path;
+        let columns = self.columns;
         match &mut self.tables {
             Tables::Csv {
-                trajectory, line, ..
+                trajectory,
+                line,
+                chunks,
+                ..
             } => {
-                for (i, s) in states.iter().enumerate() {
-                    if !visible[i] {
-                        continue;
+                // "tick,time," is the same on every row of the tick
+                line.clear();
+                let _ = write!(line, "{tick},{time},");
+                let prefix = line.as_str();
+                let rows = |robots: std::ops::Range<usize>, out: &mut String| {
+                    out.clear();
+                    for i in robots {
+                        if !visible[i] {
+                            continue;
+                        }
+                        let (p, v) = (states[i].position, states[i].velocity);
+                        out.push_str(prefix);
+                        let _ = write!(
+                            out,
+                            "{i},{},{},{},{},{},{},{}",
+                            groups[i], p.x, p.y, p.z, v.x, v.y, v.z
+                        );
+                        for c in &actions[i].columns[..columns] {
+                            let _ = write!(out, ",{c}");
+                        }
+                        out.push('\n');
                     }
-                    let l = &mut *line;
-                    l.clear();
-                    let (p, v) = (s.position, s.velocity);
-                    let _ = write!(
-                        l,
-                        "{tick},{time},{i},{},{},{},{},{},{},{}",
-                        groups[i], p.x, p.y, p.z, v.x, v.y, v.z
-                    );
-                    for c in &actions[i].columns[..self.columns] {
-                        let _ = write!(l, ",{c}");
+                };
+                let n = states.len();
+                chunks.resize_with(n.div_ceil(ROW_CHUNK), String::new);
+                let range = |k: usize| k * ROW_CHUNK..((k + 1) * ROW_CHUNK).min(n);
+                if parallel && chunks.len() > 1 {
+                    use rayon::prelude::*;
+                    chunks
+                        .par_iter_mut()
+                        .enumerate()
+                        .for_each(|(k, out)| rows(range(k), out));
+                } else {
+                    for (k, out) in chunks.iter_mut().enumerate() {
+                        rows(range(k), out);
                     }
-                    l.push('\n');
+                }
+                for out in chunks.iter() {
                     trajectory
-                        .write_all(l.as_bytes())
+                        .write_all(out.as_bytes())
                         .map_err(write_err(path))?;
                 }
             }
