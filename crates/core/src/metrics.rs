@@ -570,22 +570,38 @@ mod tests {
                 let ideal = TAU / n as f64;
                 let mut sum = 0.0;
                 for k in 0..n {
-                    let gap = if k + 1 < n { a[k + 1] - a[k] } else { a[0] + TAU - a[k] };
+                    let gap = if k + 1 < n {
+                        a[k + 1] - a[k]
+                    } else {
+                        a[0] + TAU - a[k]
+                    };
                     sum += (gap - ideal).abs();
                 }
                 weighted += sum / (2.0 * (TAU - ideal)) * n as f64;
                 weight += n;
             }
-            if weight == 0 { 0.0 } else { weighted / weight as f64 }
+            if weight == 0 {
+                0.0
+            } else {
+                weighted / weight as f64
+            }
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
         let mut s = Scratch::default();
         for round in 0..200 {
             let n = rng.random_range(0..600);
             let groups = [1, 3, 40, 300][round % 4];
-            let g: Vec<u16> = (0..n).map(|_| rng.random_range(0..groups as u16 + 2)).collect();
+            let g: Vec<u16> = (0..n)
+                .map(|_| rng.random_range(0..groups as u16 + 2))
+                .collect();
             let p: Vec<Vec3> = (0..n)
-                .map(|_| Vec3::new(rng.random_range(-9.0..9.0), rng.random_range(-9.0..9.0), 0.0))
+                .map(|_| {
+                    Vec3::new(
+                        rng.random_range(-9.0..9.0),
+                        rng.random_range(-9.0..9.0),
+                        0.0,
+                    )
+                })
                 .collect();
             let alive: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
             let c = Vec3::new(0.3, -0.1, 0.0);

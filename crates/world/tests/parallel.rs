@@ -80,3 +80,48 @@ fn bodies_of_5000_robots_integrate_bit_identically_in_parallel() {
         same_bits(&f, 12);
     }
 }
+
+/// A recorded run writes the same bytes in parallel, where a tick's CSV rows are formatted
+/// in chunks on the threads: 2,400 robots (three chunks), every tick recorded, a robot of the
+/// middle chunk without rows until it joins.
+#[test]
+fn recorded_files_are_the_same_bytes_in_parallel() {
+    use swarmseg_world::recorder::{Recorder, claim_run_dir};
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/radial-s2.toml");
+    let text = std::fs::read_to_string(&path).unwrap()
+        + "\n[[faults.robot]]\ntick = 20\nrobot = 1500\nkind = \"join\"\n";
+    let mut f = ScenarioFile::parse(&text, &path).unwrap();
+    f.groups.sizes = vec![300; 8];
+    f.steps = 40;
+    f.record.every = 1;
+    let files = |p: Parallel| -> Vec<String> {
+        let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("parallel-rows-{p:?}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        claim_run_dir(&dir, false).unwrap();
+        let sc = f.validate().unwrap();
+        let mut rec = Recorder::for_scenario(&dir, &sc).unwrap();
+        let mut sim = AnySim::new(sc);
+        sim.set_parallel(p);
+        while !sim.is_done() {
+            sim.step(Some(&mut rec)).unwrap();
+        }
+        rec.finish(&sim.summary("sim", 0.0, false)).unwrap();
+        let read = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap();
+        let out = vec![read("trajectory.csv"), read("metrics.csv")];
+        std::fs::remove_dir_all(&dir).unwrap();
+        out
+    };
+    let (serial, parallel) = (files(Parallel::Off), files(Parallel::On));
+    let rows = serial[0].lines().count();
+    assert_eq!(
+        rows,
+        1 + 40 * 2400 - 20,
+        "one row per visible robot and tick"
+    );
+    assert!(
+        serial == parallel,
+        "trajectory.csv or metrics.csv differ in parallel"
+    );
+}
