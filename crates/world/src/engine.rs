@@ -197,8 +197,6 @@ pub struct Engine<M> {
     round_actions: Vec<Action<M>>,
     round_clock: u64,
     scratch: Scratch,
-    /// Pairs of [`Engine::min_distance`]'s search (kept: a recorded tick allocates nothing).
-    pair_scratch: Vec<(u32, u32)>,
     progress: Progress,
     last_metrics: Option<TickMetrics>,
     fault_cursor: usize,
@@ -291,7 +289,6 @@ impl<M: Clone + Send + Sync> Engine<M> {
             },
             round_clock: 0,
             scratch: Scratch::default(),
-            pair_scratch: Vec::new(),
             parallel: crate::parallel::Parallel::Off,
             progress: Progress {
                 min_distance: f64::INFINITY,
@@ -964,15 +961,12 @@ impl<M: Clone + Send + Sync> Engine<M> {
         }
     }
 
-    /// Smallest distance between two alive robots: from the grid when some pair is within
-    /// R_com, else by brute force.
+    /// Smallest distance between two alive robots: from the medium's range lists (or its
+    /// grid) when some pair is within R_com, else by brute force.
     fn min_distance(&mut self) -> f64 {
-        self.medium.ensure_grid(&self.positions, &self.roster.alive);
-        let best = self.medium.grid().least_pair_distance(
-            &self.positions,
-            self.scenario.comm_radius,
-            &mut self.pair_scratch,
-        );
+        let best = self
+            .medium
+            .least_distance(&self.positions, &self.roster.alive);
         if best.is_finite() {
             best
         } else {

@@ -83,6 +83,9 @@ pub struct Medium<M> {
     /// Whether `grid` indexes the positions of the last routed tick (a small swarm's tick
     /// skips the rebuild: [`Medium::ensure_grid`] does it when someone asks).
     grid_fresh: bool,
+    /// What the last routed tick left of its range lists: the lists themselves, the Verlet
+    /// candidates they are filtered from, or neither ([`Medium::least_distance`]).
+    range_left: RangeLeft,
     messages: Vec<M>,
     deliveries: Vec<Delivery>,
     offsets: Vec<u32>,
@@ -100,6 +103,8 @@ pub struct Medium<M> {
     in_flight: HashMap<u64, u32>,
     link_bad: HashMap<u64, bool>,
     segment: Vec<(u8, u32, u64, u32)>,
+    /// Pairs of [`Medium::least_distance`]'s grid search.
+    pair_scratch: Vec<(u32, u32)>,
     /// Scratch of the parallel receiver loop, one per chunk of receivers.
     range_chunks: Vec<RangeChunk>,
     /// Whether the range queries run in parallel ([`crate::parallel`]).
@@ -127,6 +132,7 @@ impl<M: Clone> Medium<M> {
             groups,
             grid: Grid::default(),
             grid_fresh: false,
+            range_left: RangeLeft::Neither,
             messages: Vec::new(),
             deliveries: Vec::new(),
             offsets: vec![0; n + 1],
@@ -142,6 +148,7 @@ impl<M: Clone> Medium<M> {
             in_flight: HashMap::new(),
             link_bad: HashMap::new(),
             segment: Vec::new(),
+            pair_scratch: Vec::new(),
             range_chunks: Vec::new(),
             parallel: crate::parallel::Parallel::Off,
             last: Traffic::default(),
@@ -177,6 +184,38 @@ impl<M: Clone> Medium<M> {
             self.grid
                 .rebuild(positions, alive, self.comm_radius, self.three_d);
             self.grid_fresh = true;
+        }
+    }
+
+    /// The least distance between two alive robots within R_com of each other on the last
+    /// routed tick's `positions` and `alive` (the slices [`Medium::route`] was given), or
+    /// infinity when no two are: from that tick's range lists (or the candidates they were
+    /// filtered from) when it made them, else from the grid. The same value every way: the
+    /// same pairs, and ‖p_j − p_i‖ = ‖p_i − p_j‖ bit for bit.
+    pub fn least_distance(&mut self, positions: &[Vec3], alive: &[bool]) -> f64 {
+        let r = self.comm_radius;
+        let least = |lists: &NeighbourLists, keep: &dyn Fn(usize, u32) -> bool| {
+            let mut best = f64::INFINITY;
+            for i in 0..positions.len() {
+                for &j in lists.of(i) {
+                    if j as usize > i && keep(i, j) {
+                        best = best.min((positions[j as usize] - positions[i]).norm());
+                    }
+                }
+            }
+            best
+        };
+        match self.range_left {
+            RangeLeft::Lists => least(&self.lists, &|_, _| true),
+            RangeLeft::Candidates => least(
+                self.verlet.candidates(),
+                &crate::verlet::within(positions, r),
+            ),
+            RangeLeft::Neither => {
+                self.ensure_grid(positions, alive);
+                self.grid
+                    .least_pair_distance(positions, r, &mut self.pair_scratch)
+            }
         }
     }
 
@@ -267,6 +306,11 @@ impl<M: Clone> Medium<M> {
                     .lists(positions, alive, r, three_d, ahead, &mut lists);
             }
         }
+        self.range_left = match (used[Channel::Range.index()], from_candidates) {
+            (false, _) => RangeLeft::Neither,
+            (true, false) => RangeLeft::Lists,
+            (true, true) => RangeLeft::Candidates,
+        };
         self.offsets[0] = 0;
         if range_only {
             // a receiver's inbox is its list filtered by who sent (and, from the candidates,
@@ -479,6 +523,17 @@ impl<M: Clone> Medium<M> {
             }
         }
     }
+}
+
+/// What a routed tick left of its range lists ([`Medium::least_distance`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum RangeLeft {
+    /// The lists within R_com, in `Medium::lists`.
+    Lists,
+    /// The Verlet candidates, a superset to filter by distance.
+    Candidates,
+    /// No range lists (nobody broadcast on `Range`).
+    Neither,
 }
 
 /// One chunk's part of the parallel receiver loop ([`Medium::route`]).

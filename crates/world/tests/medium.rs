@@ -195,3 +195,73 @@ fn range_inboxes_of_a_drifting_swarm_equal_brute_force() {
         }
     }
 }
+
+/// `least_distance` after a route is the brute-force least distance of the alive pairs
+/// within R, whatever the tick left: range-only ticks (the candidates), ticks with another
+/// channel too (the lists), ticks without range broadcasts (the grid), a small swarm (all
+/// pairs), serially and on the threads; and infinity with no pair in range.
+#[test]
+fn least_distance_equals_brute_force_whatever_the_tick_left() {
+    use rand::{Rng, SeedableRng};
+    use swarmseg_world::parallel::Parallel;
+    for (n, parallel) in [
+        (300, Parallel::Off),
+        (300, Parallel::On),
+        (40, Parallel::Off),
+    ] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let side = if n > 64 { 30.0 } else { 12.0 };
+        let mut pos: Vec<Vec3> = (0..n)
+            .map(|_| {
+                Vec3::new(
+                    rng.random_range(0.0..side),
+                    rng.random_range(0.0..side),
+                    0.0,
+                )
+            })
+            .collect();
+        let mut alive = vec![true; n];
+        let mut m = medium(n, Faults::default());
+        m.parallel = parallel;
+        for tick in 0..90u64 {
+            for p in &mut pos {
+                p.x += rng.random_range(-0.03..0.03);
+                p.y += rng.random_range(-0.03..0.03);
+            }
+            if tick % 20 == 5 {
+                alive[rng.random_range(0..n)] = false;
+            }
+            let on: &[Channel] = match tick % 3 {
+                0 => &[Channel::Range],
+                1 => &[Channel::Range, Channel::Global],
+                _ => &[Channel::Global],
+            };
+            let from: Vec<usize> = (0..n).filter(|_| rng.random_bool(0.8)).collect();
+            m.route(tick, &pos, &alive, &mut broadcasts(n, on, &from));
+            let mut want = f64::INFINITY;
+            for i in 0..n {
+                for j in i + 1..n {
+                    let d = pos[j] - pos[i];
+                    if alive[i] && alive[j] && d.x * d.x + d.y * d.y + d.z * d.z <= R * R {
+                        want = want.min(d.norm());
+                    }
+                }
+            }
+            let got = m.least_distance(&pos, &alive);
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "{n} robots, {parallel:?}, tick {tick}"
+            );
+        }
+    }
+    let pos = at(&[0.0, 5.0, 10.0]);
+    let mut m = medium(3, Faults::default());
+    m.route(
+        0,
+        &pos,
+        &[true; 3],
+        &mut broadcasts(3, &[Channel::Range], &[0, 1, 2]),
+    );
+    assert_eq!(m.least_distance(&pos, &[true; 3]), f64::INFINITY);
+}
