@@ -26,6 +26,10 @@ const CLEAR: u8 = 255;
 struct Quantizer {
     palette: Vec<(u8, u8, u8)>,
     cache: HashMap<(u8, u8, u8), u8>,
+    /// The last colour asked for and its index: a frame is mostly runs of one colour (the
+    /// background), and hashing every pixel of 200 frames was 60 % of a 100-robot `sim`
+    /// (session 13).
+    last: ((u8, u8, u8), u8),
 }
 
 impl Quantizer {
@@ -57,16 +61,39 @@ impl Quantizer {
                 palette.push((m(r), m(g), m(b)));
             }
         }
-        Self {
+        let mut q = Self {
             palette,
             cache: HashMap::new(),
-        }
+            last: ((0, 0, 0), 0),
+        };
+        q.last = (palette::BACKGROUND, q.nearest(palette::BACKGROUND));
+        q
     }
 
+    /// The palette index of colour `c`: the nearest palette colour (the first of equals).
+    #[inline]
     fn index(&mut self, c: (u8, u8, u8)) -> u8 {
-        if let Some(&i) = self.cache.get(&c) {
-            return i;
+        if c == self.last.0 {
+            return self.last.1;
         }
+        self.index_slow(c)
+    }
+
+    #[cold]
+    fn index_slow(&mut self, c: (u8, u8, u8)) -> u8 {
+        let i = match self.cache.get(&c) {
+            Some(&i) => i,
+            None => {
+                let i = self.nearest(c);
+                self.cache.insert(c, i);
+                i
+            }
+        };
+        self.last = (c, i);
+        i
+    }
+
+    fn nearest(&self, c: (u8, u8, u8)) -> u8 {
         let d = |p: &(u8, u8, u8)| {
             let (dr, dg, db) = (
                 p.0 as i32 - c.0 as i32,
@@ -75,11 +102,9 @@ impl Quantizer {
             );
             dr * dr + dg * dg + db * db
         };
-        let i = (0..self.palette.len())
+        (0..self.palette.len())
             .min_by_key(|&i| d(&self.palette[i]))
-            .unwrap_or(0) as u8;
-        self.cache.insert(c, i);
-        i
+            .unwrap_or(0) as u8
     }
 
     fn global_palette(&self) -> Vec<u8> {
@@ -130,8 +155,8 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
             let root = BitMapBackend::with_buffer(&mut rgb_buf, (w, h)).into_drawing_area();
             draw_frame(&root, run, frame, &opts, bounds).map_err(draw_err(&path))?;
         }
-        for (i, px) in rgb_buf.chunks_exact(3).enumerate() {
-            idx[i] = q.index((px[0], px[1], px[2]));
+        for (px, i) in rgb_buf.chunks_exact(3).zip(idx.iter_mut()) {
+            *i = q.index((px[0], px[1], px[2]));
         }
         let delay = if n + 1 == frames.len() { 200 } else { delay };
         let gif_frame = gif_frame(prev.as_deref(), &idx, delay);
@@ -256,5 +281,30 @@ fn delta_frame(prev: &[u8], cur: &[u8], w: usize, h: usize, delay: u16) -> gif::
         delay,
         dispose: gif::DisposalMethod::Keep,
         ..gif::Frame::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The remembered last colour and the cache give the index a full scan of the palette
+    /// gives, for runs of one colour and colours that change every pixel.
+    #[test]
+    fn quantizer_index_is_the_nearest_palette_colour() {
+        let mut q = Quantizer::new(7);
+        let mut state = 12345u32;
+        let mut next = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as u8
+        };
+        let mut c = palette::BACKGROUND;
+        for k in 0..20_000 {
+            if k % 3 != 0 {
+                c = (next(), next(), next());
+            }
+            assert_eq!(q.index(c), q.nearest(c), "colour {c:?}");
+        }
+        assert_eq!(q.index(palette::BACKGROUND), q.nearest(palette::BACKGROUND));
     }
 }
