@@ -236,6 +236,16 @@ pub(crate) fn split_exact<'a>(
     Ok(())
 }
 
+/// Whether `line` has `n` comma-separated fields (a count of commas: no split).
+fn has_fields(line: &str, n: usize) -> bool {
+    line.bytes().filter(|&b| b == b',').count() + 1 == n
+}
+
+/// Field `i` of `line`, trimmed (the line has more than `i` fields).
+fn nth_field(line: &str, i: usize) -> &str {
+    line.split(',').nth(i).unwrap_or("").trim()
+}
+
 pub(crate) fn parse_field<T: std::str::FromStr>(
     fields: &[&str],
     i: usize,
@@ -265,9 +275,19 @@ pub fn index_trajectory(path: &Path) -> Result<TickIndex, VizError> {
     let mut ticks: Vec<u64> = Vec::new();
     let (mut rows, mut max_rows) = (0usize, 0usize);
     while let Some((line_no, l)) = lines.next_line()? {
-        let mut fields = Vec::with_capacity(n);
-        split_exact(l, n, &mut fields, path, line_no)?;
-        let tick: u64 = parse_field(&fields, tick_col, "tick", "a tick number", path, line_no)?;
+        // most lines: a count of the commas and the tick field alone (a 10,000-robot run's
+        // file has three million lines); the full split only to report a ragged line
+        if !has_fields(l, n) {
+            split_exact(l, n, &mut Vec::new(), path, line_no)?;
+        }
+        let tick: u64 = parse_field(
+            &[nth_field(l, tick_col)],
+            0,
+            "tick",
+            "a tick number",
+            path,
+            line_no,
+        )?;
         match ticks.last() {
             Some(&t) if t == tick => rows += 1,
             Some(&t) if tick < t => {
@@ -330,9 +350,14 @@ pub fn read_trajectory(
     let mut last_tick: Option<u64> = None;
     let (mut robot_count, mut group_count) = (0usize, 0usize);
     while let Some((line_no, l)) = lines.next_line()? {
+        // the tick alone first: the lines of a frame left out are not split
+        let tick_field = nth_field(l, ct);
+        let tick: u64 = parse_field(&[tick_field], 0, "tick", "a tick number", path, line_no)?;
+        if last_tick == Some(tick) && frames.last().is_none_or(|f| Some(f.index) != frame_index) {
+            continue;
+        }
         let mut fields = Vec::with_capacity(n);
         split_exact(l, n, &mut fields, path, line_no)?;
-        let tick: u64 = parse_field(&fields, ct, "tick", "a tick number", path, line_no)?;
         if last_tick != Some(tick) {
             last_tick = Some(tick);
             let i = frame_index.map_or(0, |i| i + 1);
