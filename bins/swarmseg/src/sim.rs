@@ -15,7 +15,8 @@ pub struct SimCmd {
     #[command(flatten)]
     pub common: RunArgs,
     /// Threads for a tick's per-robot work (sense → control, the range lists, the inboxes of a
-    /// range-only tick, the radial error beside routing, the bodies). Default: every core from
+    /// range-only tick, the radial error beside routing, the bodies, a recorded tick's CSV
+    /// rows). Default: every core from
     /// 1,000 robots on, else 1 (on a 2-core machine two threads measured 1.34× one at 1,000
     /// robots and 1.54× at 10,000: docs/benchmarks.md, session 10). A run's bits never
     /// depend on it.

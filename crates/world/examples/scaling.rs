@@ -8,7 +8,9 @@
 //! For each N: a short warm-up, then ticks until ~`ROBOT_STEPS` robot-steps (at least 5
 //! ticks). Prints ticks/s, robot-steps/s, the mean number of messages each robot received per
 //! tick (k, range neighbours) and the time per robot-step and per delivered message, so a cost
-//! O(N·k) shows as a flat ns/(robot-step·(1 + k)) column. `scripts/bench-scaling.sh` runs it.
+//! O(N·k) shows as a flat ns/(robot-step·(1 + k)) column, and the inverse of the median tick's
+//! time (less moved than the mean by a moment of stolen CPU: `COLUMN=8
+//! scripts/compare-scaling.sh` compares it). `scripts/bench-scaling.sh` runs it.
 //! `THREADS=2` runs the parallel tick on two threads (the same bits).
 
 use std::time::Instant;

@@ -7,6 +7,7 @@
 //! as a whole, on the other thread, the radial Groß error of the tick (it reads only
 //! positions, groups and virtual points, which routing does not touch). From 4,096 robots the
 //! bodies' integration too (chunks of robots; each body reads only its own state and action).
+//! On a recorded tick, the CSV trajectory rows (chunks of robots, written in order).
 //! Everything else — the lists' transpose, inboxes with faults or other channels, the other
 //! metrics — stays on one thread in robot-id order, so a parallel tick gives the same bits as
 //! a serial one (`tests/parallel.rs`).
