@@ -242,27 +242,28 @@ pub fn uniformity_error(
             *c += 1;
         }
     }
+    // the groups' runs of `all`, in group order
+    let mut rest = &mut all[..];
+    let groups = (0..n_groups).map(|g| {
+        let (run, tail) =
+            std::mem::take(&mut rest).split_at_mut((start[g + 1] - start[g]) as usize);
+        rest = tail;
+        run
+    });
+    weighted_uniformity(groups)
+}
+
+/// The robot-weighted mean of [`circle_uniformity`] over the groups' angle lists with at
+/// least two angles; 0 if there is none.
+fn weighted_uniformity<'a>(groups: impl Iterator<Item = &'a mut [f64]>) -> f64 {
     let mut weighted = 0.0;
     let mut weight = 0usize;
-    for g in 0..n_groups {
-        let angles = &mut all[start[g] as usize..start[g + 1] as usize];
+    for angles in groups {
         let n = angles.len();
         if n < 2 {
             continue;
         }
-        angles.sort_unstable_by(f64::total_cmp);
-        let ideal = TAU / n as f64;
-        let mut sum = 0.0;
-        for k in 0..n {
-            let gap = if k + 1 < n {
-                angles[k + 1] - angles[k]
-            } else {
-                angles[0] + TAU - angles[k]
-            };
-            sum += (gap - ideal).abs();
-        }
-        let u = sum / (2.0 * (TAU - ideal));
-        weighted += u * n as f64;
+        weighted += circle_uniformity(angles) * n as f64;
         weight += n;
     }
     if weight == 0 {
@@ -270,6 +271,23 @@ pub fn uniformity_error(
     } else {
         weighted / weight as f64
     }
+}
+
+/// U of one group from its polar angles (n ≥ 2; sorted in place): the module docs' formula.
+fn circle_uniformity(angles: &mut [f64]) -> f64 {
+    let n = angles.len();
+    angles.sort_unstable_by(f64::total_cmp);
+    let ideal = TAU / n as f64;
+    let mut sum = 0.0;
+    for k in 0..n {
+        let gap = if k + 1 < n {
+            angles[k + 1] - angles[k]
+        } else {
+            angles[0] + TAU - angles[k]
+        };
+        sum += (gap - ideal).abs();
+    }
+    sum / (2.0 * (TAU - ideal))
 }
 
 /// The q-quantile (0 ≤ q ≤ 1) of `v` by nearest rank, sorting `v` in place; 0 when empty.
@@ -337,6 +355,13 @@ mod tests {
         (p, g)
     }
 
+    /// `n` points uniform in the square [−h, h]² of the plane z = 0.
+    fn plane_points(rng: &mut impl rand::Rng, n: usize, h: f64) -> Vec<Vec3> {
+        (0..n)
+            .map(|_| Vec3::new(rng.random_range(-h..h), rng.random_range(-h..h), 0.0))
+            .collect()
+    }
+
     #[test]
     fn perfect_rings_score_zero_and_reversed_rings_one() {
         let sizes = [5, 5, 5];
@@ -388,15 +413,7 @@ mod tests {
         let mut s = Scratch::default();
         for _ in 0..50 {
             let n = rng.random_range(2..40);
-            let p: Vec<Vec3> = (0..n)
-                .map(|_| {
-                    Vec3::new(
-                        rng.random_range(-5.0..5.0),
-                        rng.random_range(-5.0..5.0),
-                        0.0,
-                    )
-                })
-                .collect();
+            let p = plane_points(&mut rng, n, 5.0);
             let g: Vec<u16> = (0..n).map(|_| rng.random_range(0..5)).collect();
             let alive = vec![true; n];
             let c = Vec3::new(0.5, -0.2, 0.0);
@@ -550,41 +567,22 @@ mod tests {
     }
 
     /// The uniformity error from one counting pass equals, bit for bit, a pass over the swarm
-    /// per group (its former form): dead robots, groups past `n_groups`, empty and
+    /// per group (its former grouping): dead robots, groups past `n_groups`, empty and
     /// one-robot groups, many groups.
     #[test]
     fn uniformity_error_equals_a_pass_per_group() {
         use rand::{Rng, SeedableRng};
+        // each group collected by its own pass over the swarm, as before the counting pass
         fn per_group(p: &[Vec3], g: &[u16], alive: &[bool], c: &Vec3, groups: usize) -> f64 {
-            let (mut weighted, mut weight) = (0.0, 0usize);
-            for h in 0..groups {
-                let mut a: Vec<f64> = (0..p.len())
-                    .filter(|&i| alive[i] && g[i] as usize == h)
-                    .map(|i| (p[i] - c).y.atan2((p[i] - c).x))
-                    .collect();
-                let n = a.len();
-                if n < 2 {
-                    continue;
-                }
-                a.sort_unstable_by(f64::total_cmp);
-                let ideal = TAU / n as f64;
-                let mut sum = 0.0;
-                for k in 0..n {
-                    let gap = if k + 1 < n {
-                        a[k + 1] - a[k]
-                    } else {
-                        a[0] + TAU - a[k]
-                    };
-                    sum += (gap - ideal).abs();
-                }
-                weighted += sum / (2.0 * (TAU - ideal)) * n as f64;
-                weight += n;
-            }
-            if weight == 0 {
-                0.0
-            } else {
-                weighted / weight as f64
-            }
+            let mut lists: Vec<Vec<f64>> = (0..groups)
+                .map(|h| {
+                    (0..p.len())
+                        .filter(|&i| alive[i] && g[i] as usize == h)
+                        .map(|i| (p[i] - c).y.atan2((p[i] - c).x))
+                        .collect()
+                })
+                .collect();
+            weighted_uniformity(lists.iter_mut().map(|a| &mut a[..]))
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
         let mut s = Scratch::default();
@@ -594,15 +592,7 @@ mod tests {
             let g: Vec<u16> = (0..n)
                 .map(|_| rng.random_range(0..groups as u16 + 2))
                 .collect();
-            let p: Vec<Vec3> = (0..n)
-                .map(|_| {
-                    Vec3::new(
-                        rng.random_range(-9.0..9.0),
-                        rng.random_range(-9.0..9.0),
-                        0.0,
-                    )
-                })
-                .collect();
+            let p = plane_points(&mut rng, n, 9.0);
             let alive: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
             let c = Vec3::new(0.3, -0.1, 0.0);
             let want = per_group(&p, &g, &alive, &c, groups);

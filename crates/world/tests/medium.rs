@@ -27,6 +27,27 @@ fn broadcasts(n: usize, on: &[Channel], from: &[usize]) -> Vec<Action<u32>> {
     a
 }
 
+/// `n` robots uniform in the square [0, side]².
+fn square(rng: &mut impl rand::Rng, n: usize, side: f64) -> Vec<Vec3> {
+    (0..n)
+        .map(|_| {
+            Vec3::new(
+                rng.random_range(0.0..side),
+                rng.random_range(0.0..side),
+                0.0,
+            )
+        })
+        .collect()
+}
+
+/// Every robot moved by up to 3 cm along x and y.
+fn drift(rng: &mut impl rand::Rng, pos: &mut [Vec3]) {
+    for p in pos {
+        p.x += rng.random_range(-0.03..0.03);
+        p.y += rng.random_range(-0.03..0.03);
+    }
+}
+
 /// (channel, sender, message) of robot i's inbox, in inbox order.
 fn inbox(m: &Medium<u32>, i: usize) -> Vec<(Channel, u32, u32)> {
     m.inbox(i)
@@ -143,23 +164,12 @@ fn range_inboxes_of_a_drifting_swarm_equal_brute_force() {
     for parallel in [Parallel::Off, Parallel::On] {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let n = 300;
-        let mut pos: Vec<Vec3> = (0..n)
-            .map(|_| {
-                Vec3::new(
-                    rng.random_range(0.0..30.0),
-                    rng.random_range(0.0..30.0),
-                    0.0,
-                )
-            })
-            .collect();
+        let mut pos = square(&mut rng, n, 30.0);
         let mut alive = vec![true; n];
         let mut m = medium(n, Faults::default());
         m.parallel = parallel;
         for tick in 0..120u64 {
-            for p in &mut pos {
-                p.x += rng.random_range(-0.03..0.03);
-                p.y += rng.random_range(-0.03..0.03);
-            }
+            drift(&mut rng, &mut pos);
             if tick % 25 == 7 {
                 pos[rng.random_range(0..n)] = Vec3::new(rng.random_range(0.0..30.0), 15.0, 0.0);
             }
@@ -210,24 +220,12 @@ fn least_distance_equals_brute_force_whatever_the_tick_left() {
         (40, Parallel::Off),
     ] {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
-        let side = if n > 64 { 30.0 } else { 12.0 };
-        let mut pos: Vec<Vec3> = (0..n)
-            .map(|_| {
-                Vec3::new(
-                    rng.random_range(0.0..side),
-                    rng.random_range(0.0..side),
-                    0.0,
-                )
-            })
-            .collect();
+        let mut pos = square(&mut rng, n, if n > 64 { 30.0 } else { 12.0 });
         let mut alive = vec![true; n];
         let mut m = medium(n, Faults::default());
         m.parallel = parallel;
         for tick in 0..90u64 {
-            for p in &mut pos {
-                p.x += rng.random_range(-0.03..0.03);
-                p.y += rng.random_range(-0.03..0.03);
-            }
+            drift(&mut rng, &mut pos);
             if tick % 20 == 5 {
                 alive[rng.random_range(0..n)] = false;
             }
