@@ -105,8 +105,8 @@ enum Tables {
     },
 }
 
-pub struct Recorder {
-    dir: PathBuf,
+/// The files of a run and what writes their rows, on the recorder's writer thread.
+struct Sink {
     /// The trajectory and metrics files, for the errors.
     trajectory_path: PathBuf,
     metrics_path: PathBuf,
@@ -114,6 +114,90 @@ pub struct Recorder {
     columns: usize,
     /// `mean_<column>` metrics the controller kind asks for (after the fixed columns).
     extra: usize,
+}
+
+/// One recorded tick's trajectory rows as numbers, on their way to the writer thread.
+#[derive(Default)]
+struct Rows {
+    tick: u64,
+    time: f64,
+    /// Format the CSV text in chunks on rayon's threads.
+    parallel: bool,
+    ids: Vec<u32>,
+    groups: Vec<u16>,
+    /// Per row: x, y, z, vx, vy, vz, then the controller's columns.
+    values: Vec<f64>,
+}
+
+/// One metrics row.
+struct MetricsRow {
+    m: TickMetrics,
+    uniformity: f64,
+    min_distance: f64,
+    overlap: Option<swarmseg_core::cluster::ClusterOverlap>,
+}
+
+enum Job {
+    Rows(Rows),
+    Metrics(Box<MetricsRow>),
+    /// Flush the files, then answer.
+    Flush(std::sync::mpsc::SyncSender<()>),
+}
+
+/// Batches of rows in flight to the writer thread before a tick waits for it.
+const JOBS_IN_FLIGHT: usize = 4;
+
+/// The run directory's recorder. The rows are written by a thread of its own: a tick hands
+/// over its numbers (a copy) and goes on while the thread formats and writes them, in order,
+/// so the files are the same bytes as written in place. A write error stops the thread; the
+/// next call (or [`Recorder::finish`]) returns it. [`Recorder::flush`] waits until everything
+/// handed over is in the files; dropping the recorder (an error or a panic that unwinds)
+/// writes what was handed over and closes the files.
+pub struct Recorder {
+    dir: PathBuf,
+    columns: usize,
+    jobs: Option<std::sync::mpsc::SyncSender<Job>>,
+    /// Rows buffers handed back by the thread, for reuse.
+    spare: std::sync::mpsc::Receiver<Rows>,
+    thread: Option<std::thread::JoinHandle<Result<(), WorldError>>>,
+    /// Set by the thread when a write failed (it then drops what comes).
+    broken: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Sink {
+    /// The writer thread: each job in order until the recorder hangs up, then the files
+    /// flushed and closed; the first error ends the writing (later jobs are dropped, flushes
+    /// still answered).
+    fn run(
+        mut self,
+        jobs: std::sync::mpsc::Receiver<Job>,
+        spare: std::sync::mpsc::Sender<Rows>,
+        broken: &std::sync::atomic::AtomicBool,
+    ) -> Result<(), WorldError> {
+        let mut result = Ok(());
+        for job in jobs {
+            let done = match job {
+                Job::Flush(ack) => {
+                    let r = if result.is_ok() { self.flush() } else { Ok(()) };
+                    let _ = ack.send(());
+                    r
+                }
+                _ if result.is_err() => Ok(()),
+                Job::Rows(rows) => {
+                    let r = self.trajectory_rows(&rows);
+                    let _ = spare.send(rows);
+                    r
+                }
+                Job::Metrics(row) => self.metrics_row(&row),
+            };
+            if let Err(e) = done {
+                broken.store(true, std::sync::atomic::Ordering::Release);
+                result = Err(e);
+            }
+        }
+        result?;
+        self.close()
+    }
 }
 
 impl Recorder {
@@ -194,13 +278,28 @@ impl Recorder {
                 }
             }
         };
-        Ok(Self {
-            dir: dir.to_path_buf(),
+        let sink = Sink {
             trajectory_path: tp,
             metrics_path: mp,
             tables,
             columns: columns.len(),
             extra: metric_columns.len(),
+        };
+        let (jobs, inbox) = std::sync::mpsc::sync_channel(JOBS_IN_FLIGHT);
+        let (give_back, spare) = std::sync::mpsc::channel();
+        let broken = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = broken.clone();
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || sink.run(inbox, give_back, &flag))
+            .map_err(write_err(dir))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            columns: columns.len(),
+            jobs: Some(jobs),
+            spare,
+            thread: Some(thread),
+            broken,
         })
     }
 
@@ -208,11 +307,12 @@ impl Recorder {
         &self.dir
     }
 
-    /// The trajectory rows of tick `tick`, one per visible robot in id order. `parallel`:
-    /// the CSV rows formatted in chunks of robots on rayon's threads (the same bytes; a
-    /// recorded tick of 10,000 robots spent more time formatting floats than stepping).
+    /// Tick `tick`'s trajectory rows, one per visible robot in id order, handed to the writer
+    /// thread. `parallel`: the CSV text formatted in chunks of robots on rayon's threads (the
+    /// same bytes; a recorded tick of 10,000 robots spent more time formatting floats than
+    /// stepping).
     #[allow(clippy::too_many_arguments)]
-    pub fn trajectory_rows<M: Sync>(
+    pub fn trajectory_rows<M>(
         &mut self,
         tick: u64,
         time: f64,
@@ -222,8 +322,114 @@ impl Recorder {
         actions: &[Action<M>],
         parallel: bool,
     ) -> Result<(), WorldError> {
+        let mut rows = self.spare.try_recv().unwrap_or_default();
+        (rows.tick, rows.time, rows.parallel) = (tick, time, parallel);
+        rows.ids.clear();
+        rows.groups.clear();
+        rows.values.clear();
+        for (i, s) in states.iter().enumerate() {
+            if visible[i] {
+                let (p, v) = (s.position, s.velocity);
+                rows.ids.push(i as u32);
+                rows.groups.push(groups[i]);
+                rows.values
+                    .extend_from_slice(&[p.x, p.y, p.z, v.x, v.y, v.z]);
+                rows.values
+                    .extend_from_slice(&actions[i].columns[..self.columns]);
+            }
+        }
+        self.send(Job::Rows(rows))
+    }
+
+    /// Tick `m`'s metrics row, handed to the writer thread.
+    pub fn metrics_row(
+        &mut self,
+        m: &TickMetrics,
+        uniformity: f64,
+        min_distance: f64,
+        overlap: Option<swarmseg_core::cluster::ClusterOverlap>,
+    ) -> Result<(), WorldError> {
+        self.send(Job::Metrics(Box::new(MetricsRow {
+            m: *m,
+            uniformity,
+            min_distance,
+            overlap,
+        })))
+    }
+
+    /// Wait until every row handed over is in the files, flushed (a parquet file's row groups
+    /// are written as they fill; its footer only by [`Recorder::finish`]).
+    pub fn flush(&mut self) -> Result<(), WorldError> {
+        let (ack, done) = std::sync::mpsc::sync_channel(1);
+        self.send(Job::Flush(ack))?;
+        let _ = done.recv();
+        self.check()
+    }
+
+    /// Write what was handed over, close the files, and write `summary.json`.
+    pub fn finish(mut self, summary: &Summary) -> Result<(), WorldError> {
+        self.hang_up()?;
+        write_summary(&self.dir, summary)
+    }
+
+    fn send(&mut self, job: Job) -> Result<(), WorldError> {
+        self.check()?;
+        let sent = self.jobs.as_ref().is_some_and(|j| j.send(job).is_ok());
+        if sent {
+            Ok(())
+        } else {
+            self.hang_up().and(Err(self.gone()))
+        }
+    }
+
+    /// The thread's error, once it has failed.
+    fn check(&mut self) -> Result<(), WorldError> {
+        if self.broken.load(std::sync::atomic::Ordering::Acquire) {
+            self.hang_up()?;
+            return Err(self.gone());
+        }
+        Ok(())
+    }
+
+    /// End the thread: it writes what it holds and closes the files; its result.
+    fn hang_up(&mut self) -> Result<(), WorldError> {
+        self.jobs = None;
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            None => Ok(()),
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(self.gone()),
+        }
+    }
+
+    /// The error of a recorder whose thread has ended.
+    fn gone(&self) -> WorldError {
+        WorldError::Write {
+            path: self.dir.clone(),
+            error: std::io::Error::other("the recorder stopped after an earlier error"),
+        }
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        let _ = self.hang_up();
+    }
+}
+
+impl Sink {
+    /// A tick's trajectory rows into the file: as CSV text in chunks of [`ROW_CHUNK`] rows
+    /// (on rayon's threads when `rows.parallel`), or as parquet rows.
+    fn trajectory_rows(&mut self, rows: &Rows) -> Result<(), WorldError> {
         let path = &self.trajectory_path;
-        let columns = self.columns;
+        let stride = 6 + self.columns;
+        let n = rows.ids.len();
+        let row = |k: usize| {
+            (
+                rows.ids[k],
+                rows.groups[k],
+                &rows.values[k * stride..(k + 1) * stride],
+            )
+        };
         match &mut self.tables {
             Tables::Csv {
                 trajectory,
@@ -233,39 +439,31 @@ impl Recorder {
             } => {
                 // "tick,time," is the same on every row of the tick
                 line.clear();
-                let _ = write!(line, "{tick},{time},");
+                let _ = write!(line, "{},{},", rows.tick, rows.time);
                 let prefix = line.as_str();
-                let rows = |robots: std::ops::Range<usize>, out: &mut String| {
+                let text = |range: std::ops::Range<usize>, out: &mut String| {
                     out.clear();
-                    for i in robots {
-                        if !visible[i] {
-                            continue;
-                        }
-                        let (p, v) = (states[i].position, states[i].velocity);
+                    for k in range {
+                        let (i, g, v) = row(k);
                         out.push_str(prefix);
-                        let _ = write!(
-                            out,
-                            "{i},{},{},{},{},{},{},{}",
-                            groups[i], p.x, p.y, p.z, v.x, v.y, v.z
-                        );
-                        for c in &actions[i].columns[..columns] {
-                            let _ = write!(out, ",{c}");
+                        let _ = write!(out, "{i},{g}");
+                        for x in v {
+                            let _ = write!(out, ",{x}");
                         }
                         out.push('\n');
                     }
                 };
-                let n = states.len();
                 chunks.resize_with(n.div_ceil(ROW_CHUNK), String::new);
                 let range = |k: usize| k * ROW_CHUNK..((k + 1) * ROW_CHUNK).min(n);
-                if parallel && chunks.len() > 1 {
+                if rows.parallel && chunks.len() > 1 {
                     use rayon::prelude::*;
                     chunks
                         .par_iter_mut()
                         .enumerate()
-                        .for_each(|(k, out)| rows(range(k), out));
+                        .for_each(|(k, out)| text(range(k), out));
                 } else {
                     for (k, out) in chunks.iter_mut().enumerate() {
-                        rows(range(k), out);
+                        text(range(k), out);
                     }
                 }
                 for out in chunks.iter() {
@@ -275,20 +473,14 @@ impl Recorder {
                 }
             }
             Tables::Parquet { trajectory: t, .. } => {
-                for (i, s) in states.iter().enumerate() {
-                    if !visible[i] {
-                        continue;
-                    }
-                    let (p, v) = (s.position, s.velocity);
-                    t.put_i64(0, tick as i64);
-                    t.put_f64(1, time);
+                for k in 0..n {
+                    let (i, g, v) = row(k);
+                    t.put_i64(0, rows.tick as i64);
+                    t.put_f64(1, rows.time);
                     t.put_i32(2, i as i32);
-                    t.put_i32(3, i32::from(groups[i]));
-                    for (k, x) in [p.x, p.y, p.z, v.x, v.y, v.z].into_iter().enumerate() {
-                        t.put_f64(4 + k, x);
-                    }
-                    for (k, &c) in actions[i].columns[..self.columns].iter().enumerate() {
-                        t.put_f64(TRAJECTORY_KINDS.len() + k, c);
+                    t.put_i32(3, i32::from(g));
+                    for (c, &x) in v.iter().enumerate() {
+                        t.put_f64(4 + c, x);
                     }
                     t.end_row()?;
                 }
@@ -297,13 +489,14 @@ impl Recorder {
         Ok(())
     }
 
-    pub fn metrics_row(
-        &mut self,
-        m: &TickMetrics,
-        uniformity: f64,
-        min_distance: f64,
-        overlap: Option<swarmseg_core::cluster::ClusterOverlap>,
-    ) -> Result<(), WorldError> {
+    fn metrics_row(&mut self, row: &MetricsRow) -> Result<(), WorldError> {
+        let MetricsRow {
+            m,
+            uniformity,
+            min_distance,
+            overlap,
+        } = *row;
+        let m = &m;
         let (hull, discs) = overlap.map_or((f64::NAN, f64::NAN), |o| {
             (o.hull.unwrap_or(f64::NAN), o.discs)
         });
@@ -380,8 +573,8 @@ impl Recorder {
     }
 
     /// Flush the CSVs (a parquet file's row groups are written as they fill; its footer only
-    /// by [`Recorder::finish`]).
-    pub fn flush(&mut self) -> Result<(), WorldError> {
+    /// by [`Sink::close`]).
+    fn flush(&mut self) -> Result<(), WorldError> {
         match &mut self.tables {
             Tables::Csv {
                 trajectory,
@@ -397,8 +590,8 @@ impl Recorder {
         }
     }
 
-    /// Flush the CSVs (or close the parquet files) and write `summary.json`.
-    pub fn finish(mut self, summary: &Summary) -> Result<(), WorldError> {
+    /// Flush the CSVs, or close the parquet files.
+    fn close(mut self) -> Result<(), WorldError> {
         self.flush()?;
         if let Tables::Parquet {
             trajectory,
@@ -408,7 +601,7 @@ impl Recorder {
             trajectory.finish()?;
             metrics.finish()?;
         }
-        write_summary(&self.dir, summary)
+        Ok(())
     }
 }
 
