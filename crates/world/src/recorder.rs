@@ -116,18 +116,38 @@ struct Sink {
     extra: usize,
 }
 
-/// One recorded tick's trajectory rows as numbers, on their way to the writer thread.
+/// Recorded ticks' rows as numbers, on their way to the writer thread: handed over when
+/// [`BATCH_ROWS`] trajectory rows or [`BATCH_METRICS`] metrics rows are in, or on a flush (a
+/// hand-over costs the thread a wake-up, as dear as formatting a few hundred numbers here).
 #[derive(Default)]
-struct Rows {
-    tick: u64,
-    time: f64,
+struct Batch {
+    /// Each recorded tick: tick, time and its first trajectory row, in order.
+    ticks: Vec<(u64, f64, usize)>,
     /// Format the CSV text in chunks on rayon's threads.
     parallel: bool,
     ids: Vec<u32>,
     groups: Vec<u16>,
     /// Per row: x, y, z, vx, vy, vz, then the controller's columns.
     values: Vec<f64>,
+    metrics: Vec<MetricsRow>,
 }
+
+impl Batch {
+    fn is_empty(&self) -> bool {
+        self.ticks.is_empty() && self.metrics.is_empty()
+    }
+
+    fn clear(&mut self) {
+        self.ticks.clear();
+        self.ids.clear();
+        self.groups.clear();
+        self.values.clear();
+        self.metrics.clear();
+    }
+}
+
+const BATCH_ROWS: usize = 8192;
+const BATCH_METRICS: usize = 512;
 
 /// One metrics row.
 struct MetricsRow {
@@ -138,14 +158,13 @@ struct MetricsRow {
 }
 
 enum Job {
-    Rows(Rows),
-    Metrics(Box<MetricsRow>),
+    Batch(Batch),
     /// Flush the files, then answer.
     Flush(std::sync::mpsc::SyncSender<()>),
 }
 
-/// Batches of rows in flight to the writer thread before a tick waits for it.
-const JOBS_IN_FLIGHT: usize = 4;
+/// Batches in flight to the writer thread before a tick waits for it.
+const JOBS_IN_FLIGHT: usize = 2;
 
 /// The run directory's recorder. The rows are written by a thread of its own: a tick hands
 /// over its numbers (a copy) and goes on while the thread formats and writes them, in order,
@@ -157,8 +176,10 @@ pub struct Recorder {
     dir: PathBuf,
     columns: usize,
     jobs: Option<std::sync::mpsc::SyncSender<Job>>,
-    /// Rows buffers handed back by the thread, for reuse.
-    spare: std::sync::mpsc::Receiver<Rows>,
+    /// The batch being filled.
+    batch: Batch,
+    /// Batches handed back by the thread, for reuse.
+    spare: std::sync::mpsc::Receiver<Batch>,
     thread: Option<std::thread::JoinHandle<Result<(), WorldError>>>,
     /// Set by the thread when a write failed (it then drops what comes).
     broken: std::sync::Arc<std::sync::atomic::AtomicBool>,
@@ -171,7 +192,7 @@ impl Sink {
     fn run(
         mut self,
         jobs: std::sync::mpsc::Receiver<Job>,
-        spare: std::sync::mpsc::Sender<Rows>,
+        spare: std::sync::mpsc::Sender<Batch>,
         broken: &std::sync::atomic::AtomicBool,
     ) -> Result<(), WorldError> {
         let mut result = Ok(());
@@ -183,12 +204,12 @@ impl Sink {
                     r
                 }
                 _ if result.is_err() => Ok(()),
-                Job::Rows(rows) => {
-                    let r = self.trajectory_rows(&rows);
-                    let _ = spare.send(rows);
+                Job::Batch(mut batch) => {
+                    let r = self.write(&batch);
+                    batch.clear();
+                    let _ = spare.send(batch);
                     r
                 }
-                Job::Metrics(row) => self.metrics_row(&row),
             };
             if let Err(e) = done {
                 broken.store(true, std::sync::atomic::Ordering::Release);
@@ -297,6 +318,7 @@ impl Recorder {
             dir: dir.to_path_buf(),
             columns: columns.len(),
             jobs: Some(jobs),
+            batch: Batch::default(),
             spare,
             thread: Some(thread),
             broken,
@@ -322,11 +344,9 @@ impl Recorder {
         actions: &[Action<M>],
         parallel: bool,
     ) -> Result<(), WorldError> {
-        let mut rows = self.spare.try_recv().unwrap_or_default();
-        (rows.tick, rows.time, rows.parallel) = (tick, time, parallel);
-        rows.ids.clear();
-        rows.groups.clear();
-        rows.values.clear();
+        let rows = &mut self.batch;
+        rows.ticks.push((tick, time, rows.ids.len()));
+        rows.parallel = parallel;
         for (i, s) in states.iter().enumerate() {
             if visible[i] {
                 let (p, v) = (s.position, s.velocity);
@@ -338,7 +358,7 @@ impl Recorder {
                     .extend_from_slice(&actions[i].columns[..self.columns]);
             }
         }
-        self.send(Job::Rows(rows))
+        self.hand_over(false)
     }
 
     /// Tick `m`'s metrics row, handed to the writer thread.
@@ -349,17 +369,30 @@ impl Recorder {
         min_distance: f64,
         overlap: Option<swarmseg_core::cluster::ClusterOverlap>,
     ) -> Result<(), WorldError> {
-        self.send(Job::Metrics(Box::new(MetricsRow {
+        self.batch.metrics.push(MetricsRow {
             m: *m,
             uniformity,
             min_distance,
             overlap,
-        })))
+        });
+        self.hand_over(false)
+    }
+
+    /// The batch to the thread when full (or `now`, if it holds anything).
+    fn hand_over(&mut self, now: bool) -> Result<(), WorldError> {
+        let full = self.batch.ids.len() >= BATCH_ROWS || self.batch.metrics.len() >= BATCH_METRICS;
+        if self.batch.is_empty() || !(now || full) {
+            return self.check();
+        }
+        let next = self.spare.try_recv().unwrap_or_default();
+        let batch = std::mem::replace(&mut self.batch, next);
+        self.send(Job::Batch(batch))
     }
 
     /// Wait until every row handed over is in the files, flushed (a parquet file's row groups
     /// are written as they fill; its footer only by [`Recorder::finish`]).
     pub fn flush(&mut self) -> Result<(), WorldError> {
+        self.hand_over(true)?;
         let (ack, done) = std::sync::mpsc::sync_channel(1);
         self.send(Job::Flush(ack))?;
         let _ = done.recv();
@@ -368,6 +401,7 @@ impl Recorder {
 
     /// Write what was handed over, close the files, and write `summary.json`.
     pub fn finish(mut self, summary: &Summary) -> Result<(), WorldError> {
+        self.hand_over(true)?;
         self.hang_up()?;
         write_summary(&self.dir, summary)
     }
@@ -412,22 +446,44 @@ impl Recorder {
 
 impl Drop for Recorder {
     fn drop(&mut self) {
+        let _ = self.hand_over(true);
         let _ = self.hang_up();
     }
 }
 
 impl Sink {
-    /// A tick's trajectory rows into the file: as CSV text in chunks of [`ROW_CHUNK`] rows
-    /// (on rayon's threads when `rows.parallel`), or as parquet rows.
-    fn trajectory_rows(&mut self, rows: &Rows) -> Result<(), WorldError> {
+    /// A batch into the files: each tick's trajectory rows, then the metrics rows.
+    fn write(&mut self, batch: &Batch) -> Result<(), WorldError> {
+        for (k, &(tick, time, first)) in batch.ticks.iter().enumerate() {
+            let end = batch.ticks.get(k + 1).map_or(batch.ids.len(), |t| t.2);
+            self.trajectory_rows(batch, tick, time, first..end)?;
+        }
+        for row in &batch.metrics {
+            self.metrics_row(row)?;
+        }
+        Ok(())
+    }
+
+    /// Tick `tick`'s trajectory rows (`rows` of the batch) into the file: as CSV text in
+    /// chunks of [`ROW_CHUNK`] rows (on rayon's threads when the batch says so), or as parquet
+    /// rows.
+    fn trajectory_rows(
+        &mut self,
+        batch: &Batch,
+        tick: u64,
+        time: f64,
+        rows: std::ops::Range<usize>,
+    ) -> Result<(), WorldError> {
         let path = &self.trajectory_path;
         let stride = 6 + self.columns;
-        let n = rows.ids.len();
+        let (first, n) = (rows.start, rows.len());
+        // the batch's row `first + k`
         let row = |k: usize| {
+            let k = first + k;
             (
-                rows.ids[k],
-                rows.groups[k],
-                &rows.values[k * stride..(k + 1) * stride],
+                batch.ids[k],
+                batch.groups[k],
+                &batch.values[k * stride..(k + 1) * stride],
             )
         };
         match &mut self.tables {
@@ -439,7 +495,7 @@ impl Sink {
             } => {
                 // "tick,time," is the same on every row of the tick
                 line.clear();
-                let _ = write!(line, "{},{},", rows.tick, rows.time);
+                let _ = write!(line, "{tick},{time},");
                 let prefix = line.as_str();
                 let text = |range: std::ops::Range<usize>, out: &mut String| {
                     out.clear();
@@ -455,7 +511,7 @@ impl Sink {
                 };
                 chunks.resize_with(n.div_ceil(ROW_CHUNK), String::new);
                 let range = |k: usize| k * ROW_CHUNK..((k + 1) * ROW_CHUNK).min(n);
-                if rows.parallel && chunks.len() > 1 {
+                if batch.parallel && chunks.len() > 1 {
                     use rayon::prelude::*;
                     chunks
                         .par_iter_mut()
@@ -475,8 +531,8 @@ impl Sink {
             Tables::Parquet { trajectory: t, .. } => {
                 for k in 0..n {
                     let (i, g, v) = row(k);
-                    t.put_i64(0, rows.tick as i64);
-                    t.put_f64(1, rows.time);
+                    t.put_i64(0, tick as i64);
+                    t.put_f64(1, time);
                     t.put_i32(2, i as i32);
                     t.put_i32(3, i32::from(g));
                     for (c, &x) in v.iter().enumerate() {
