@@ -7,7 +7,8 @@
 //! the caller passes `force`. `scenario.toml` is written first and the CSVs are flushed as the
 //! run goes, so an interrupted run leaves a readable directory; `summary.json` is written last
 //! (with `interrupted: true` after Ctrl-C). Floats are written with Rust's shortest round-trip
-//! formatting, so equal files mean equal bits.
+//! formatting, so equal files mean equal bits. The rows are formatted and written by a thread
+//! of the recorder's own, in batches, in order ([`Recorder`]; docs/architecture.md).
 
 use crate::WorldError;
 use crate::columnar::{Kind, TableWriter};
