@@ -5,7 +5,9 @@
 # `cmp`s the two sides' trajectory and metrics files of the last round.
 #
 #   ROUNDS=5 scripts/compare-sim.sh OLD_SWARMSEG NEW_SWARMSEG SCENARIO [sim options …]
-#   e.g. 10,000 robots in 1,000 groups recording every tick (the default for 300 steps):
+#   e.g. 10,000 robots in 1,000 groups recording every tick (the default for 300 steps), the
+#   density of the thesis's runs:
+#   sed 's/^std = 5.0/std = 130.0/' examples/radial-s2.toml > /tmp/k10.toml
 #   scripts/compare-sim.sh /tmp/old/swarmseg target/release/swarmseg /tmp/k10.toml \
 #     --groups "$(python3 -c "print(','.join(['10'] * 1000))")" --steps 300
 set -euo pipefail
