@@ -147,6 +147,8 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
     // About 12 s for the whole run, then a 2 s hold on the last frame.
     let delay = (1200 / frames.len().max(1)).clamp(4, 50) as u16;
     let mut rgb_buf = vec![255u8; (w * h * 3) as usize];
+    // the last frame's pixels, to quantize only the rows that changed
+    let mut prev_rgb = vec![0u8; rgb_buf.len()];
     let mut prev: Option<Vec<u8>> = None;
     let mut idx = vec![0u8; (w * h) as usize];
     for (n, frame) in frames.iter().enumerate() {
@@ -155,9 +157,19 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
             let root = BitMapBackend::with_buffer(&mut rgb_buf, (w, h)).into_drawing_area();
             draw_frame(&root, run, frame, &opts, bounds).map_err(draw_err(&path))?;
         }
-        for (px, i) in rgb_buf.chunks_exact(3).zip(idx.iter_mut()) {
-            *i = q.index((px[0], px[1], px[2]));
+        let row = 3 * w as usize;
+        let rows = rgb_buf.chunks_exact(row).zip(prev_rgb.chunks_exact(row));
+        for (k, (now, before)) in rows.enumerate() {
+            // a row the same as in the last frame keeps its indices (the first frame has none)
+            if n > 0 && now == before {
+                continue;
+            }
+            let out = &mut idx[k * w as usize..(k + 1) * w as usize];
+            for (px, i) in now.chunks_exact(3).zip(out.iter_mut()) {
+                *i = q.index((px[0], px[1], px[2]));
+            }
         }
+        prev_rgb.copy_from_slice(&rgb_buf);
         let delay = if n + 1 == frames.len() { 200 } else { delay };
         let gif_frame = gif_frame(prev.as_deref(), &idx, delay);
         enc.write_frame(&gif_frame).map_err(enc_err)?;
@@ -282,6 +294,34 @@ fn delta_frame(prev: &[u8], cur: &[u8], w: usize, h: usize, delay: u16) -> gif::
         dispose: gif::DisposalMethod::Keep,
         ..gif::Frame::default()
     }
+}
+
+/// Frame `n` of the animation drawn again and every pixel mapped by a full scan of the
+/// palette: what a viewer of `animation.gif` must see (for the tests).
+#[cfg(test)]
+pub(crate) fn frame_by_scan(run: &Run, n: usize) -> Vec<u8> {
+    let (w, h) = GIF_SIZE;
+    let frames: Vec<_> = run.plan.gif.iter().map(|&i| run.frame(i)).collect();
+    let opts = SceneOpts {
+        circles: run.trajectory.has_radius,
+        links: false,
+        highlight: None,
+        topology: false,
+        marker: 4,
+        circle_labels: false,
+        discs: run.scenario.group_discs,
+    };
+    let bounds = scene_bounds(run, &frames, &opts);
+    let q = Quantizer::new(run.trajectory.group_count.max(1));
+    let mut rgb_buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb_buf, (w, h)).into_drawing_area();
+        draw_frame(&root, run, frames[n], &opts, bounds).unwrap();
+    }
+    rgb_buf
+        .chunks_exact(3)
+        .map(|px| q.nearest((px[0], px[1], px[2])))
+        .collect()
 }
 
 #[cfg(test)]

@@ -235,6 +235,39 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
+    /// Every frame of `animation.gif`, composed as a viewer composes it (each frame's
+    /// rectangle over the last, transparent pixels left), is the scene drawn again with every
+    /// pixel mapped by a full scan of the palette: the quantizer's shortcuts (the last colour,
+    /// the rows unchanged since the last frame) change nothing.
+    #[test]
+    fn the_gif_frames_are_the_scenes_mapped_pixel_by_pixel() {
+        let dir = tmp("gif");
+        synthetic(&dir, 40, 4, 30, true);
+        render_run(&dir).unwrap();
+        let run = data::Run::load(&dir).unwrap();
+        let (w, h) = (anim::GIF_SIZE.0 as usize, anim::GIF_SIZE.1 as usize);
+        let mut opts = gif::DecodeOptions::new();
+        opts.set_color_output(gif::ColorOutput::Indexed);
+        let mut dec = opts
+            .read_info(std::fs::File::open(dir.join("animation.gif")).unwrap())
+            .unwrap();
+        let mut canvas = vec![0u8; w * h];
+        let mut n = 0;
+        while let Some(f) = dec.read_next_frame().unwrap() {
+            let (left, top, fw) = (f.left as usize, f.top as usize, f.width as usize);
+            for (k, &c) in f.buffer.iter().enumerate() {
+                if Some(c) != f.transparent {
+                    canvas[(top + k / fw) * w + left + k % fw] = c;
+                }
+            }
+            assert!(canvas == anim::frame_by_scan(&run, n), "frame {n}");
+            n += 1;
+        }
+        assert_eq!(n, run.plan.gif.len());
+        assert!(n > 10, "{n} frames");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
     /// No summary.json (an unfinished run) and no controller columns: still drawn.
     #[test]
     fn an_unfinished_run_without_radius_draws() {
