@@ -114,21 +114,49 @@ impl Quantizer {
     }
 }
 
+/// The animation's frames and how each is drawn.
+struct Scenes<'a> {
+    run: &'a Run,
+    frames: Vec<&'a Frame>,
+    opts: SceneOpts,
+    bounds: [f64; 4],
+}
+
+impl<'a> Scenes<'a> {
+    fn new(run: &'a Run) -> Self {
+        let frames: Vec<_> = run.plan.gif.iter().map(|&i| run.frame(i)).collect();
+        let opts = SceneOpts {
+            circles: run.trajectory.has_radius,
+            links: false,
+            highlight: None,
+            topology: false,
+            marker: 4,
+            circle_labels: false,
+            discs: run.scenario.group_discs,
+        };
+        let bounds = scene_bounds(run, &frames, &opts);
+        Self {
+            run,
+            frames,
+            opts,
+            bounds,
+        }
+    }
+
+    /// Frame `n` drawn into `rgb` (GIF_SIZE, RGB bytes); `path` names the file in an error.
+    fn draw(&self, n: usize, rgb: &mut [u8], path: &std::path::Path) -> Result<(), VizError> {
+        rgb.fill(255);
+        let root = BitMapBackend::with_buffer(rgb, GIF_SIZE).into_drawing_area();
+        draw_frame(&root, self.run, self.frames[n], &self.opts, self.bounds).map_err(draw_err(path))
+    }
+}
+
 /// Write `animation.gif`.
 pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
     let path = run.dir.join("animation.gif");
     let (w, h) = GIF_SIZE;
-    let frames: Vec<_> = run.plan.gif.iter().map(|&i| run.frame(i)).collect();
-    let opts = SceneOpts {
-        circles: run.trajectory.has_radius,
-        links: false,
-        highlight: None,
-        topology: false,
-        marker: 4,
-        circle_labels: false,
-        discs: run.scenario.group_discs,
-    };
-    let bounds = scene_bounds(run, &frames, &opts);
+    let scenes = Scenes::new(run);
+    let frames = &scenes.frames;
     let groups = run.trajectory.group_count.max(1);
     let mut q = Quantizer::new(groups);
     let enc_err = |e: gif::EncodingError| VizError::Encode {
@@ -151,12 +179,8 @@ pub(crate) fn render_gif(run: &Run) -> Result<PathBuf, VizError> {
     let mut prev_rgb = vec![0u8; rgb_buf.len()];
     let mut prev: Option<Vec<u8>> = None;
     let mut idx = vec![0u8; (w * h) as usize];
-    for (n, frame) in frames.iter().enumerate() {
-        rgb_buf.fill(255);
-        {
-            let root = BitMapBackend::with_buffer(&mut rgb_buf, (w, h)).into_drawing_area();
-            draw_frame(&root, run, frame, &opts, bounds).map_err(draw_err(&path))?;
-        }
+    for n in 0..frames.len() {
+        scenes.draw(n, &mut rgb_buf, &path)?;
         let row = 3 * w as usize;
         let rows = rgb_buf.chunks_exact(row).zip(prev_rgb.chunks_exact(row));
         for (k, (now, before)) in rows.enumerate() {
@@ -301,23 +325,11 @@ fn delta_frame(prev: &[u8], cur: &[u8], w: usize, h: usize, delay: u16) -> gif::
 #[cfg(test)]
 pub(crate) fn frame_by_scan(run: &Run, n: usize) -> Vec<u8> {
     let (w, h) = GIF_SIZE;
-    let frames: Vec<_> = run.plan.gif.iter().map(|&i| run.frame(i)).collect();
-    let opts = SceneOpts {
-        circles: run.trajectory.has_radius,
-        links: false,
-        highlight: None,
-        topology: false,
-        marker: 4,
-        circle_labels: false,
-        discs: run.scenario.group_discs,
-    };
-    let bounds = scene_bounds(run, &frames, &opts);
     let q = Quantizer::new(run.trajectory.group_count.max(1));
     let mut rgb_buf = vec![255u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut rgb_buf, (w, h)).into_drawing_area();
-        draw_frame(&root, run, frames[n], &opts, bounds).unwrap();
-    }
+    Scenes::new(run)
+        .draw(n, &mut rgb_buf, &run.dir.join("animation.gif"))
+        .unwrap();
     rgb_buf
         .chunks_exact(3)
         .map(|px| q.nearest((px[0], px[1], px[2])))
