@@ -62,7 +62,14 @@ impl RadialError {
 /// Reusable buffers so that the per-tick metrics allocate nothing in the steady state.
 #[derive(Default, Debug, Clone)]
 pub struct Scratch {
-    order: Vec<(f64, u16)>,
+    order: Vec<Keyed>,
+    /// The robots in the order of the last sorted [`radial_error`] (the alive ones by distance,
+    /// then the others): where the next sort starts, nearly in order already.
+    perm: Vec<u32>,
+    /// The groups of `perm`'s alive robots at that sort, and its good-pair count if its
+    /// distances were strictly increasing (no tie, no NaN).
+    perm_groups: Vec<u16>,
+    last_good: Option<u64>,
     fenwick: Vec<u64>,
     angles: Vec<f64>,
     /// [`uniformity_error`]'s start of each group in `angles`, and its cursors.
@@ -129,6 +136,8 @@ pub fn radial_error(
             lower_far = lower_far.max(far[g].sqrt());
         }
         if ordered {
+            // the next sort starts from an older order: its count does not carry over
+            scratch.last_good = None;
             return RadialError {
                 wrong_pairs: 0,
                 cross_pairs: (n * n - sq) / 2,
@@ -136,54 +145,147 @@ pub fn radial_error(
             };
         }
     }
-    let order = &mut scratch.order;
+    // the tick's robots gathered in the last sorted tick's order (any permutation gives the
+    // same sorted keys, so this only makes the sort fast: robots move little between ticks)
+    let Scratch {
+        order,
+        perm,
+        perm_groups,
+        last_good,
+        fenwick: fw,
+        sizes,
+        ..
+    } = scratch;
+    // the good-pair count of the last sort holds for `perm` only if nothing but the distances
+    // changed since: the same robots alive, in the same groups
+    let warm = last_good.take();
+    if perm.len() != positions.len() {
+        perm.clear();
+        perm.extend(0..positions.len() as u32);
+        perm_groups.clear();
+    }
+    let mut same_robots = warm.is_some();
     order.clear();
-    for i in 0..positions.len() {
+    for (k, &i) in perm.iter().enumerate() {
+        let i = i as usize;
+        let was = k < perm_groups.len();
+        if alive[i] != was || (was && groups[i] != perm_groups[k]) {
+            same_robots = false;
+        }
         if alive[i] {
-            order.push(((positions[i] - centre).norm(), groups[i]));
+            let d = (positions[i] - centre).norm();
+            order.push(Keyed {
+                d,
+                g: groups[i],
+                i: i as u32,
+            });
         }
     }
-    let fw = &mut scratch.fenwick;
-    fw.clear();
-    fw.resize(m + 1, 0);
     // cross pairs = (n² − Σ n_g²) / 2
     let counts: &[u64] = if m <= 64 {
         &per_group[..m]
     } else {
-        let sizes = &mut scratch.sizes;
         sizes.clear();
         sizes.resize(m, 0);
-        for &(_, g) in order.iter() {
-            sizes[g as usize] += 1;
+        for k in order.iter() {
+            sizes[k.g as usize] += 1;
         }
         sizes
     };
     let sq: u64 = counts.iter().map(|c| c * c).sum();
     let cross = (n * n - sq) / 2;
 
-    order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-    // good pairs: lower group strictly nearer. Walk outward; for each block of equal distance,
-    // count earlier (strictly nearer) robots of a lower group, then insert the block.
-    let mut good = 0u64;
-    let mut s = 0;
-    while s < order.len() {
-        let mut e = s + 1;
-        while e < order.len() && order[e].0 == order[s].0 {
-            e += 1;
+    let swaps = sort_nearly_sorted(order);
+    let strict = order.windows(2).all(|w| w[0].d < w[1].d);
+    let good = match (warm, swaps) {
+        // no ties now or at the last sort: a pair's order, and so whether it is good, changed
+        // only where the insertion sort swapped it
+        (Some(good), Some(delta)) if same_robots && strict => {
+            let good = good.checked_add_signed(delta).expect("a count of pairs");
+            debug_assert_eq!(good, good_pairs(order, fw, m));
+            good
         }
-        for &(_, g) in &order[s..e] {
-            good += prefix(fw, g as usize); // robots with group < g seen so far
-        }
-        for &(_, g) in &order[s..e] {
-            add(fw, g as usize + 1);
-        }
-        s = e;
-    }
+        _ => good_pairs(order, fw, m),
+    };
+    perm.clear();
+    perm.extend(order.iter().map(|k| k.i));
+    perm.extend((0..positions.len() as u32).filter(|&i| !alive[i as usize]));
+    perm_groups.clear();
+    perm_groups.extend(order.iter().map(|k| k.g));
+    *last_good = strict.then_some(good);
     RadialError {
         wrong_pairs: cross - good,
         cross_pairs: cross,
         robots: n,
     }
+}
+
+/// A robot's distance from the centre, its group and its id, as [`radial_error`] sorts them.
+#[derive(Clone, Copy, Debug)]
+struct Keyed {
+    d: f64,
+    g: u16,
+    i: u32,
+}
+
+/// Sort by distance (`total_cmp`), fast when `v` is nearly in order: an insertion sort while
+/// it has moved fewer than 8 elements a robot, the library's sort of the rest after that.
+/// Keys that compare equal are bitwise equal, so every order this can leave is the one sorted
+/// key sequence that [`radial_error`]'s walk reads (its blocks of equal distance are counted
+/// together): the same numbers as any other sort.
+///
+/// Returns, when the insertion sort did it all, how the good pairs (lower group strictly
+/// nearer) changed if `v` was in strict order of the distances it had before: each pair the
+/// sort swaps (once, as insertion sorts do) was good iff the one now behind was of the lower
+/// group, and is good now iff the one in front is.
+fn sort_nearly_sorted(v: &mut [Keyed]) -> Option<i64> {
+    let budget = 8 * v.len() + 64;
+    let mut moved = 0;
+    let mut delta = 0i64;
+    for k in 1..v.len() {
+        let x = v[k];
+        if x.d.total_cmp(&v[k - 1].d).is_ge() {
+            continue;
+        }
+        let mut j = k;
+        while j > 0 && x.d.total_cmp(&v[j - 1].d).is_lt() {
+            let y = v[j - 1];
+            delta += i64::from(x.g < y.g) - i64::from(y.g < x.g);
+            v[j] = y;
+            j -= 1;
+        }
+        v[j] = x;
+        moved += k - j;
+        if moved > budget {
+            v.sort_unstable_by(|a, b| a.d.total_cmp(&b.d));
+            return None;
+        }
+    }
+    Some(delta)
+}
+
+/// Good pairs of `order` (sorted by distance; groups below `m`): a lower-group robot strictly
+/// nearer. Walks outward; for each block of equal distance, counts the earlier (strictly
+/// nearer) robots of a lower group, then inserts the block (a Fenwick tree over groups).
+fn good_pairs(order: &[Keyed], fw: &mut Vec<u64>, m: usize) -> u64 {
+    fw.clear();
+    fw.resize(m + 1, 0);
+    let mut good = 0u64;
+    let mut s = 0;
+    while s < order.len() {
+        let mut e = s + 1;
+        while e < order.len() && order[e].d == order[s].d {
+            e += 1;
+        }
+        for k in &order[s..e] {
+            good += prefix(fw, k.g as usize); // robots with group < g seen so far
+        }
+        for k in &order[s..e] {
+            add(fw, k.g as usize + 1);
+        }
+        s = e;
+    }
+    good
 }
 
 /// Σ of Fenwick entries for groups 0..k (exclusive).
@@ -489,6 +591,68 @@ mod tests {
             segregated += usize::from(wrong == 0 && cross > 0);
         }
         assert!(segregated > 50, "{segregated} segregated cases");
+    }
+
+    /// A drifting swarm measured tick after tick with one [`Scratch`] (the sort starts from the
+    /// last tick's order and the good pairs carry over where nothing but the distances
+    /// changed) gives brute force's count on every tick: small moves, big shuffles (the
+    /// insertion sort gives up), exact ties, regroups, deaths and revivals, and a swarm that
+    /// changes size; with few and with more than 64 groups.
+    #[test]
+    fn radial_error_of_a_drifting_swarm_matches_brute_force_tick_after_tick() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let mut s = Scratch::default();
+        let mut carried = 0;
+        for (round, groups) in [(0, 7u16), (1, 90), (2, 7), (3, 90)] {
+            let n = 120 + 30 * round;
+            let mut p = plane_points(&mut rng, n, 20.0);
+            let mut g: Vec<u16> = (0..n).map(|_| rng.random_range(0..groups)).collect();
+            let mut alive = vec![true; n];
+            let c = Vec3::zeros();
+            for tick in 0..150 {
+                for x in &mut p {
+                    x.x += rng.random_range(-0.3..0.3);
+                    x.y += rng.random_range(-0.3..0.3);
+                }
+                match rng.random_range(0..40) {
+                    0 => p = plane_points(&mut rng, n, 20.0),
+                    1 => {
+                        let (i, j) = (rng.random_range(0..n), rng.random_range(0..n));
+                        // the same distance from the centre, mirrored: a tie
+                        p[j] = -p[i];
+                    }
+                    2 => g[rng.random_range(0..n)] = rng.random_range(0..groups),
+                    3 => {
+                        let i = rng.random_range(0..n);
+                        alive[i] = !alive[i];
+                    }
+                    _ => {}
+                }
+                let (mut wrong, mut cross) = (0, 0);
+                for i in 0..n {
+                    for j in 0..n {
+                        if alive[i] && alive[j] && g[i] < g[j] {
+                            cross += 1;
+                            if (p[i] - c).norm() >= (p[j] - c).norm() {
+                                wrong += 1;
+                            }
+                        }
+                    }
+                }
+                carried += usize::from(s.last_good.is_some());
+                let e = radial_error(&p, &g, &alive, &c, &mut s);
+                assert_eq!(
+                    (e.wrong_pairs, e.cross_pairs),
+                    (wrong, cross),
+                    "round {round} tick {tick}"
+                );
+                let fresh = radial_error(&p, &g, &alive, &c, &mut Scratch::default());
+                assert_eq!(e, fresh, "round {round} tick {tick}");
+            }
+        }
+        // most ticks start from a count that may carry over
+        assert!(carried > 400, "{carried} of 600 ticks");
     }
 
     /// The author's count (`radial_consensus_v104.m`), restated: every ordered pair (i, j)
