@@ -115,30 +115,73 @@ fn wrap_bits(k: u32, w: i64, h: i64, d: i64, three_d: bool) -> [u32; 3] {
 impl Grid {
     /// Index `positions`; `include[i] = false` leaves robot i out of every query result.
     pub fn rebuild(&mut self, positions: &[Vec3], include: &[bool], cell: f64, three_d: bool) {
+        self.build(positions, include, cell, three_d, false);
+    }
+
+    /// [`Grid::rebuild`] on rayon's threads: the cells and buckets in chunks of robots, the
+    /// counting sort's count and fill in ranges of buckets (each range's robots land in one
+    /// contiguous run of the index, ascending ids within a bucket as one thread leaves them).
+    /// The same grid, field for field (tested).
+    pub fn rebuild_parallel(
+        &mut self,
+        positions: &[Vec3],
+        include: &[bool],
+        cell: f64,
+        three_d: bool,
+    ) {
+        self.build(positions, include, cell, three_d, true);
+    }
+
+    fn build(
+        &mut self,
+        positions: &[Vec3],
+        include: &[bool],
+        cell: f64,
+        three_d: bool,
+        parallel: bool,
+    ) {
+        use rayon::prelude::*;
         let n = positions.len();
         self.cell = cell;
         self.three_d = three_d;
-        // the occupied box, in cells
-        let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
-        self.cells.clear();
-        for (i, p) in positions.iter().enumerate() {
-            let c = if include[i] {
-                [
-                    cell_coord(p.x, cell),
-                    cell_coord(p.y, cell),
-                    if three_d { cell_coord(p.z, cell) } else { 0 },
-                ]
-            } else {
-                [0; 3]
-            };
-            self.cells.push(c);
-            if include[i] {
-                for k in 0..3 {
-                    lo[k] = lo[k].min(c[k]);
-                    hi[k] = hi[k].max(c[k]);
+        // each robot's cell, and the occupied box in cells
+        let span = |cells: &mut [[i64; 3]], pos: &[Vec3], inc: &[bool]| {
+            let (mut lo, mut hi) = ([i64::MAX; 3], [i64::MIN; 3]);
+            for ((c, p), &on) in cells.iter_mut().zip(pos).zip(inc) {
+                if on {
+                    *c = [
+                        cell_coord(p.x, cell),
+                        cell_coord(p.y, cell),
+                        if three_d { cell_coord(p.z, cell) } else { 0 },
+                    ];
+                    for k in 0..3 {
+                        lo[k] = lo[k].min(c[k]);
+                        hi[k] = hi[k].max(c[k]);
+                    }
+                } else {
+                    *c = [0; 3];
                 }
             }
-        }
+            (lo, hi)
+        };
+        self.cells.clear();
+        self.cells.resize(n, [0; 3]);
+        let (lo, hi) = if parallel {
+            let widest = |(la, ha): ([i64; 3], [i64; 3]), (lb, hb): ([i64; 3], [i64; 3])| {
+                (
+                    std::array::from_fn(|k| la[k].min(lb[k])),
+                    std::array::from_fn(|k| ha[k].max(hb[k])),
+                )
+            };
+            self.cells
+                .par_chunks_mut(ROBOT_CHUNK)
+                .zip(positions.par_chunks(ROBOT_CHUNK))
+                .zip(include.par_chunks(ROBOT_CHUNK))
+                .map(|((c, p), inc)| span(c, p, inc))
+                .reduce(|| ([i64::MAX; 3], [i64::MIN; 3]), widest)
+        } else {
+            span(&mut self.cells, positions, include)
+        };
         let extent = |k: usize| {
             if hi[k] >= lo[k] {
                 // cell coordinates saturate for huge positions: never overflow the extent
@@ -170,46 +213,104 @@ impl Grid {
         if self.dense.is_none() {
             self.bits = wrap_bits(buckets.trailing_zeros(), w, h, d, three_d);
         }
-        self.bucket_of.clear();
-        self.start.clear();
-        self.start.resize(buckets + 1, 0);
-        for i in 0..n {
-            let b = if include[i] {
-                let [cx, cy, cz] = self.cells[i];
-                match &self.dense {
-                    Some(g) => g.bucket(cx, cy, cz),
-                    None => wrap_cell(cx, cy, cz, self.bits),
+        let (dense, bits) = (self.dense, self.bits);
+        let bucket = move |c: &[i64; 3], on: bool| {
+            if !on {
+                return u32::MAX;
+            }
+            let [cx, cy, cz] = *c;
+            match &dense {
+                Some(g) => g.bucket(cx, cy, cz),
+                None => wrap_cell(cx, cy, cz, bits),
+            }
+        };
+        let Grid {
+            bucket_of,
+            start,
+            ids,
+            pts,
+            bcells,
+            cursor,
+            cells,
+            ..
+        } = self;
+        bucket_of.clear();
+        bucket_of.resize(n, 0);
+        start.clear();
+        start.resize(buckets + 1, 0);
+        // ranges of buckets, one a thread
+        let range = buckets.div_ceil(rayon::current_num_threads().max(1)).max(1);
+        if parallel {
+            bucket_of
+                .par_chunks_mut(ROBOT_CHUNK)
+                .zip(cells.par_chunks(ROBOT_CHUNK))
+                .zip(include.par_chunks(ROBOT_CHUNK))
+                .for_each(|((bs, cs), inc)| {
+                    for ((b, c), &on) in bs.iter_mut().zip(cs).zip(inc) {
+                        *b = bucket(c, on);
+                    }
+                });
+            let bucket_of = &*bucket_of;
+            start[1..]
+                .par_chunks_mut(range)
+                .enumerate()
+                .for_each(|(t, counts)| count_range(bucket_of, t * range, counts));
+        } else {
+            for ((b, c), &on) in bucket_of.iter_mut().zip(cells.iter()).zip(include) {
+                *b = bucket(c, on);
+            }
+            count_range(bucket_of, 0, &mut start[1..]);
+        }
+        prefix_sums(start);
+        let total = start[buckets] as usize;
+        ids.clear();
+        ids.resize(total, 0);
+        pts.clear();
+        pts.resize(total, Vec3::zeros());
+        bcells.clear();
+        bcells.resize(total, [0; 3]);
+        cursor.clear();
+        cursor.extend_from_slice(&start[..buckets]);
+        // stable fill: ids within a bucket stay in ascending order. `first`: the range's first
+        // bucket, `at0`: where its run of the index starts
+        let fill = |first: usize,
+                    at0: u32,
+                    cursor: &mut [u32],
+                    ids: &mut [u32],
+                    pts: &mut [Vec3],
+                    bcells: &mut [[i64; 3]]| {
+            for (i, &b) in bucket_of.iter().enumerate() {
+                if let Some(c) = cursor.get_mut((b as usize).wrapping_sub(first)) {
+                    let at = (*c - at0) as usize;
+                    ids[at] = i as u32;
+                    pts[at] = positions[i];
+                    bcells[at] = cells[i];
+                    *c += 1;
                 }
-            } else {
-                u32::MAX
-            };
-            self.bucket_of.push(b);
-            if b != u32::MAX {
-                self.start[b as usize + 1] += 1;
             }
+        };
+        if !parallel {
+            fill(0, 0, cursor, ids, pts, bcells);
+            return;
         }
-        for b in 0..buckets {
-            self.start[b + 1] += self.start[b];
+        let mut runs = Vec::new();
+        let (mut ids, mut pts, mut bcells, mut cursor) =
+            (&mut ids[..], &mut pts[..], &mut bcells[..], &mut cursor[..]);
+        for first in (0..buckets).step_by(range) {
+            let last = (first + range).min(buckets);
+            let len = (start[last] - start[first]) as usize;
+            let (i, rest) = std::mem::take(&mut ids).split_at_mut(len);
+            ids = rest;
+            let (p, rest) = std::mem::take(&mut pts).split_at_mut(len);
+            pts = rest;
+            let (c, rest) = std::mem::take(&mut bcells).split_at_mut(len);
+            bcells = rest;
+            let (k, rest) = std::mem::take(&mut cursor).split_at_mut(last - first);
+            cursor = rest;
+            runs.push((first, start[first], k, i, p, c));
         }
-        let total = self.start[buckets] as usize;
-        self.ids.clear();
-        self.ids.resize(total, 0);
-        // stable fill: ids within a bucket stay in ascending order
-        self.cursor.clear();
-        self.cursor.extend_from_slice(&self.start[..buckets]);
-        self.pts.clear();
-        self.pts.resize(total, Vec3::zeros());
-        self.bcells.clear();
-        self.bcells.resize(total, [0; 3]);
-        for (i, &b) in self.bucket_of.iter().enumerate() {
-            if b != u32::MAX {
-                let at = self.cursor[b as usize] as usize;
-                self.ids[at] = i as u32;
-                self.pts[at] = positions[i];
-                self.bcells[at] = self.cells[i];
-                self.cursor[b as usize] += 1;
-            }
-        }
+        runs.into_par_iter()
+            .for_each(|(first, at0, k, i, p, c)| fill(first, at0, k, i, p, c));
     }
 
     /// Push every indexed robot j ≠ `me` with ‖p_j − p‖ ≤ `radius` (radius ≤ cell) into `out`,
@@ -271,6 +372,32 @@ impl Grid {
             }
         }
         out.sort_unstable();
+    }
+}
+
+/// A range of buckets' robot counts (into `counts`, its buckets' entries from `first` on),
+/// from every robot's bucket.
+fn count_range(bucket_of: &[u32], first: usize, counts: &mut [u32]) {
+    for &b in bucket_of {
+        // u32::MAX (left out) falls outside every range
+        if let Some(c) = counts.get_mut((b as usize).wrapping_sub(first)) {
+            *c += 1;
+        }
+    }
+}
+
+/// Robots per task of [`Grid::rebuild_parallel`]'s passes over the robots.
+const ROBOT_CHUNK: usize = 2048;
+
+/// Counts into starts: each entry becomes the sum of itself and those before it, the sum
+/// carried in a register (`v[k + 1] += v[k]` waits for each store to come back: ~9 % of a
+/// 10,000-robot [`Grid::rebuild`]).
+#[inline]
+fn prefix_sums(v: &mut [u32]) {
+    let mut sum = 0u32;
+    for x in v {
+        sum += *x;
+        *x = sum;
     }
 }
 
@@ -702,9 +829,7 @@ impl NeighbourLists {
             start[a as usize + 1] += 1;
             start[b as usize + 1] += 1;
         }
-        for i in 0..n {
-            start[i + 1] += start[i];
-        }
+        prefix_sums(start);
         let total = start[n] as usize;
         out.unsorted.clear();
         out.unsorted.resize(total, 0);
@@ -803,10 +928,54 @@ mod tests {
         }
     }
 
+    /// The parallel rebuild gives the serial one's grid, field for field: more robots than one
+    /// task's chunk, dense and hashed, 2D and 3D, robots left out, on pools of 2, 3 and 5
+    /// threads (uneven ranges of buckets, one range without robots).
+    #[test]
+    fn the_parallel_rebuild_is_the_serial_one() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let mut serial = Grid::default();
+        let mut twin = Grid::default();
+        for threads in [2, 3, 5] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            for three_d in [false, true] {
+                for n in [0, 1, 7, 2049, 5000] {
+                    let spread = rng.random_range(5.0..200.0);
+                    let mut pos: Vec<Vec3> = (0..n)
+                        .map(|_| {
+                            let z = if three_d {
+                                rng.random_range(-spread..spread)
+                            } else {
+                                0.0
+                            };
+                            Vec3::new(
+                                rng.random_range(-spread..spread),
+                                rng.random_range(0.0..spread),
+                                z,
+                            )
+                        })
+                        .collect();
+                    if n > 0 && rng.random_bool(0.5) {
+                        pos[n / 2] = Vec3::new(1e6, -1e6, 0.0); // hashed
+                    }
+                    let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
+                    serial.rebuild(&pos, &include, 5.0, three_d);
+                    pool.install(|| twin.rebuild_parallel(&pos, &include, 5.0, three_d));
+                    let what = format!("{threads} threads, 3D {three_d}, {n} robots");
+                    assert_eq!(format!("{twin:?}"), format!("{serial:?}"), "{what}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn grid_matches_brute_force() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut grid = Grid::default();
+        let mut twin = Grid::default();
         let mut out = Vec::new();
         let mut lists = NeighbourLists::default();
         for three_d in [false, true] {
@@ -845,6 +1014,10 @@ mod tests {
                 let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
                 let r = 5.0;
                 grid.rebuild(&pos, &include, r, three_d);
+                // the parallel rebuild: the same grid, field for field (after the same history:
+                // a dense grid keeps the last hashed one's torus bits)
+                twin.rebuild_parallel(&pos, &include, r, three_d);
+                assert_eq!(format!("{twin:?}"), format!("{grid:?}"), "parallel rebuild");
                 grid.neighbour_lists(r, &mut lists);
                 let mut par = NeighbourLists::default();
                 grid.neighbour_lists_parallel(r, &mut par);

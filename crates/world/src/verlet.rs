@@ -195,7 +195,11 @@ fn grid_lists(
     parallel: bool,
     out: &mut NeighbourLists,
 ) {
-    grid.rebuild(positions, alive, radius, three_d);
+    if parallel {
+        grid.rebuild_parallel(positions, alive, radius, three_d);
+    } else {
+        grid.rebuild(positions, alive, radius, three_d);
+    }
     if parallel {
         grid.neighbour_lists_parallel(radius, out);
     } else {
