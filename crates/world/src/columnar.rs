@@ -515,19 +515,30 @@ impl TableReader {
 mod tests {
     use super::*;
 
-    fn tmp(name: &str) -> PathBuf {
+    /// A directory of its own for a test, removed when the test is done with it.
+    struct TmpDir(PathBuf);
+
+    impl Drop for TmpDir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+
+    /// A file in a fresh directory, and the directory's guard.
+    fn tmp(name: &str) -> (TmpDir, PathBuf) {
         let d = std::env::temp_dir().join(format!(
             "swarmseg-columnar-{}-{name}-{:?}",
             std::process::id(),
             std::thread::current().id()
         ));
         std::fs::create_dir_all(&d).unwrap();
-        d.join("t.parquet")
+        let p = d.join("t.parquet");
+        (TmpDir(d), p)
     }
 
     #[test]
     fn values_round_trip_exactly_across_row_groups() {
-        let p = tmp("round");
+        let (_dir, p) = tmp("round");
         let mut w = TableWriter::create(
             &p,
             "t",
@@ -572,7 +583,7 @@ mod tests {
 
     #[test]
     fn a_dropped_writer_leaves_a_readable_file_and_a_truncated_one_is_refused() {
-        let p = tmp("drop");
+        let (_dir, p) = tmp("drop");
         {
             let mut w = TableWriter::create(&p, "t", &[("x", Kind::Double)]).unwrap();
             w.put_f64(0, 1.5);
@@ -589,7 +600,7 @@ mod tests {
     #[test]
     fn optional_columns_read_nulls_as_nan() {
         // as pandas writes them: OPTIONAL columns
-        let p = tmp("optional");
+        let (_dir, p) = tmp("optional");
         let schema = Type::group_type_builder("t")
             .with_fields(vec![Arc::new(
                 Type::primitive_type_builder("x", PhysicalType::DOUBLE)
