@@ -438,10 +438,13 @@ impl NeighbourLists {
 
     /// The lists [`Grid::neighbour_lists`] gives after a [`Grid::rebuild`] on (`positions`,
     /// `include`) with a cell ≥ `radius`, without a grid, for at most [`ALL_PAIRS_UP_TO`] = 64
-    /// robots: every pair is tested once, with the grid's test bit for bit (‖q − p‖² as
-    /// dx² + dy² + dz² ≤ r², which is symmetric in p and q), and marked in both robots' 64-bit
-    /// rows; each row, read from its lowest bit, is the ascending list. Branch-free in the
-    /// pair loop (a hit is a bit, not a jump: the hits of a small swarm are a coin toss).
+    /// robots: each robot's 64-bit row from a test against every robot, the grid's test bit
+    /// for bit (‖q − p‖² as dx² + dy² + dz² ≤ r², symmetric in p and q, so both rows of a
+    /// pair agree); each row, read from its lowest bit, is the ascending list. Branch-free and
+    /// store-free in the pair loop (a hit is a bit, not a jump: the hits of a small swarm are a
+    /// coin toss), which the compiler runs two robots at a time: twice the tests of a
+    /// half-matrix walk that wrote the other robot's row each time, and less time (the
+    /// `fig518_ticks` cells: 1.97 → 1.89 s, median of 7, session 14).
     pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
         let n = positions.len();
         assert!(n <= ALL_PAIRS_UP_TO, "all_pairs of {n} robots");
@@ -450,6 +453,20 @@ impl NeighbourLists {
         for (j, &b) in include.iter().enumerate() {
             inc |= u64::from(b) << j;
         }
+        // coordinates side by side; each row from every other robot (each pair twice, the
+        // test symmetric bit for bit), a hit a bit and no store in the loop
+        let (mut xs, mut ys, mut zs) = (
+            [0.0; ALL_PAIRS_UP_TO],
+            [0.0; ALL_PAIRS_UP_TO],
+            [0.0; ALL_PAIRS_UP_TO],
+        );
+        for (k, p) in positions.iter().enumerate() {
+            (xs[k], ys[k], zs[k]) = (p.x, p.y, p.z);
+        }
+        let (xs, ys, zs) = (&xs[..n], &ys[..n], &zs[..n]);
+        // all in the plane z = 0: dz² = 0 and d² + 0 = d² (d² ≥ 0 or NaN), so the test
+        // without z is the same test
+        let flat = zs.iter().all(|&z| z == 0.0);
         self.bits.clear();
         self.bits.resize(n, 0);
         let bits = &mut self.bits[..];
@@ -457,16 +474,20 @@ impl NeighbourLists {
             if !include[i] {
                 continue;
             }
-            let p = positions[i];
+            let (px, py, pz) = (xs[i], ys[i], zs[i]);
             let mut row = 0u64;
-            for j in i + 1..n {
-                let q = positions[j];
-                let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
-                let hit = u64::from(dx * dx + dy * dy + dz * dz <= r2) & (inc >> j);
-                row |= hit << j;
-                bits[j] |= hit << i;
+            if flat {
+                for (j, (&x, &y)) in xs.iter().zip(ys).enumerate() {
+                    let (dx, dy) = (x - px, y - py);
+                    row |= u64::from(dx * dx + dy * dy <= r2) << j;
+                }
+            } else {
+                for (j, ((&x, &y), &z)) in xs.iter().zip(ys).zip(zs).enumerate() {
+                    let (dx, dy, dz) = (x - px, y - py, z - pz);
+                    row |= u64::from(dx * dx + dy * dy + dz * dz <= r2) << j;
+                }
             }
-            bits[i] |= row;
+            bits[i] = row & inc & !(1u64 << i);
         }
         self.start.clear();
         self.start.push(0);
