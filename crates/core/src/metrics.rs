@@ -457,6 +457,23 @@ mod tests {
         (p, g)
     }
 
+    /// The Groß error's (wrong, cross) pairs by brute force: every ordered pair of alive
+    /// robots with g_i < g_j, wrong when i is not strictly nearer the centre.
+    fn brute_radial(p: &[Vec3], g: &[u16], alive: &[bool], c: &Vec3) -> (u64, u64) {
+        let (mut wrong, mut cross) = (0, 0);
+        for i in 0..p.len() {
+            for j in 0..p.len() {
+                if alive[i] && alive[j] && g[i] < g[j] {
+                    cross += 1;
+                    if (p[i] - c).norm() >= (p[j] - c).norm() {
+                        wrong += 1;
+                    }
+                }
+            }
+        }
+        (wrong, cross)
+    }
+
     /// `n` points uniform in the square [−h, h]² of the plane z = 0.
     fn plane_points(rng: &mut impl rand::Rng, n: usize, h: f64) -> Vec<Vec3> {
         (0..n)
@@ -571,17 +588,7 @@ mod tests {
                 .collect();
             let alive: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
             let c = Vec3::zeros();
-            let (mut wrong, mut cross) = (0, 0);
-            for i in 0..n {
-                for j in 0..n {
-                    if alive[i] && alive[j] && g[i] < g[j] {
-                        cross += 1;
-                        if (p[i] - c).norm() >= (p[j] - c).norm() {
-                            wrong += 1;
-                        }
-                    }
-                }
-            }
+            let (wrong, cross) = brute_radial(&p, &g, &alive, &c);
             let e = radial_error(&p, &g, &alive, &c, &mut s);
             assert_eq!(
                 (e.wrong_pairs, e.cross_pairs),
@@ -629,17 +636,7 @@ mod tests {
                     }
                     _ => {}
                 }
-                let (mut wrong, mut cross) = (0, 0);
-                for i in 0..n {
-                    for j in 0..n {
-                        if alive[i] && alive[j] && g[i] < g[j] {
-                            cross += 1;
-                            if (p[i] - c).norm() >= (p[j] - c).norm() {
-                                wrong += 1;
-                            }
-                        }
-                    }
-                }
+                let (wrong, cross) = brute_radial(&p, &g, &alive, &c);
                 carried += usize::from(s.last_good.is_some());
                 let e = radial_error(&p, &g, &alive, &c, &mut s);
                 assert_eq!(

@@ -949,6 +949,24 @@ mod tests {
         }
     }
 
+    /// `n` robots uniform in the cube [−spread, spread]³ (the square, z = 0, in 2D).
+    fn scattered(rng: &mut impl Rng, n: usize, spread: f64, three_d: bool) -> Vec<Vec3> {
+        (0..n)
+            .map(|_| {
+                let z = if three_d {
+                    rng.random_range(-spread..spread)
+                } else {
+                    0.0
+                };
+                Vec3::new(
+                    rng.random_range(-spread..spread),
+                    rng.random_range(-spread..spread),
+                    z,
+                )
+            })
+            .collect()
+    }
+
     /// The parallel rebuild gives the serial one's grid, field for field: more robots than one
     /// task's chunk, dense and hashed, 2D and 3D, robots left out, on pools of 2, 3 and 5
     /// threads (uneven ranges of buckets, one range without robots).
@@ -965,20 +983,7 @@ mod tests {
             for three_d in [false, true] {
                 for n in [0, 1, 7, 2049, 5000] {
                     let spread = rng.random_range(5.0..200.0);
-                    let mut pos: Vec<Vec3> = (0..n)
-                        .map(|_| {
-                            let z = if three_d {
-                                rng.random_range(-spread..spread)
-                            } else {
-                                0.0
-                            };
-                            Vec3::new(
-                                rng.random_range(-spread..spread),
-                                rng.random_range(0.0..spread),
-                                z,
-                            )
-                        })
-                        .collect();
+                    let mut pos = scattered(&mut rng, n, spread, three_d);
                     if n > 0 && rng.random_bool(0.5) {
                         pos[n / 2] = Vec3::new(1e6, -1e6, 0.0); // hashed
                     }
@@ -1007,20 +1012,7 @@ mod tests {
                     rng.random_range(1..200)
                 };
                 let spread = rng.random_range(1.0..50.0);
-                let pos: Vec<Vec3> = (0..n)
-                    .map(|_| {
-                        let z = if three_d {
-                            rng.random_range(-spread..spread)
-                        } else {
-                            0.0
-                        };
-                        Vec3::new(
-                            rng.random_range(-spread..spread),
-                            rng.random_range(-spread..spread),
-                            z,
-                        )
-                    })
-                    .collect();
+                let pos = scattered(&mut rng, n, spread, three_d);
                 let mut pos = pos;
                 if rng.random_bool(0.3) {
                     // a lattice of R_com / 2: ties, pairs exactly R_com apart
