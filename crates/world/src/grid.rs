@@ -389,6 +389,77 @@ fn count_range(bucket_of: &[u32], first: usize, counts: &mut [u32]) {
 /// Robots per task of [`Grid::rebuild_parallel`]'s passes over the robots.
 const ROBOT_CHUNK: usize = 2048;
 
+/// [`NeighbourLists::all_pairs`]'s rows: bit j of `bits[i]` set iff robots i ≠ j are both
+/// included and within √`r2` (without z when `flat`). On a processor with AVX2 the same code
+/// compiled for it (four robots a step instead of two; the same IEEE operations, so the same
+/// bits).
+#[allow(clippy::too_many_arguments)]
+fn pair_rows(
+    xs: &[f64],
+    ys: &[f64],
+    zs: &[f64],
+    include: &[bool],
+    inc: u64,
+    r2: f64,
+    flat: bool,
+    bits: &mut [u64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        #[target_feature(enable = "avx2")]
+        #[allow(clippy::too_many_arguments)]
+        unsafe fn avx2(
+            xs: &[f64],
+            ys: &[f64],
+            zs: &[f64],
+            include: &[bool],
+            inc: u64,
+            r2: f64,
+            flat: bool,
+            bits: &mut [u64],
+        ) {
+            pair_rows_any(xs, ys, zs, include, inc, r2, flat, bits)
+        }
+        // SAFETY: the processor has AVX2 (checked just above)
+        unsafe { avx2(xs, ys, zs, include, inc, r2, flat, bits) };
+        return;
+    }
+    pair_rows_any(xs, ys, zs, include, inc, r2, flat, bits)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn pair_rows_any(
+    xs: &[f64],
+    ys: &[f64],
+    zs: &[f64],
+    include: &[bool],
+    inc: u64,
+    r2: f64,
+    flat: bool,
+    bits: &mut [u64],
+) {
+    for i in 0..xs.len() {
+        if !include[i] {
+            continue;
+        }
+        let (px, py, pz) = (xs[i], ys[i], zs[i]);
+        let mut row = 0u64;
+        if flat {
+            for (j, (&x, &y)) in xs.iter().zip(ys).enumerate() {
+                let (dx, dy) = (x - px, y - py);
+                row |= u64::from(dx * dx + dy * dy <= r2) << j;
+            }
+        } else {
+            for (j, ((&x, &y), &z)) in xs.iter().zip(ys).zip(zs).enumerate() {
+                let (dx, dy, dz) = (x - px, y - py, z - pz);
+                row |= u64::from(dx * dx + dy * dy + dz * dz <= r2) << j;
+            }
+        }
+        bits[i] = row & inc & !(1u64 << i);
+    }
+}
+
 /// Counts into starts: each entry becomes the sum of itself and those before it, the sum
 /// carried in a register (`v[k + 1] += v[k]` waits for each store to come back: ~9 % of a
 /// 10,000-robot [`Grid::rebuild`]).
@@ -442,9 +513,10 @@ impl NeighbourLists {
     /// for bit (‖q − p‖² as dx² + dy² + dz² ≤ r², symmetric in p and q, so both rows of a
     /// pair agree); each row, read from its lowest bit, is the ascending list. Branch-free and
     /// store-free in the pair loop (a hit is a bit, not a jump: the hits of a small swarm are a
-    /// coin toss), which the compiler runs two robots at a time: twice the tests of a
-    /// half-matrix walk that wrote the other robot's row each time, and less time (the
-    /// `fig518_ticks` cells: 1.97 → 1.89 s, median of 7, session 14).
+    /// coin toss), which the compiler runs two robots at a time, four with AVX2
+    /// ([`pair_rows`]): twice the tests of a half-matrix walk that wrote the other robot's
+    /// row each time, and less time (the `fig518_ticks` cells, medians of 7: 1.97 → 1.89 s
+    /// two at a time, then 2.06 → 1.93 s with AVX2; session 14).
     pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
         let n = positions.len();
         assert!(n <= ALL_PAIRS_UP_TO, "all_pairs of {n} robots");
@@ -470,25 +542,7 @@ impl NeighbourLists {
         self.bits.clear();
         self.bits.resize(n, 0);
         let bits = &mut self.bits[..];
-        for i in 0..n {
-            if !include[i] {
-                continue;
-            }
-            let (px, py, pz) = (xs[i], ys[i], zs[i]);
-            let mut row = 0u64;
-            if flat {
-                for (j, (&x, &y)) in xs.iter().zip(ys).enumerate() {
-                    let (dx, dy) = (x - px, y - py);
-                    row |= u64::from(dx * dx + dy * dy <= r2) << j;
-                }
-            } else {
-                for (j, ((&x, &y), &z)) in xs.iter().zip(ys).zip(zs).enumerate() {
-                    let (dx, dy, dz) = (x - px, y - py, z - pz);
-                    row |= u64::from(dx * dx + dy * dy + dz * dz <= r2) << j;
-                }
-            }
-            bits[i] = row & inc & !(1u64 << i);
-        }
+        pair_rows(xs, ys, zs, include, inc, r2, flat, bits);
         self.start.clear();
         self.start.push(0);
         self.ids.clear();
@@ -965,6 +1019,42 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    /// all_pairs' rows as compiled for AVX2 (where the processor has it) and as compiled for
+    /// the baseline: the same bits, on positions with ties exactly R_com apart, far and
+    /// non-finite ones, in 2D and 3D.
+    #[test]
+    fn pair_rows_are_the_same_bits_however_compiled() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        for round in 0..400 {
+            let n = rng.random_range(1..=ALL_PAIRS_UP_TO);
+            let three_d = round % 2 == 1;
+            let spread = rng.random_range(1.0..20.0);
+            let mut pos = scattered(&mut rng, n, spread, three_d);
+            if round % 3 == 0 {
+                for p in &mut pos {
+                    *p = (*p / 2.5).map(f64::round) * 2.5; // pairs exactly 5 apart
+                }
+            }
+            if round % 7 == 0 {
+                pos[0].x = f64::NAN;
+                pos[n - 1] = Vec3::new(1e300, -1e300, 0.0);
+            }
+            let xs: Vec<f64> = pos.iter().map(|p| p.x).collect();
+            let ys: Vec<f64> = pos.iter().map(|p| p.y).collect();
+            let zs: Vec<f64> = pos.iter().map(|p| p.z).collect();
+            let include: Vec<bool> = (0..n).map(|_| rng.random_bool(0.9)).collect();
+            let inc = include
+                .iter()
+                .enumerate()
+                .fold(0u64, |m, (j, &b)| m | (u64::from(b) << j));
+            let flat = !three_d;
+            let (mut a, mut b) = (vec![0u64; n], vec![0u64; n]);
+            pair_rows(&xs, &ys, &zs, &include, inc, 25.0, flat, &mut a);
+            pair_rows_any(&xs, &ys, &zs, &include, inc, 25.0, flat, &mut b);
+            assert_eq!(a, b, "round {round}");
+        }
     }
 
     /// The parallel rebuild gives the serial one's grid, field for field: more robots than one
