@@ -389,63 +389,46 @@ fn count_range(bucket_of: &[u32], first: usize, counts: &mut [u32]) {
 /// Robots per task of [`Grid::rebuild_parallel`]'s passes over the robots.
 const ROBOT_CHUNK: usize = 2048;
 
-/// [`NeighbourLists::all_pairs`]'s rows: bit j of `bits[i]` set iff robots i ≠ j are both
-/// included and within √`r2` (without z when `flat`). On a processor with AVX2 the same code
-/// compiled for it (four robots a step instead of two; the same IEEE operations, so the same
-/// bits).
-#[allow(clippy::too_many_arguments)]
-fn pair_rows(
-    xs: &[f64],
-    ys: &[f64],
-    zs: &[f64],
-    include: &[bool],
+/// What [`NeighbourLists::all_pairs`] tests: the robots' coordinates side by side, which
+/// robots are included (and the same as bits), the squared radius, and whether every robot
+/// is in the plane z = 0 (then z is left out).
+struct PairTest<'a> {
+    xs: &'a [f64],
+    ys: &'a [f64],
+    zs: &'a [f64],
+    include: &'a [bool],
     inc: u64,
     r2: f64,
     flat: bool,
-    bits: &mut [u64],
-) {
+}
+
+/// [`NeighbourLists::all_pairs`]'s rows: bit j of `bits[i]` set iff robots i ≠ j are both
+/// included and within √r2. On a processor with AVX2 the same code compiled for it (four
+/// robots a step instead of two; the same IEEE operations, so the same bits).
+fn pair_rows(t: &PairTest, bits: &mut [u64]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         #[target_feature(enable = "avx2")]
-        #[allow(clippy::too_many_arguments)]
-        unsafe fn avx2(
-            xs: &[f64],
-            ys: &[f64],
-            zs: &[f64],
-            include: &[bool],
-            inc: u64,
-            r2: f64,
-            flat: bool,
-            bits: &mut [u64],
-        ) {
-            pair_rows_any(xs, ys, zs, include, inc, r2, flat, bits)
+        unsafe fn avx2(t: &PairTest, bits: &mut [u64]) {
+            pair_rows_any(t, bits)
         }
         // SAFETY: the processor has AVX2 (checked just above)
-        unsafe { avx2(xs, ys, zs, include, inc, r2, flat, bits) };
+        unsafe { avx2(t, bits) };
         return;
     }
-    pair_rows_any(xs, ys, zs, include, inc, r2, flat, bits)
+    pair_rows_any(t, bits)
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn pair_rows_any(
-    xs: &[f64],
-    ys: &[f64],
-    zs: &[f64],
-    include: &[bool],
-    inc: u64,
-    r2: f64,
-    flat: bool,
-    bits: &mut [u64],
-) {
+fn pair_rows_any(t: &PairTest, bits: &mut [u64]) {
+    let (xs, ys, zs, r2) = (t.xs, t.ys, t.zs, t.r2);
     for i in 0..xs.len() {
-        if !include[i] {
+        if !t.include[i] {
             continue;
         }
         let (px, py, pz) = (xs[i], ys[i], zs[i]);
         let mut row = 0u64;
-        if flat {
+        if t.flat {
             for (j, (&x, &y)) in xs.iter().zip(ys).enumerate() {
                 let (dx, dy) = (x - px, y - py);
                 row |= u64::from(dx * dx + dy * dy <= r2) << j;
@@ -456,7 +439,7 @@ fn pair_rows_any(
                 row |= u64::from(dx * dx + dy * dy + dz * dz <= r2) << j;
             }
         }
-        bits[i] = row & inc & !(1u64 << i);
+        bits[i] = row & t.inc & !(1u64 << i);
     }
 }
 
@@ -542,7 +525,16 @@ impl NeighbourLists {
         self.bits.clear();
         self.bits.resize(n, 0);
         let bits = &mut self.bits[..];
-        pair_rows(xs, ys, zs, include, inc, r2, flat, bits);
+        let test = PairTest {
+            xs,
+            ys,
+            zs,
+            include,
+            inc,
+            r2,
+            flat,
+        };
+        pair_rows(&test, bits);
         self.start.clear();
         self.start.push(0);
         self.ids.clear();
@@ -1049,10 +1041,18 @@ mod tests {
                 .iter()
                 .enumerate()
                 .fold(0u64, |m, (j, &b)| m | (u64::from(b) << j));
-            let flat = !three_d;
+            let test = PairTest {
+                xs: &xs,
+                ys: &ys,
+                zs: &zs,
+                include: &include,
+                inc,
+                r2: 25.0,
+                flat: !three_d,
+            };
             let (mut a, mut b) = (vec![0u64; n], vec![0u64; n]);
-            pair_rows(&xs, &ys, &zs, &include, inc, 25.0, flat, &mut a);
-            pair_rows_any(&xs, &ys, &zs, &include, inc, 25.0, flat, &mut b);
+            pair_rows(&test, &mut a);
+            pair_rows_any(&test, &mut b);
             assert_eq!(a, b, "round {round}");
         }
     }
