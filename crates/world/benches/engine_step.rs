@@ -25,10 +25,15 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("radial_s2_step");
     for (groups, per) in [(10usize, 10u32), (10, 100)] {
         let n = groups as u64 * u64::from(per);
-        // warm up into the segregating regime, so the bench measures the steady state
-        let mut s = sim(groups, per, 5_000);
+        // warm up into the segregating regime, so the bench measures the steady state; built
+        // on the first call only, so a bench left out by the filter costs nothing (and a
+        // profile of one bench is that bench's)
+        let mut s = None;
         g.throughput(Throughput::Elements(n));
-        g.bench_function(format!("N={n}"), |b| b.iter(|| s.step(None).unwrap()));
+        g.bench_function(format!("N={n}"), |b| {
+            let s = s.get_or_insert_with(|| sim(groups, per, 5_000));
+            b.iter(|| s.step(None).unwrap())
+        });
     }
     g.finish();
     // the curve controller (Sec. 4.2) next to it: curve A, 10 groups × 10, Robotarium scale
@@ -41,12 +46,19 @@ fn bench(c: &mut Criterion) {
         *min = [-2.5, -2.5];
         *max = [2.5, 2.5];
     }
-    let mut s = Sim::<swarmseg_control::curve::CurveController>::new(f.validate().unwrap());
-    for _ in 0..5_000 {
-        s.step(None).unwrap();
-    }
+    let scenario = f.validate().unwrap();
+    let mut s = None;
     g.throughput(Throughput::Elements(100));
-    g.bench_function("N=100", |b| b.iter(|| s.step(None).unwrap()));
+    g.bench_function("N=100", |b| {
+        let s = s.get_or_insert_with(|| {
+            let mut s = Sim::<swarmseg_control::curve::CurveController>::new(scenario.clone());
+            for _ in 0..5_000 {
+                s.step(None).unwrap();
+            }
+            s
+        });
+        b.iter(|| s.step(None).unwrap())
+    });
     g.finish();
 }
 
