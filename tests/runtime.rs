@@ -783,7 +783,9 @@ fn lockstep_run_and_sim_with_live_write_the_bits_of_sim_without_it() {
 fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() {
     let rt = unique_dir("rt-live-slow");
     let out = unique_dir("sim-live-slow");
-    // 1000 robots: ~45 kB frames fill the stalled socket's buffers within a few seconds
+    // 4,000 robots: frames of ~180 kB; the server's send buffer (at most 4 MB, the kernel's
+    // tcp_wmem) and the stalled socket's small window hold ~25 of them, a 3,000-tick run offers
+    // several times as many whatever the machine's speed (~30 a second at most)
     let a = [
         "sim",
         "-q",
@@ -791,16 +793,18 @@ fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() 
         "--out",
         out.to_str().unwrap(),
         "--groups",
-        "334,333,333",
+        "1334,1333,1333",
         "--steps",
         "3000",
+        "--record-every",
+        "100",
         "--live-linger",
         "0",
         "--live",
         "0",
     ];
     let mut live = spawn_live(cmd(&rt, &a), 60);
-    let stalled = open_events(&live.url);
+    let stalled = open_events_small_window(&live.url);
     let reader = {
         let s = open_events(&live.url);
         std::thread::spawn(move || count_events(s, 300))
@@ -826,8 +830,7 @@ fn a_browser_that_never_reads_neither_stalls_the_run_nor_queues_without_bound() 
     );
     drop(stalled);
     assert_eq!(summary(&out)["ticks_run"], 3000);
-    // ~300 MB of trajectory rows (the writing is what keeps the run long enough to fill the
-    // stalled socket): not left in target/tmp after a passing run
+    // ~12 MB of trajectory rows: not left in target/tmp after a passing run
     let _ = std::fs::remove_dir_all(&out);
 }
 

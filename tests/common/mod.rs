@@ -245,6 +245,55 @@ pub fn open_events(url: &str) -> std::net::TcpStream {
     s
 }
 
+/// [`open_events`] from a socket whose receive buffer is 4 kB (set before it connects, so the
+/// window it offers stays small): a browser that never reads then holds the server's frames
+/// back after a few of them, however fast the run goes (with the kernel's default buffers a
+/// stalled loopback socket absorbs megabytes, more than a quick run offers).
+pub fn open_events_small_window(url: &str) -> std::net::TcpStream {
+    use std::io::Write as _;
+    use std::os::fd::FromRawFd as _;
+    let addr: std::net::SocketAddrV4 = host_port(url).parse().expect("an IPv4 live view");
+    // SAFETY: plain socket calls on a descriptor this function owns until it is handed to
+    // the TcpStream (which closes it); the pointers are to locals that outlive the calls
+    let s = unsafe {
+        let fd = libc::socket(libc::AF_INET, libc::SOCK_STREAM, 0);
+        assert!(fd >= 0, "socket: {}", std::io::Error::last_os_error());
+        let size: libc::c_int = 4096;
+        let r = libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVBUF,
+            (&size as *const libc::c_int).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        );
+        assert_eq!(r, 0, "SO_RCVBUF: {}", std::io::Error::last_os_error());
+        let sa = libc::sockaddr_in {
+            sin_family: libc::AF_INET as libc::sa_family_t,
+            sin_port: addr.port().to_be(),
+            sin_addr: libc::in_addr {
+                s_addr: u32::from(*addr.ip()).to_be(),
+            },
+            sin_zero: [0; 8],
+        };
+        let r = libc::connect(
+            fd,
+            (&sa as *const libc::sockaddr_in).cast(),
+            std::mem::size_of::<libc::sockaddr_in>() as libc::socklen_t,
+        );
+        let stream = std::net::TcpStream::from_raw_fd(fd);
+        assert_eq!(r, 0, "connect {addr}: {}", std::io::Error::last_os_error());
+        stream
+    };
+    let mut s = s;
+    write!(
+        s,
+        "GET /events HTTP/1.1\r\nHost: {}\r\nAccept: text/event-stream\r\n\r\n",
+        host_port(url)
+    )
+    .unwrap();
+    s
+}
+
 /// Read an event stream to its end (or `secs` without a byte); returns how many `event: NAME`
 /// lines it had.
 pub fn count_events(s: std::net::TcpStream, secs: u64) -> std::collections::BTreeMap<String, u64> {
