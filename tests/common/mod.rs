@@ -234,15 +234,20 @@ pub fn host_port(url: &str) -> String {
 
 /// Open `/events` of a live view; the request is sent, nothing is read.
 pub fn open_events(url: &str) -> std::net::TcpStream {
-    use std::io::Write as _;
     let mut s = std::net::TcpStream::connect(host_port(url)).unwrap();
+    request_events(&mut s, url);
+    s
+}
+
+/// Send the `/events` request on `s`.
+fn request_events(s: &mut std::net::TcpStream, url: &str) {
+    use std::io::Write as _;
     write!(
         s,
         "GET /events HTTP/1.1\r\nHost: {}\r\nAccept: text/event-stream\r\n\r\n",
         host_port(url)
     )
     .unwrap();
-    s
 }
 
 /// [`open_events`] from a socket whose receive buffer is 4 kB (set before it connects, so the
@@ -250,7 +255,6 @@ pub fn open_events(url: &str) -> std::net::TcpStream {
 /// back after a few of them, however fast the run goes (with the kernel's default buffers a
 /// stalled loopback socket absorbs megabytes, more than a quick run offers).
 pub fn open_events_small_window(url: &str) -> std::net::TcpStream {
-    use std::io::Write as _;
     use std::os::fd::FromRawFd as _;
     let addr: std::net::SocketAddrV4 = host_port(url).parse().expect("an IPv4 live view");
     // SAFETY: plain socket calls on a descriptor this function owns until it is handed to
@@ -285,12 +289,7 @@ pub fn open_events_small_window(url: &str) -> std::net::TcpStream {
         stream
     };
     let mut s = s;
-    write!(
-        s,
-        "GET /events HTTP/1.1\r\nHost: {}\r\nAccept: text/event-stream\r\n\r\n",
-        host_port(url)
-    )
-    .unwrap();
+    request_events(&mut s, url);
     s
 }
 

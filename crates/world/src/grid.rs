@@ -390,13 +390,12 @@ fn count_range(bucket_of: &[u32], first: usize, counts: &mut [u32]) {
 const ROBOT_CHUNK: usize = 2048;
 
 /// What [`NeighbourLists::all_pairs`] tests: the robots' coordinates side by side, which
-/// robots are included (and the same as bits), the squared radius, and whether every robot
-/// is in the plane z = 0 (then z is left out).
+/// robots are included (bit j for robot j), the squared radius, and whether every robot is
+/// in the plane z = 0 (then z is left out).
 struct PairTest<'a> {
     xs: &'a [f64],
     ys: &'a [f64],
     zs: &'a [f64],
-    include: &'a [bool],
     inc: u64,
     r2: f64,
     flat: bool,
@@ -423,7 +422,7 @@ fn pair_rows(t: &PairTest, bits: &mut [u64]) {
 fn pair_rows_any(t: &PairTest, bits: &mut [u64]) {
     let (xs, ys, zs, r2) = (t.xs, t.ys, t.zs, t.r2);
     for i in 0..xs.len() {
-        if !t.include[i] {
+        if t.inc >> i & 1 == 0 {
             continue;
         }
         let (px, py, pz) = (xs[i], ys[i], zs[i]);
@@ -529,7 +528,6 @@ impl NeighbourLists {
             xs,
             ys,
             zs,
-            include,
             inc,
             r2,
             flat,
@@ -1045,7 +1043,6 @@ mod tests {
                 xs: &xs,
                 ys: &ys,
                 zs: &zs,
-                include: &include,
                 inc,
                 r2: 25.0,
                 flat: !three_d,
