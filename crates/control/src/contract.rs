@@ -32,7 +32,7 @@ impl Channel {
     ];
     pub const COUNT: usize = 4;
 
-    pub fn index(self) -> usize {
+    pub const fn index(self) -> usize {
         self as usize
     }
 

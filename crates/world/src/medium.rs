@@ -325,11 +325,17 @@ impl<M: Clone> Medium<M> {
             };
             let slot = &self.slot;
             if from_candidates {
-                let keep = crate::verlet::within(positions, self.comm_radius);
+                // receiver i's position and R² read once, not per candidate (through
+                // `keep(i, j)` they were read again after every delivery pushed)
+                let r2 = self.comm_radius * self.comm_radius;
+                let keep = |i: usize| {
+                    let p = positions[i];
+                    move |j: u32| crate::verlet::in_range(p, positions[j as usize], r2)
+                };
                 let cand = self.verlet.candidates();
                 inboxes.fill(slot, alive, range_senders, cand, keep, parallel, &mut t);
             } else {
-                let keep = |_: usize, _: u32| true;
+                let keep = |_: usize| |_: u32| true;
                 inboxes.fill(slot, alive, range_senders, &lists, keep, parallel, &mut t);
             }
         } else {
@@ -553,33 +559,34 @@ struct RangeInboxes<'a> {
 }
 
 impl RangeInboxes<'_> {
-    /// Receiver i's inbox: the senders j of its list (ascending) with `keep(i, j)` that
+    /// Receiver i's inbox: the senders j of its list (ascending) with `keep(i)(j)` that
     /// broadcast on `Range` (`slot`), each a distinct robot heard (no stamps), and the
     /// range senders it missed counted as dropped. `parallel`: chunks of consecutive
     /// receivers on rayon's threads, each into a buffer of its own, joined in receiver order
     /// (the same inboxes).
     #[allow(clippy::too_many_arguments)]
-    fn fill(
+    fn fill<F: Fn(u32) -> bool>(
         self,
         slot: &[[u32; Channel::COUNT]],
         alive: &[bool],
         range_senders: u64,
         lists: &NeighbourLists,
-        keep: impl Fn(usize, u32) -> bool + Sync,
+        keep: impl Fn(usize) -> F + Sync,
         parallel: bool,
         t: &mut Traffic,
     ) {
         let n = alive.len();
-        let c = Channel::Range.index();
+        const C: usize = Channel::Range.index();
         // one receiver's deliveries into `out`: (heard, dropped)
         let receive = |i: usize, out: &mut Vec<Delivery>| -> (u32, u64) {
             if !alive[i] {
                 return (0, 0);
             }
             let mut reached = 0u32;
+            let keep = keep(i);
             for &j in lists.of(i) {
-                let idx = slot[j as usize][c];
-                if idx != NO_MSG && keep(i, j) {
+                let idx = slot[j as usize][C];
+                if idx != NO_MSG && keep(j) {
                     reached += 1;
                     out.push(Delivery {
                         from: RobotId(j),
@@ -588,7 +595,7 @@ impl RangeInboxes<'_> {
                     });
                 }
             }
-            let own = u64::from(slot[i][c] != NO_MSG);
+            let own = u64::from(slot[i][C] != NO_MSG);
             (reached, range_senders - own - u64::from(reached))
         };
         if !parallel {

@@ -173,15 +173,19 @@ impl Verlet {
 }
 
 /// Whether candidate j is in robot i's list within `radius`: the grid's own test
-/// (‖q − p‖² as dx² + dy² + dz² ≤ R², symmetric in p and q).
+/// ([`in_range`]).
 #[inline]
 pub(crate) fn within(positions: &[Vec3], radius: f64) -> impl Fn(usize, u32) -> bool + Sync + '_ {
     let r2 = radius * radius;
-    move |i: usize, j: u32| {
-        let (p, q) = (positions[i], positions[j as usize]);
-        let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
-        dx * dx + dy * dy + dz * dz <= r2
-    }
+    move |i: usize, j: u32| in_range(positions[i], positions[j as usize], r2)
+}
+
+/// Whether q is within √r2 of p as the grid tests it: ‖q − p‖² as dx² + dy² + dz² ≤ r2
+/// (symmetric in p and q).
+#[inline(always)]
+pub(crate) fn in_range(p: Vec3, q: Vec3, r2: f64) -> bool {
+    let (dx, dy, dz) = (q.x - p.x, q.y - p.y, q.z - p.z);
+    dx * dx + dy * dy + dz * dz <= r2
 }
 
 /// The lists within `radius` from `grid` rebuilt on `positions` (cells of `radius`): the
