@@ -12,6 +12,10 @@
 //! time (less moved than the mean by a moment of stolen CPU: `COLUMN=8
 //! scripts/compare-scaling.sh` compares it). `scripts/bench-scaling.sh` runs it.
 //! `THREADS=2` runs the parallel tick on two threads (the same bits).
+//!
+//! `WHOLE=STEPS` times a whole run instead, from tick 0, without warm-up: every 1,000 ticks
+//! the ticks/s of the last 1,000 and their k, then the run's mean (how the dense start and
+//! the spread-out rest of a run differ; docs/benchmarks.md, session 15).
 
 use std::time::Instant;
 use swarmseg_world::scenario::{InitialFile, ScenarioFile};
@@ -44,15 +48,27 @@ fn main() {
     let robot_steps: u64 = std::env::var("ROBOT_STEPS")
         .ok()
         .map_or(10_000_000, |s| s.parse().expect("ROBOT_STEPS"));
+    let whole: Option<u64> = std::env::var("WHOLE")
+        .ok()
+        .map(|s| s.parse().expect("WHOLE"));
     let base = ScenarioFile::parse(
         include_str!("../../../examples/radial-s2.toml"),
         std::path::Path::new("radial-s2.toml"),
     )
     .expect("radial-s2.toml");
-    println!(
-        "{:>8} {:>7} {:>10} {:>13} {:>8} {:>12} {:>16} {:>10}",
-        "N", "ticks", "ticks/s", "robot-steps/s", "k", "ns/robot-st", "ns/(r-st·(1+k))", "1/median"
-    );
+    if whole.is_none() {
+        println!(
+            "{:>8} {:>7} {:>10} {:>13} {:>8} {:>12} {:>16} {:>10}",
+            "N",
+            "ticks",
+            "ticks/s",
+            "robot-steps/s",
+            "k",
+            "ns/robot-st",
+            "ns/(r-st·(1+k))",
+            "1/median"
+        );
+    }
     for n in ns {
         let groups = (n / 10).max(1) as usize;
         let mut f = base.clone();
@@ -65,6 +81,10 @@ fn main() {
         if parallel {
             sim.engine
                 .set_parallel(swarmseg_world::parallel::Parallel::On);
+        }
+        if let Some(steps) = whole {
+            whole_run(&mut sim, n, steps);
+            continue;
         }
         let warm = (robot_steps / n / 10).clamp(2, 1_000);
         for _ in 0..warm {
@@ -94,4 +114,30 @@ fn main() {
             1.0 / p50
         );
     }
+}
+
+/// `WHOLE=STEPS`: ticks 0 … STEPS − 1 of `sim`, reported every 1,000 ticks and as a whole.
+fn whole_run(sim: &mut Sim<swarmseg_control::radial::Radial>, n: u64, steps: u64) {
+    println!("{:>8} {:>9} {:>10} {:>8}", "N", "to tick", "ticks/s", "k");
+    let all = Instant::now();
+    let mut t = Instant::now();
+    let (mut sent, mut delivered, mut since) = (0u64, 0u64, 0u64);
+    for tick in 1..=steps {
+        let m = sim.step(None).expect("step");
+        sent += m.traffic.sent;
+        delivered += m.traffic.delivered;
+        since += 1;
+        if tick % 1_000 == 0 || tick == steps {
+            let k = delivered as f64 / sent.max(1) as f64;
+            let rate = since as f64 / t.elapsed().as_secs_f64();
+            println!("{n:>8} {tick:>9} {rate:>10.1} {k:>8.2}");
+            (sent, delivered, since, t) = (0, 0, 0, Instant::now());
+        }
+    }
+    let s = all.elapsed().as_secs_f64();
+    println!(
+        "{n:>8} {:>9} {:>10.1} (the whole run: {s:.1} s)",
+        "all",
+        steps as f64 / s
+    );
 }
