@@ -179,6 +179,12 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
     // nobody will notify any more: waits shorter than a microsecond (a zero socket timeout to
     // iceoryx2, i.e. "forever") and longer ones must all return. A watchdog aborts the test
     // binary rather than let it hang (the soak of issue 14 caught the world blocked for good).
+    // An answer of the last tick that the world collected without waiting for it is still
+    // news to the bell (`rung` moved after the world's last wait): read it once, so that what
+    // follows asks only about rings after every robot stopped (none). Without this, a run
+    // where the last answer came after the world's last wait failed with "0 ns" (CI, session
+    // 15, under load).
+    let _ = world.wait(Duration::ZERO).unwrap();
     let returned = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let flag = returned.clone();
     std::thread::spawn(move || {
