@@ -26,7 +26,9 @@ pub struct RunArgs {
     /// Overwrite --out if it already holds a run.
     #[arg(long)]
     pub force: bool,
-    /// Write every K-th tick to trajectory.csv and metrics.csv (the last tick always).
+    /// Write every K-th tick to trajectory.csv and metrics.csv (the last tick always);
+    /// default: the scenario's [record] every, or about 2,000 ticks (fewer past 1,000 robots,
+    /// so that trajectory.csv stays within about 2 M rows).
     #[arg(long)]
     pub record_every: Option<u64>,
     /// Format of the trajectory and metrics files: csv (trajectory.csv, metrics.csv) or

@@ -308,7 +308,7 @@ impl Scenario {
     fn set_groups(&mut self, v: Vec<u32>) {
         self.file.groups.sizes = v;
     }
-    /// `[record] every` (0: about 2,000 recorded ticks).
+    /// `[record] every` (0: about 2,000 recorded ticks, fewer past 1,000 robots).
     #[getter]
     fn record_every(&self) -> u64 {
         self.file.record.every

@@ -340,7 +340,8 @@ pub enum TopologyFile {
 #[serde(deny_unknown_fields)]
 pub struct RecordFile {
     /// Write every K-th tick to `trajectory.csv` and `metrics.csv` (the last tick always).
-    /// 0 = choose so that about 2,000 ticks are written.
+    /// 0 = choose ([`default_record_every`]): about 2,000 ticks, fewer for a swarm of more than
+    /// 1,000 robots.
     #[serde(default)]
     pub every: u64,
     /// The files' format: `csv` (the default) or `parquet` (`trajectory.parquet` and
@@ -348,6 +349,24 @@ pub struct RecordFile {
     /// `scenario.toml` when it is csv, so that files written before it stay the same.
     #[serde(default, skip_serializing_if = "RecordFormat::is_csv")]
     pub format: RecordFormat,
+}
+
+/// Ticks a default recording writes ([`default_record_every`]), the swarm's size allowing.
+pub const DEFAULT_RECORDED_TICKS: u64 = 2_000;
+/// Trajectory rows a default recording stays within (~107 bytes a row in `trajectory.csv`:
+/// ~210 MB): 2,000 ticks of up to 1,000 robots.
+pub const DEFAULT_RECORDED_ROWS: u64 = 2_000_000;
+
+/// `record.every` when the scenario leaves it 0: every tick up to 2,000 steps, then every
+/// `steps / 2,000`-th, so that about [`DEFAULT_RECORDED_TICKS`] ticks are written; a swarm of
+/// more than 1,000 robots gets fewer ticks (at least 20), so that the trajectory stays
+/// within about [`DEFAULT_RECORDED_ROWS`] rows: 10,000 robots for 20,000 steps, every 100th
+/// tick (200 ticks, 2 M rows) instead of every 10th (20 M rows, 2 GB of CSV, the run's
+/// largest cost). The uniformity error, the least distance and the pictures come from the
+/// recorded ticks, so they see fewer of them; `record.every` / `--record-every` choose.
+pub fn default_record_every(steps: u64, robots: usize) -> u64 {
+    let ticks = (DEFAULT_RECORDED_ROWS / (robots as u64).max(1)).clamp(20, DEFAULT_RECORDED_TICKS);
+    (steps / ticks).max(1)
 }
 
 /// The format of a run directory's trajectory and metrics tables.
@@ -554,7 +573,7 @@ impl ScenarioFile {
             }
         }
         let record_every = if self.record.every == 0 {
-            (self.steps / 2000).max(1)
+            default_record_every(self.steps, n)
         } else {
             self.record.every
         };
@@ -1211,6 +1230,39 @@ mod tests {
         assert!(e.contains("physics.substeps") && e.contains("1000"), "{e}");
         f.physics.substeps = 1000;
         assert!(f.validate().is_ok());
+    }
+
+    /// `record.every = 0`: every tick up to 2,000 steps, then about 2,000 ticks, and a swarm
+    /// of more than 1,000 robots within about 2 M rows (at least 20 ticks); an explicit
+    /// `every` is kept whatever the swarm.
+    #[test]
+    fn the_default_recording_stays_within_its_rows() {
+        for (steps, robots, every) in [
+            (1_500, 15, 1),
+            (20_000, 15, 10),
+            (50_000, 100, 25),
+            (20_000, 1_000, 10),
+            (20_000, 1_001, 10),
+            (20_000, 10_000, 100),
+            (300, 10_000, 1),
+            (20_000, 100_000, 1_000),
+            (20_000, 10_000_000, 1_000),
+        ] {
+            assert_eq!(
+                default_record_every(steps, robots),
+                every,
+                "{steps} steps, {robots} robots"
+            );
+        }
+        let mut f = ScenarioFile::default_scenario();
+        f.groups.sizes = vec![10; 1_000];
+        f.steps = 20_000;
+        assert_eq!(f.validate().unwrap().record_every, 100);
+        f.record.every = 7;
+        assert_eq!(f.validate().unwrap().record_every, 7);
+        f.groups.sizes = vec![5; 3];
+        f.record.every = 0;
+        assert_eq!(f.validate().unwrap().record_every, 10);
     }
 
     /// The hashed placement keeps the definition: every pair at least `min_separation` apart
