@@ -2,7 +2,7 @@
 //! an inbox, actions back, and a stop. The robots run the library's own `run_robot` loop on
 //! threads; the test plays the world. A unique run id and its own registry directory keep it
 //! apart from every other run, a watchdog bounds every wait, and the run's shared memory is
-//! removed at the end.
+//! removed at the end (by a guard: also when an assertion fails).
 
 use serde::{Deserialize, Serialize};
 use std::sync::mpsc;
@@ -133,6 +133,20 @@ fn collect(world: &mut WorldLink, k: u64, last: &mut [Option<Vec<u8>>]) {
     }
 }
 
+/// The run's shared memory, registry entry and directory removed however the test ends (after
+/// a failed assertion the robots' threads may still hold their nodes, so their files are
+/// removed by name).
+struct Cleanup(RunInfo);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = swarmseg_ipc::services::clean_prefix(&self.0.prefix, true);
+        swarmseg_ipc::services::remove_files_with_prefix(&self.0.prefix);
+        self.0.remove();
+        let _ = std::fs::remove_dir_all(&self.0.run_dir);
+    }
+}
+
 #[test]
 fn a_world_and_two_robots_exchange_ticks_in_one_process() {
     let nanos = std::time::SystemTime::now()
@@ -155,6 +169,8 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
         remote_robots: Vec::new(),
     };
     info.write().unwrap();
+    // declared before the world, so dropped after it: a failed assertion leaves nothing either
+    let _cleanup = Cleanup(info.clone());
     let mut world = WorldLink::create(&info).unwrap();
     let (tx, rx) = mpsc::channel();
     for k in 0..ROBOTS {
