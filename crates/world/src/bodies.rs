@@ -68,12 +68,32 @@ impl Bodies {
         }
     }
 
-    /// Advance body i one tick under acceleration `u`.
-    pub(crate) fn step(&mut self, i: usize, state: &mut BodyState, u: &Vec3) {
+    /// Every moving body (`moves(i)`: alive and simulated) one tick, in id order on this
+    /// thread, with each robot's position copied out and the divergence test: one chunk of
+    /// [`Bodies::step_parallel`], the kind of body matched once for the swarm. (Matched per
+    /// robot, the step was a call, and the test read the state back as 16-byte loads of what
+    /// the call had just stored 8 bytes at a time, which the processor cannot forward: ~10 %
+    /// of `swarmseg batch fig-5-18`'s samples, in the loads after the call.)
+    pub(crate) fn step_serial(
+        &mut self,
+        moves: impl Fn(usize) -> bool,
+        states: &mut [BodyState],
+        positions: &mut [Vec3],
+        actions: &[Action<impl Send + Sync>],
+    ) -> bool {
+        let accel = |k: usize| &actions[k].accel;
         match self {
-            Bodies::DoubleIntegrator(integ) => integ.step(state, u),
-            Bodies::VelocityCommand(cmd) => cmd.step(state, u),
-            Bodies::Unicycle { body, dt, poses } => drive(body, *dt, &mut poses[i], state, u),
+            Bodies::Unicycle { body, dt, poses } => {
+                let advance =
+                    |k: usize, s: &mut BodyState| drive(body, *dt, &mut poses[k], s, accel(k));
+                step_chunk(0, states, positions, &moves, advance)
+            }
+            Bodies::DoubleIntegrator(integ) => {
+                step_chunk(0, states, positions, &moves, |k, s| integ.step(s, accel(k)))
+            }
+            Bodies::VelocityCommand(cmd) => {
+                step_chunk(0, states, positions, &moves, |k, s| cmd.step(s, accel(k)))
+            }
         }
     }
 

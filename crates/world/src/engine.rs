@@ -24,8 +24,8 @@ use swarmseg_core::dynamics::BodyState;
 use swarmseg_core::metrics::{self, RadialError, Scratch};
 use swarmseg_core::unicycle::UnicycleState;
 
+use crate::bodies::PARALLEL_ACT_FROM;
 pub use crate::bodies::{Bodies, DIVERGED_BEYOND, initial_heading};
-use crate::bodies::{PARALLEL_ACT_FROM, diverged};
 
 /// What happens to the body of a failed robot.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -842,25 +842,22 @@ impl<M: Clone + Send + Sync> Engine<M> {
     /// ends the run (DIVERGED).
     fn act(&mut self) {
         let n = self.states.len();
-        let mut bad = false;
-        if self.parallel.applies(n) && n >= PARALLEL_ACT_FROM {
-            let (alive, external) = (&self.roster.alive, &self.roster.external);
-            bad = self.bodies.step_parallel(
+        let (alive, external) = (&self.roster.alive, &self.roster.external);
+        let bad = if self.parallel.applies(n) && n >= PARALLEL_ACT_FROM {
+            self.bodies.step_parallel(
                 |i| alive[i] && !external[i],
                 &mut self.states,
                 &mut self.positions,
                 &self.actions,
-            );
+            )
         } else {
-            for i in 0..n {
-                if self.roster.alive[i] && !self.roster.external[i] {
-                    self.bodies
-                        .step(i, &mut self.states[i], &self.actions[i].accel);
-                    self.positions[i] = self.states[i].position;
-                    bad |= diverged(&self.states[i]);
-                }
-            }
-        }
+            self.bodies.step_serial(
+                |i| alive[i] && !external[i],
+                &mut self.states,
+                &mut self.positions,
+                &self.actions,
+            )
+        };
         if bad {
             // a run whose numbers blew up proves nothing: stop it and say so
             self.progress.diverged_tick = Some(self.tick);
