@@ -1124,29 +1124,11 @@ mod tests {
     use super::*;
 
     /// A directory of its own for a test, removed when the test is done with it.
-    struct TmpDir(PathBuf);
-
-    impl std::ops::Deref for TmpDir {
-        type Target = Path;
-        fn deref(&self) -> &Path {
-            &self.0
-        }
-    }
-
-    impl Drop for TmpDir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-
-    fn tmp(name: &str) -> TmpDir {
-        let d = std::env::temp_dir().join(format!(
-            "swarmseg-viz-unit-{}-{name}-{:?}",
-            std::process::id(),
-            std::thread::current().id()
-        ));
-        std::fs::create_dir_all(&d).unwrap();
-        TmpDir(d)
+    fn tmp(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("swarmseg-viz-unit-{name}-"))
+            .tempdir()
+            .unwrap()
     }
 
     #[test]
@@ -1161,7 +1143,7 @@ mod tests {
     #[test]
     fn bad_number_names_file_and_line() {
         let d = tmp("badnum");
-        let p = d.join("trajectory.csv");
+        let p = d.path().join("trajectory.csv");
         std::fs::write(
             &p,
             "tick,time,robot,group,x,y,z\n0,0,0,0,1,2,0\n0,0,1,0,abc,2,0\n",
@@ -1177,7 +1159,7 @@ mod tests {
     #[test]
     fn ragged_row_and_disorder_are_errors() {
         let d = tmp("ragged");
-        let p = d.join("trajectory.csv");
+        let p = d.path().join("trajectory.csv");
         std::fs::write(&p, "tick,time,robot,group,x,y\n0,0,0,0,1,2\n0,0,1,0,1\n").unwrap();
         let msg = index_trajectory(&p).unwrap_err().to_string();
         assert!(msg.contains(":3:") && msg.contains("found 5"), "{msg}");
@@ -1192,7 +1174,7 @@ mod tests {
     #[test]
     fn metrics_tolerate_extra_columns() {
         let d = tmp("metrics");
-        let p = d.join("metrics.csv");
+        let p = d.path().join("metrics.csv");
         std::fs::write(
             &p,
             "tick,radial_error,dropped,note\n0,0.5,3,x\n10,0.25,,y\n",

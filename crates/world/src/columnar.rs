@@ -515,25 +515,14 @@ impl TableReader {
 mod tests {
     use super::*;
 
-    /// A directory of its own for a test, removed when the test is done with it.
-    struct TmpDir(PathBuf);
-
-    impl Drop for TmpDir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-
-    /// A file in a fresh directory, and the directory's guard.
-    fn tmp(name: &str) -> (TmpDir, PathBuf) {
-        let d = std::env::temp_dir().join(format!(
-            "swarmseg-columnar-{}-{name}-{:?}",
-            std::process::id(),
-            std::thread::current().id()
-        ));
-        std::fs::create_dir_all(&d).unwrap();
-        let p = d.join("t.parquet");
-        (TmpDir(d), p)
+    /// A file in a fresh directory (removed with the guard returned beside it).
+    fn tmp(name: &str) -> (tempfile::TempDir, PathBuf) {
+        let d = tempfile::Builder::new()
+            .prefix(&format!("swarmseg-columnar-{name}-"))
+            .tempdir()
+            .unwrap();
+        let p = d.path().join("t.parquet");
+        (d, p)
     }
 
     #[test]
