@@ -215,9 +215,9 @@ fn a_world_and_two_robots_exchange_ticks_in_one_process() {
     }
     returned.store(true, std::sync::atomic::Ordering::SeqCst);
     drop(world);
+    // what a run that ended well leaves: nothing once its dead nodes are cleaned (the guard
+    // then removes the registry entry and the directory)
     let _ = swarmseg_ipc::services::clean_prefix(&info.prefix, true);
-    info.remove();
     let left = swarmseg_ipc::services::files_with_prefix(&info.prefix);
     assert!(left.is_empty(), "shared memory left behind: {left:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
