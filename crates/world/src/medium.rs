@@ -205,8 +205,12 @@ impl<M: Clone> Medium<M> {
             }
             best
         };
+        if self.range_left == RangeLeft::Rows {
+            self.lists.lists_from_rows();
+            self.range_left = RangeLeft::Lists;
+        }
         match self.range_left {
-            RangeLeft::Lists => least(&self.lists, &|_, _| true),
+            RangeLeft::Lists | RangeLeft::Rows => least(&self.lists, &|_, _| true),
             RangeLeft::Candidates => least(
                 self.verlet.candidates(),
                 &crate::verlet::within(positions, r),
@@ -289,13 +293,18 @@ impl<M: Clone> Medium<M> {
         // a range-only tick whose lists would be the candidates filtered by distance takes
         // the candidates as they are, and the inboxes test the distance (one pass, no lists)
         let mut from_candidates = false;
+        // a range-only tick of a small swarm fills the inboxes from the pair rows, and makes
+        // the lists only if asked for them ([`Medium::least_distance`])
+        let from_rows = range_only && n <= ALL_PAIRS_UP_TO;
         if used[Channel::Range.index()] {
             // every receiver's list at once (the same lists every way): a small swarm tests
             // each pair once without a grid, a larger one filters candidate lists that the
             // grid's half-stencil search refreshes now and then (on the threads in a parallel
             // tick)
             let (r, three_d) = (self.comm_radius, self.three_d);
-            if n <= ALL_PAIRS_UP_TO {
+            if from_rows {
+                lists.all_pair_rows(positions, alive, r);
+            } else if n <= ALL_PAIRS_UP_TO {
                 lists.all_pairs(positions, alive, r);
             } else if range_only {
                 from_candidates = self
@@ -306,10 +315,11 @@ impl<M: Clone> Medium<M> {
                     .lists(positions, alive, r, three_d, ahead, &mut lists);
             }
         }
-        self.range_left = match (used[Channel::Range.index()], from_candidates) {
-            (false, _) => RangeLeft::Neither,
-            (true, false) => RangeLeft::Lists,
-            (true, true) => RangeLeft::Candidates,
+        self.range_left = match (used[Channel::Range.index()], from_candidates, from_rows) {
+            (false, _, _) => RangeLeft::Neither,
+            (true, _, true) => RangeLeft::Rows,
+            (true, false, false) => RangeLeft::Lists,
+            (true, true, false) => RangeLeft::Candidates,
         };
         self.offsets[0] = 0;
         if range_only {
@@ -324,7 +334,9 @@ impl<M: Clone> Medium<M> {
                 chunks: &mut self.range_chunks,
             };
             let slot = &self.slot;
-            if from_candidates {
+            if from_rows {
+                inboxes.fill_rows(slot, alive, range_senders, lists.rows(), &mut t);
+            } else if from_candidates {
                 // receiver i's position and R² read once, not per candidate (through
                 // `keep(i, j)` they were read again after every delivery pushed)
                 let r2 = self.comm_radius * self.comm_radius;
@@ -536,6 +548,9 @@ impl<M: Clone> Medium<M> {
 enum RangeLeft {
     /// The lists within R_com, in `Medium::lists`.
     Lists,
+    /// Their rows only ([`NeighbourLists::all_pair_rows`]): the lists are made from them
+    /// when asked for.
+    Rows,
     /// The Verlet candidates, a superset to filter by distance.
     Candidates,
     /// No range lists (nobody broadcast on `Range`).
@@ -559,6 +574,47 @@ struct RangeInboxes<'a> {
 }
 
 impl RangeInboxes<'_> {
+    /// [`RangeInboxes::fill`] from the pair rows of a swarm of at most [`ALL_PAIRS_UP_TO`]
+    /// robots (bit j of `rows[i]` for j in i's list): each row masked by who sent on `Range`
+    /// and read from its lowest bit, so the same deliveries in the same order, without the
+    /// lists between (and without a test per neighbour).
+    fn fill_rows(
+        self,
+        slot: &[[u32; Channel::COUNT]],
+        alive: &[bool],
+        range_senders: u64,
+        rows: &[u64],
+        t: &mut Traffic,
+    ) {
+        const C: usize = Channel::Range.index();
+        let mut sent = 0u64;
+        for (j, s) in slot.iter().enumerate() {
+            sent |= u64::from(s[C] != NO_MSG) << j;
+        }
+        for (i, &row) in rows.iter().enumerate() {
+            if !alive[i] {
+                self.heard[i] = 0;
+                self.offsets[i + 1] = self.deliveries.len() as u32;
+                continue;
+            }
+            let mut heard = row & sent;
+            let reached = heard.count_ones();
+            while heard != 0 {
+                let j = heard.trailing_zeros();
+                heard &= heard - 1;
+                self.deliveries.push(Delivery {
+                    from: RobotId(j),
+                    channel: Channel::Range,
+                    index: slot[j as usize][C],
+                });
+            }
+            self.heard[i] = reached;
+            self.offsets[i + 1] = self.deliveries.len() as u32;
+            let own = u64::from(slot[i][C] != NO_MSG);
+            t.dropped_range += range_senders - own - u64::from(reached);
+        }
+    }
+
     /// Receiver i's inbox: the senders j of its list (ascending) with `keep(i)(j)` that
     /// broadcast on `Range` (`slot`), each a distinct robot heard (no stamps), and the
     /// range senders it missed counted as dropped. `parallel`: chunks of consecutive

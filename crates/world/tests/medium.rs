@@ -153,25 +153,29 @@ fn a_full_queue_drops_what_would_wait_behind_it() {
 }
 
 /// A range-only swarm of 300 robots (range lists from candidate lists, so the inboxes filter
-/// the candidates by distance as they fill) that drifts, jumps, falls silent and dies: every
-/// tick each inbox is the brute-force set of alive senders within R (the grid's test, dx² +
-/// dy² + dz² ≤ R²) in sender order, with the heard and dropped counts, one thread and on
-/// rayon's threads.
+/// the candidates by distance as they fill) or of 50 (the inboxes straight from the pair
+/// rows) that drifts, jumps, falls silent and dies: every tick each inbox is the brute-force
+/// set of alive senders within R (the grid's test, dx² + dy² + dz² ≤ R²) in sender order,
+/// with the heard and dropped counts, one thread and on rayon's threads.
 #[test]
 fn range_inboxes_of_a_drifting_swarm_equal_brute_force() {
     use rand::{Rng, SeedableRng};
     use swarmseg_world::parallel::Parallel;
-    for parallel in [Parallel::Off, Parallel::On] {
+    for (n, side, parallel) in [
+        (300, 30.0, Parallel::Off),
+        (300, 30.0, Parallel::On),
+        (50, 12.0, Parallel::Off),
+    ] {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let n = 300;
-        let mut pos = square(&mut rng, n, 30.0);
+        let mut pos = square(&mut rng, n, side);
         let mut alive = vec![true; n];
         let mut m = medium(n, Faults::default());
         m.parallel = parallel;
         for tick in 0..120u64 {
             drift(&mut rng, &mut pos);
             if tick % 25 == 7 {
-                pos[rng.random_range(0..n)] = Vec3::new(rng.random_range(0.0..30.0), 15.0, 0.0);
+                let x = rng.random_range(0.0..side);
+                pos[rng.random_range(0..n)] = Vec3::new(x, side / 2.0, 0.0);
             }
             if tick % 40 == 20 {
                 alive[rng.random_range(0..n)] = false;
@@ -194,7 +198,11 @@ fn range_inboxes_of_a_drifting_swarm_equal_brute_force() {
                     let own = u64::from(from.contains(&i));
                     dropped += senders - own - want.len() as u64;
                 }
-                assert_eq!(inbox(&m, i), want, "{parallel:?}, tick {tick}, robot {i}");
+                assert_eq!(
+                    inbox(&m, i),
+                    want,
+                    "{n}, {parallel:?}, tick {tick}, robot {i}"
+                );
                 assert_eq!(m.heard()[i] as usize, want.len());
                 delivered += want.len() as u64;
             }

@@ -108,6 +108,15 @@ impl NeighbourLists {
     /// row each time, and less time (the `fig518_ticks` cells, medians of 7: 1.97 → 1.89 s
     /// two at a time, then 2.06 → 1.93 s with AVX2; session 14).
     pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
+        self.all_pair_rows(positions, include, radius);
+        self.lists_from_rows();
+    }
+
+    /// The first half of [`NeighbourLists::all_pairs`]: only the rows ([`NeighbourLists::rows`]),
+    /// the lists left as they were until [`NeighbourLists::lists_from_rows`]. A range-only
+    /// tick of a small swarm fills its inboxes from the rows (the medium), and the lists are
+    /// made only if something asks for them.
+    pub(crate) fn all_pair_rows(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
         let n = positions.len();
         assert!(n <= ALL_PAIRS_UP_TO, "all_pairs of {n} robots");
         let r2 = radius * radius;
@@ -141,10 +150,21 @@ impl NeighbourLists {
             flat,
         };
         pair_rows(&test, bits);
+    }
+
+    /// Bit j of `rows()[i]` set iff j is in robot i's list, from the last
+    /// [`NeighbourLists::all_pair_rows`].
+    pub(crate) fn rows(&self) -> &[u64] {
+        &self.bits
+    }
+
+    /// The lists from the rows of the last [`NeighbourLists::all_pair_rows`]: each row read
+    /// from its lowest bit, the ascending list.
+    pub(crate) fn lists_from_rows(&mut self) {
         self.start.clear();
         self.start.push(0);
         self.ids.clear();
-        for &row in bits.iter() {
+        for &row in self.bits.iter() {
             let mut b = row;
             while b != 0 {
                 self.ids.push(b.trailing_zeros());
