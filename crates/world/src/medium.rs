@@ -3,8 +3,9 @@
 //! A message broadcast at tick k is routed on the senders' tick-k positions and is in its
 //! receivers' inboxes at tick k + 1 (a robot senses before it acts, so one tick is the smallest
 //! possible latency). Channels: `Range` (‖q_i − q_j‖ ≤ R_com, eq. 4.35, found from the
-//! candidate lists of [`crate::verlet`], which the [`Grid`] refreshes), `Topology` (the
-//! scenario's fixed graph), `Group` and `Global`.
+//! candidate lists of [`crate::verlet`], which the [`Grid`] refreshes, or for at most
+//! [`ALL_PAIRS_UP_TO`] robots from a test of every pair into a row of bits per robot),
+//! `Topology` (the scenario's fixed graph), `Group` and `Global`.
 //!
 //! Each receiver's deliveries are ordered by channel, then sender id, then send tick. Message
 //! bodies are moved (not copied) out of the senders' actions into one arena that every inbox
@@ -93,7 +94,9 @@ pub struct Medium<M> {
     heard: Vec<u32>,
     stamp: Vec<u64>,
     generation: u64,
-    /// Range neighbour lists of the tick ([`NeighbourLists::all_pairs`] or `verlet`'s).
+    /// Range neighbour lists of the tick ([`NeighbourLists::all_pairs`] or `verlet`'s); after
+    /// a tick whose inboxes came from the pair rows (`RangeLeft::Rows`), those of an earlier
+    /// tick until [`Medium::least_distance`] makes them from the rows.
     lists: NeighbourLists,
     /// Candidate lists within R_com plus a skin, from which the range lists are filtered.
     verlet: crate::verlet::Verlet,

@@ -12,8 +12,8 @@
 //!   in p and q), and filtering an ascending list leaves it ascending.
 //!
 //! A range-only, fault-free tick (the usual radial one) does not build the filtered lists: the
-//! medium takes the candidates ([`Verlet::lists_or_candidates`], [`Verlet::candidates`]) and tests each
-//! candidate's distance ([`within`]) while it fills the inboxes, one pass instead of two
+//! medium takes the candidates (`Verlet::lists_or_candidates`, `Verlet::candidates`) and tests each
+//! candidate's distance (`within`) while it fills the inboxes, one pass instead of two
 //! (session 12: −2.4 % instructions at 100 robots, `tests/medium.rs` checks the inboxes
 //! against brute force).
 //!

@@ -104,7 +104,7 @@ impl NeighbourLists {
     /// pair agree); each row, read from its lowest bit, is the ascending list. Branch-free and
     /// store-free in the pair loop (a hit is a bit, not a jump: the hits of a small swarm are a
     /// coin toss), which the compiler runs two robots at a time, four with AVX2
-    /// ([`pair_rows`]): twice the tests of a half-matrix walk that wrote the other robot's
+    /// (`pair_rows`): twice the tests of a half-matrix walk that wrote the other robot's
     /// row each time, and less time (the `fig518_ticks` cells, medians of 7: 1.97 → 1.89 s
     /// two at a time, then 2.06 → 1.93 s with AVX2; session 14).
     pub fn all_pairs(&mut self, positions: &[Vec3], include: &[bool], radius: f64) {
