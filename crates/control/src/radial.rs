@@ -401,10 +401,17 @@ fn wrap_tau(x: f64) -> f64 {
 
 /// The nearest same-group neighbours on either side (eq. 4.39), gathered one message at a time:
 /// θ̃_j = θ_j − θ_i wrapped into [0, 2π); Left = min θ̃, Right = max θ̃.
+///
+/// Both sides are set by the first neighbour taken, so one flag says whether there are any;
+/// each side is then kept by a select, not a jump (whether a neighbour is the nearest so far
+/// is a coin toss the branch predictor loses). The same values as an `Option` per side
+/// updated when `rel < left` / `rel > right`, NaN included (a NaN angle is taken first, or
+/// never after).
 #[derive(Default)]
 struct Sides {
-    left: Option<(f64, f64)>,
-    right: Option<(f64, f64)>,
+    any: bool,
+    left: (f64, f64),
+    right: (f64, f64),
 }
 
 impl Sides {
@@ -414,24 +421,30 @@ impl Sides {
         if rel == 0.0 {
             return; // coincident angle: neither left nor right
         }
-        if self.left.is_none_or(|(a, _)| rel < a) {
-            self.left = Some((rel, m.theta_dot));
-        }
-        if self.right.is_none_or(|(a, _)| rel > a) {
-            self.right = Some((rel, m.theta_dot));
-        }
+        let first = !self.any;
+        let new = (rel, m.theta_dot);
+        self.left = if first | (rel < self.left.0) {
+            new
+        } else {
+            self.left
+        };
+        self.right = if first | (rel > self.right.0) {
+            new
+        } else {
+            self.right
+        };
+        self.any = true;
     }
 
     /// θ̄_i and its rate; (0, 0) without a neighbour on both sides.
     fn error(self, theta_dot: f64) -> (f64, f64) {
-        match (self.left, self.right) {
-            (Some((l, l_dot)), Some((r, r_dot))) => {
-                let bar = (l + r - TAU) / 2.0; // (4.39)
-                let bar_dot = (l_dot + r_dot) / 2.0 - theta_dot;
-                (bar, bar_dot)
-            }
-            _ => (0.0, 0.0),
+        if !self.any {
+            return (0.0, 0.0);
         }
+        let ((l, l_dot), (r, r_dot)) = (self.left, self.right);
+        let bar = (l + r - TAU) / 2.0; // (4.39)
+        let bar_dot = (l_dot + r_dot) / 2.0 - theta_dot;
+        (bar, bar_dot)
     }
 }
 
