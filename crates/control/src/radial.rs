@@ -943,6 +943,66 @@ mod tests {
         }
     }
 
+    /// `Sides` (selects and one flag) gives the bits of the reading it replaced — an `Option`
+    /// per side, taken when empty or when `rel < left` / `rel > right` — on random angles
+    /// with repeats, a coincident one, NaN and infinities among them.
+    #[test]
+    fn sides_by_selects_equal_an_option_per_side() {
+        use rand::Rng;
+        fn reference(theta: f64, theta_dot: f64, ms: &[RadialMsg]) -> (f64, f64) {
+            let mut left: Option<(f64, f64)> = None;
+            let mut right: Option<(f64, f64)> = None;
+            for m in ms {
+                let rel = wrap_tau(m.theta - theta);
+                if rel == 0.0 {
+                    continue;
+                }
+                if left.is_none_or(|(a, _)| rel < a) {
+                    left = Some((rel, m.theta_dot));
+                }
+                if right.is_none_or(|(a, _)| rel > a) {
+                    right = Some((rel, m.theta_dot));
+                }
+            }
+            match (left, right) {
+                (Some((l, ld)), Some((r, rd))) => {
+                    ((l + r - TAU) / 2.0, (ld + rd) / 2.0 - theta_dot)
+                }
+                _ => (0.0, 0.0),
+            }
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let specials = [f64::NAN, f64::INFINITY, -f64::INFINITY, 0.0, TAU];
+        for case in 0..20_000 {
+            let theta = rng.random_range(0.0..TAU);
+            let k = rng.random_range(0..8);
+            let ms: Vec<RadialMsg> = (0..k)
+                .map(|_| {
+                    let mut m = msg(0, 1);
+                    m.theta = match rng.random_range(0..10) {
+                        0 => theta, // coincident: neither side
+                        1 => specials[rng.random_range(0..specials.len())],
+                        2 => (theta + 1.0) % TAU, // repeats across messages
+                        _ => rng.random_range(0.0..TAU),
+                    };
+                    m.theta_dot = rng.random_range(-1.0..1.0);
+                    m
+                })
+                .collect();
+            let mut sides = Sides::default();
+            for m in &ms {
+                sides.add(theta, m);
+            }
+            let (got, want) = (sides.error(0.25), reference(theta, 0.25, &ms));
+            assert_eq!(
+                (got.0.to_bits(), got.1.to_bits()),
+                (want.0.to_bits(), want.1.to_bits()),
+                "case {case}: θ {theta}, {:?}",
+                ms.iter().map(|m| m.theta).collect::<Vec<_>>()
+            );
+        }
+    }
+
     #[test]
     fn neighbour_angle_error_is_eq_4_39() {
         let i = robot(0, 1, 1.0);
