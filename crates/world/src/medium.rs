@@ -208,12 +208,13 @@ impl<M: Clone> Medium<M> {
             }
             best
         };
-        if self.range_left == RangeLeft::Rows {
-            self.lists.lists_from_rows();
-            self.range_left = RangeLeft::Lists;
-        }
         match self.range_left {
-            RangeLeft::Lists | RangeLeft::Rows => least(&self.lists, &|_, _| true),
+            RangeLeft::Lists => least(&self.lists, &|_, _| true),
+            RangeLeft::Rows => {
+                self.lists.lists_from_rows();
+                self.range_left = RangeLeft::Lists;
+                least(&self.lists, &|_, _| true)
+            }
             RangeLeft::Candidates => least(
                 self.verlet.candidates(),
                 &crate::verlet::within(positions, r),
@@ -318,11 +319,14 @@ impl<M: Clone> Medium<M> {
                     .lists(positions, alive, r, three_d, ahead, &mut lists);
             }
         }
-        self.range_left = match (used[Channel::Range.index()], from_candidates, from_rows) {
-            (false, _, _) => RangeLeft::Neither,
-            (true, _, true) => RangeLeft::Rows,
-            (true, false, false) => RangeLeft::Lists,
-            (true, true, false) => RangeLeft::Candidates,
+        self.range_left = if !used[Channel::Range.index()] {
+            RangeLeft::Neither
+        } else if from_rows {
+            RangeLeft::Rows
+        } else if from_candidates {
+            RangeLeft::Candidates
+        } else {
+            RangeLeft::Lists
         };
         self.offsets[0] = 0;
         if range_only {
@@ -594,27 +598,40 @@ impl RangeInboxes<'_> {
         for (j, s) in slot.iter().enumerate() {
             sent |= u64::from(s[C] != NO_MSG) << j;
         }
-        for (i, &row) in rows.iter().enumerate() {
+        self.serially(rows.len(), t, |i, out| {
             if !alive[i] {
-                self.heard[i] = 0;
-                self.offsets[i + 1] = self.deliveries.len() as u32;
-                continue;
+                return (0, 0);
             }
-            let mut heard = row & sent;
+            let mut heard = rows[i] & sent;
             let reached = heard.count_ones();
             while heard != 0 {
                 let j = heard.trailing_zeros();
                 heard &= heard - 1;
-                self.deliveries.push(Delivery {
+                out.push(Delivery {
                     from: RobotId(j),
                     channel: Channel::Range,
                     index: slot[j as usize][C],
                 });
             }
-            self.heard[i] = reached;
-            self.offsets[i + 1] = self.deliveries.len() as u32;
             let own = u64::from(slot[i][C] != NO_MSG);
-            t.dropped_range += range_senders - own - u64::from(reached);
+            (reached, range_senders - own - u64::from(reached))
+        });
+    }
+
+    /// Receivers 0..n in order, each one's deliveries appended by `receive(i, deliveries)`,
+    /// which says how many robots it heard and how many range senders it missed.
+    #[inline]
+    fn serially(
+        self,
+        n: usize,
+        t: &mut Traffic,
+        mut receive: impl FnMut(usize, &mut Vec<Delivery>) -> (u32, u64),
+    ) {
+        for i in 0..n {
+            let (heard, dropped) = receive(i, self.deliveries);
+            self.heard[i] = heard;
+            self.offsets[i + 1] = self.deliveries.len() as u32;
+            t.dropped_range += dropped;
         }
     }
 
@@ -658,12 +675,7 @@ impl RangeInboxes<'_> {
             (reached, range_senders - own - u64::from(reached))
         };
         if !parallel {
-            for i in 0..n {
-                let (heard, dropped) = receive(i, self.deliveries);
-                self.heard[i] = heard;
-                self.offsets[i + 1] = self.deliveries.len() as u32;
-                t.dropped_range += dropped;
-            }
+            self.serially(n, t, receive);
             return;
         }
         use rayon::prelude::*;
